@@ -1,0 +1,30 @@
+"""Pure numpy/scipy geometry core of the refit (never imports pxr).
+
+Where things happen:
+
+- :mod:`.mesh`      polygon meshes in USD layout, areas, normals, UV islands
+- :mod:`.binding`   closest-point binding to the body (Embree BVH + exact float64)
+- :mod:`.stencils`  one-ring, seam sets, same-face clusters
+- :mod:`.affine`    affine-invariant coordinates W_v and the Laplacian L
+- :mod:`.solver`    sparse Cholesky, factored once
+- :mod:`.frames`    body rotations, frame field, parallel transport
+- :mod:`.refit`     the loop: warp, relax, rebind (GarmentRefitter, refit)
+"""
+
+from .binding import BodyProximity, SurfacePoints, closest_points
+from .mesh import Mesh, Topology, check_same_connectivity
+from .refit import GarmentRefitter, RefitOptions, RefitResult, refit, tightness_weights
+
+__all__ = [
+    "BodyProximity",
+    "GarmentRefitter",
+    "Mesh",
+    "RefitOptions",
+    "RefitResult",
+    "SurfacePoints",
+    "Topology",
+    "check_same_connectivity",
+    "closest_points",
+    "refit",
+    "tightness_weights",
+]

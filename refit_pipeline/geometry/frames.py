@@ -1,0 +1,226 @@
+"""Body rotations, frame fields and parallel transport of displacements.
+
+- :func:`vertex_rotations` gives, per body vertex, the rotation taking the source body's
+  local surface (one-ring edges AND normal) to the target's: normal alignment plus the
+  in-plane twist. The initial warp blends these per-vertex rotations with the binding's
+  barycentric weights, so the rotation varies smoothly and does not jump between faces.
+- :func:`direction_field` is a smooth unit tangent field (Knöppel et al. 2013 through
+  adobe-lagrange's ``polyddg``, the polygon-mesh operators of de Goes, Butts and Desbrun
+  2020). Together with vertex normals it gives a frame at every surface point.
+- :func:`transport` moves a displacement from one surface point to another by the change
+  of frame. A genus-0 body always has singular points of such a field, where the frame
+  spins; wherever the frame change disagrees with the smallest rotation between the two
+  normals by more than ``max_twist``, the smallest rotation is used instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from .binding import SurfacePoints
+from .mesh import Mesh
+
+__all__ = [
+    "vertex_rotations",
+    "blend_rotations",
+    "direction_field",
+    "frames_at",
+    "rotation_between",
+    "transport",
+]
+
+
+def _polar_rotation(h: np.ndarray) -> np.ndarray:
+    """(g,3,3) rotations R maximising tr(R H) (Kabsch), proper (det +1)."""
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(np.einsum("gji,gkj->gik", vt, u)))
+    d[d == 0] = 1.0
+    vt = vt.copy()
+    vt[:, 2, :] *= d[:, None]
+    return np.einsum("gji,gkj->gik", vt, u)
+
+
+def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
+    """Per-vertex best rotation from the source body's one-ring to the target's.
+
+    Parameters
+    ----------
+    source, target : Mesh
+        Bodies with the same connectivity.
+
+    Returns
+    -------
+    (n,3,3) float
+        Rotations R_v with R_v (x_j - x_v)_source ≈ (x_j - x_v)_target up to scale, and
+        R_v n_source ≈ n_target.
+    """
+    adj = source.topology.vertex_adjacency.tocoo()
+    i, j = adj.row, adj.col
+    es = source.points[j] - source.points[i]
+    et = target.points[j] - target.points[i]
+    # normalise edge lengths so a uniform scale change is no rotation and every edge counts alike
+    es /= np.maximum(np.linalg.norm(es, axis=1, keepdims=True), 1e-300)
+    et /= np.maximum(np.linalg.norm(et, axis=1, keepdims=True), 1e-300)
+    n = source.n_vertices
+    outer = np.einsum("ea,eb->eab", et, es).reshape(-1, 9)
+    h = np.stack([np.bincount(i, weights=outer[:, k], minlength=n) for k in range(9)], axis=1)
+    ns, nt = source.vertex_normals(), target.vertex_normals()
+    valence = np.bincount(i, minlength=n).astype(float)
+    # the normal weighs as much as all ring edges together: align normals first
+    h += (np.einsum("va,vb->vab", nt, ns) * valence[:, None, None]).reshape(-1, 9)
+    return _polar_rotation(h.reshape(n, 3, 3).transpose(0, 2, 1))
+
+
+def blend_rotations(rotations: np.ndarray, surface: SurfacePoints, mesh: Mesh) -> np.ndarray:
+    """Rotation at surface points: barycentric blend of vertex rotations, re-orthogonalised.
+
+    Parameters
+    ----------
+    rotations : (n_body,3,3) float
+    surface : SurfacePoints
+    mesh : Mesh
+        Body whose triangulation the surface points refer to.
+
+    Returns
+    -------
+    (m,3,3) float
+    """
+    tri = mesh.triangles[surface.triangle]
+    b = surface.bary
+    blend = np.einsum("mk,mkab->mab", b, rotations[tri])
+    # polar decomposition of the blend (closest rotation); H is Rᵀ in Kabsch's convention
+    return _polar_rotation(blend.transpose(0, 2, 1))
+
+
+_FIELD_CACHE: dict[str, np.ndarray] = {}
+_FIELD_CACHE_SIZE = 64
+
+
+def direction_field(body: Mesh) -> np.ndarray:
+    """Globally smoothest unit tangent vector field on the body (one vector per vertex).
+
+    Computed with adobe-lagrange (``polyddg.compute_smooth_direction_field``, nrosy=1) on
+    the polygon mesh, and cached by the body's points and connectivity, so refitting many
+    garments to the same body pose computes it once.
+
+    Returns
+    -------
+    (n,3) float unit vectors, tangent to the body.
+    """
+    key = hashlib.sha1(body.points.tobytes() + body.fingerprint.encode()).hexdigest()
+    hit = _FIELD_CACHE.get(key)
+    if hit is not None:
+        return hit
+    try:
+        import lagrange  # noqa: PLC0415 - optional accelerator, imported on use
+    except ImportError as exc:  # pragma: no cover - declared dependency
+        raise ImportError("frame fields need adobe-lagrange (pip install adobe-lagrange)") from exc
+    m = lagrange.SurfaceMesh()
+    m.add_vertices(np.ascontiguousarray(body.points))
+    m.add_hybrid(body.face_vertex_counts.astype(np.uint32), body.face_vertex_indices.astype(np.uint32))
+    aid = lagrange.polyddg.compute_smooth_direction_field(m, nrosy=1)
+    field = np.array(m.attribute(m.get_attribute_name(aid)).data, dtype=np.float64).reshape(-1, 3)
+    n = body.vertex_normals()
+    field -= np.einsum("va,va->v", field, n)[:, None] * n
+    nrm = np.linalg.norm(field, axis=1, keepdims=True)
+    field = np.where(nrm > 1e-12, field / np.where(nrm > 0, nrm, 1), 0.0)
+    if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
+        _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
+    _FIELD_CACHE[key] = field
+    return field
+
+
+def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np.ndarray):
+    """Orthonormal frames [t, b, n] at surface points.
+
+    Parameters
+    ----------
+    surface : SurfacePoints
+    mesh : Mesh
+    normals : (n_body,3) float
+        Vertex normals of ``mesh``.
+    field : (n_body,3) float
+        Tangent direction field of ``mesh``.
+
+    Returns
+    -------
+    frames : (m,3,3) float
+        Columns are tangent, bitangent, normal.
+    ok : (m,) bool
+        False where the interpolated field vanishes (at or next to a singularity).
+    """
+    tri = mesh.triangles[surface.triangle]
+    b = surface.bary
+    nrm = np.einsum("mk,mka->ma", b, normals[tri])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    tan = np.einsum("mk,mka->ma", b, field[tri])
+    tan -= np.einsum("ma,ma->m", tan, nrm)[:, None] * nrm
+    length = np.linalg.norm(tan, axis=1)
+    # vertex vectors that cancel (|mean| < 0.5) mean the field turns fast here
+    ok = length > 0.5
+    tan = tan / np.maximum(length, 1e-300)[:, None]
+    bit = np.cross(nrm, tan)
+    return np.stack([tan, bit, nrm], axis=2), ok
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotations taking unit vectors a to unit vectors b.
+
+    Parameters
+    ----------
+    a, b : (m,3) float unit vectors
+
+    Returns
+    -------
+    (m,3,3) float
+    """
+    v = np.cross(a, b)
+    c = np.einsum("ma,ma->m", a, b)
+    k = np.zeros((a.shape[0], 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(c > -1 + 1e-12, 1.0 / (1.0 + c), 0.0)
+    r = np.eye(3)[None] + k + np.einsum("mab,mbc->mac", k, k) * f[:, None, None]
+    # antiparallel normals: rotate by pi about any axis orthogonal to a
+    anti = c <= -1 + 1e-12
+    if anti.any():
+        ax = np.cross(a[anti], np.array([1.0, 0.0, 0.0]))
+        small = np.linalg.norm(ax, axis=1) < 1e-6
+        ax[small] = np.cross(a[anti][small], np.array([0.0, 1.0, 0.0]))
+        ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+        r[anti] = 2 * np.einsum("ma,mb->mab", ax, ax) - np.eye(3)[None]
+    return r
+
+
+def transport(d: np.ndarray, frames_from: np.ndarray, ok_from: np.ndarray, frames_to: np.ndarray,
+              ok_to: np.ndarray, max_twist_deg: float = 30.0):
+    """Parallel-transport displacement vectors between surface frames.
+
+    Parameters
+    ----------
+    d : (m,3) float
+        Displacements expressed in world space at the old points.
+    frames_from, frames_to : (m,3,3) float
+        Frames (columns t, b, n) at the old and new points.
+    ok_from, ok_to : (m,) bool
+        Frame reliability (see :func:`frames_at`).
+    max_twist_deg : float
+        Largest twist (beyond normal alignment) accepted from the frame field.
+
+    Returns
+    -------
+    d_new : (m,3) float
+    fallback : (m,) bool
+        Where the smallest rotation between normals was used.
+    """
+    q = np.einsum("mab,mcb->mac", frames_to, frames_from)  # F_to F_fromᵀ
+    r_min = rotation_between(frames_from[:, :, 2], frames_to[:, :, 2])
+    # twist = the part of the frame change that normal alignment does not explain
+    twist = np.einsum("mba,mbc->mac", r_min, q)  # R_minᵀ Q, a rotation about n_from
+    cos_t = np.clip((np.trace(twist, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    fallback = (~ok_from) | (~ok_to) | (cos_t < np.cos(np.radians(max_twist_deg)))
+    rot = np.where(fallback[:, None, None], r_min, q)
+    return np.einsum("mab,mb->ma", rot, d), fallback

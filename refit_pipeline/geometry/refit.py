@@ -1,0 +1,379 @@
+"""The refit loop: bind, warp, then alternate relaxation and rebinding.
+
+:class:`GarmentRefitter` does everything that depends only on the garment pose and the
+source body once (binding, tightness, stencils, the affine-invariant system matrix and
+its Cholesky factorisation); :meth:`GarmentRefitter.refit` then moves the garment to any
+number of target bodies, reusing all of it.
+
+Per target:
+
+1. initial warp: every bound point is re-evaluated on the target (same face, same
+   coordinates) and its displacement rotated by the blended source→target rotation;
+2. relaxation: solve A X = diag(m) Z, A = L + diag(m) (smooth, affine-invariant);
+3. rebinding: closest point of X on the target; the displacement is transported to the
+   new point through the body frame field; Z = new point + displacement;
+4. repeat 2-3 until the largest point change falls below ``tolerance`` × the garment's
+   bounding-box diagonal, or ``max_iterations``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError
+from .affine import affine_laplacian
+from .binding import BodyProximity, SurfacePoints
+from .frames import blend_rotations, direction_field, frames_at, transport, vertex_rotations
+from .mesh import Mesh, check_same_connectivity
+from .solver import SPDSolver
+from .stencils import Stencils, build_stencils
+
+__all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "tightness_weights"]
+
+Mode = Literal["full", "relax", "warp"]
+
+
+@dataclass(frozen=True)
+class RefitOptions:
+    """Options of a refit.
+
+    Attributes
+    ----------
+    mode : {"full", "relax", "warp"}
+        ``"full"``: the whole method. ``"relax"``: relaxation and rebinding with one-ring
+        stencils only (no seam sets, no clusters; the talk's Figure 2 middle column).
+        ``"warp"``: the initial warp only, no relaxation.
+    seams : bool
+        Seam sets from UV islands (ignored without UVs; off in ``"relax"``).
+    clusters : bool
+        Same-body-face clusters for layers and fold-overs (off in ``"relax"``).
+    max_iterations : int
+        Cap on relaxation/rebinding rounds.
+    tolerance : float
+        Stop when the largest point change is below ``tolerance`` × the garment's
+        bounding-box diagonal (1e-4 = 0.01 %).
+    tightness : float
+        Default per-vertex tightness weight where none is given.
+    max_set_size, max_cluster_size : int
+        Cost bounds for seam sets and clusters (see :mod:`.stencils`).
+    max_twist_deg : float
+        Largest frame-field twist accepted per transport step before falling back to the
+        smallest rotation between normals.
+    anchor : float
+        Rebinding weight pulling each binding point back toward its initial-warp point
+        (0 = the talk's plain closest point). Without it, a body with a near-symmetry
+        (a limb, a torso) lets the garment slide or twist along it by a small amount every
+        round and the loop never settles; with it, tangential forces reach equilibrium.
+    solver : {"auto", "cholespy", "scipy"}
+    """
+
+    mode: Mode = "full"
+    seams: bool = True
+    clusters: bool = True
+    max_iterations: int = 25
+    tolerance: float = 1e-4
+    tightness: float = 1.0
+    max_set_size: int = 24
+    max_cluster_size: int = 8
+    max_twist_deg: float = 30.0
+    anchor: float = 0.1
+    solver: str = "auto"
+
+    def __post_init__(self):
+        if self.mode not in ("full", "relax", "warp"):
+            raise ValueError(f"RefitOptions.mode must be 'full', 'relax' or 'warp', not {self.mode!r}")
+        if self.max_iterations < 0:
+            raise ValueError("RefitOptions.max_iterations must be >= 0")
+        if not self.tolerance > 0:
+            raise ValueError("RefitOptions.tolerance must be > 0")
+        if not self.tightness > 0:
+            raise ValueError("RefitOptions.tightness must be > 0")
+        if not self.anchor >= 0:
+            raise ValueError("RefitOptions.anchor must be >= 0")
+
+    @property
+    def use_seams(self) -> bool:
+        return self.seams and self.mode == "full"
+
+    @property
+    def use_clusters(self) -> bool:
+        return self.clusters and self.mode == "full"
+
+
+@dataclass
+class RefitResult:
+    """Result of refitting one garment (or one layer group) to one target.
+
+    Attributes
+    ----------
+    points : (n,3) float64
+        Refit positions, same vertex order as the input (garments concatenated in order
+        when several were refit together).
+    garment_points : list of (n_i,3) float64
+        The same, split per input garment.
+    iterations : int
+        Relaxation/rebinding rounds run.
+    converged : bool
+        Whether the tolerance was met within ``max_iterations`` (True for ``"warp"``).
+    max_step : list of float
+        Largest point change of every round, in scene units.
+    warp_points : (n,3) float64
+        The initial warp (the ``"warp"`` baseline), for comparisons.
+    timings : dict
+        Seconds spent per stage.
+    transport_fallbacks : int
+        Displacement transports that fell back to the smallest normal rotation.
+    """
+
+    points: np.ndarray
+    garment_points: list
+    iterations: int
+    converged: bool
+    max_step: list
+    warp_points: np.ndarray
+    timings: dict = field(default_factory=dict)
+    transport_fallbacks: int = 0
+
+
+def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0) -> np.ndarray:
+    """Per-vertex tightness m_v = w_v × (vertex area / mean vertex area).
+
+    Normalising by the mean area makes the system's conditioning independent of units
+    and resolution. Vertices in no face get the mean area so A stays positive definite.
+
+    Parameters
+    ----------
+    garment : Mesh
+    user_weights : (n,) float, optional
+        User tightness weights (1 = as tight as modelled); ``default`` where None.
+
+    Returns
+    -------
+    (n,) float, positive.
+    """
+    area = garment.vertex_areas()
+    used = area > 0
+    mean = area[used].mean() if used.any() else 1.0
+    area = np.where(used, area, mean) / mean
+    area = np.maximum(area, 1e-6)  # sliver corners must not make A singular
+    if user_weights is None:
+        w = np.full(garment.n_vertices, float(default))
+    else:
+        w = np.asarray(user_weights, dtype=np.float64).reshape(-1)
+        if w.size != garment.n_vertices:
+            raise InputError(f"{garment.name}: {w.size} tightness weights for {garment.n_vertices} vertices")
+        if not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise InputError(f"{garment.name}: tightness weights must be finite and > 0")
+    return w * area
+
+
+class GarmentRefitter:
+    """Everything a refit needs that does not depend on the target: prepared once.
+
+    Parameters
+    ----------
+    garment : Mesh or sequence of Mesh
+        The garment in the pose it has on ``source_body``. Several garments (e.g. a shirt
+        and the jacket over it) are refit together so their clusters see each other.
+    source_body : Mesh
+        The body the garment was fitted on, in the same pose.
+    options : RefitOptions, optional
+    tightness : (n,) float, or sequence of them (one per garment), optional
+        Per-vertex user tightness weights (default ``options.tightness``).
+
+    Examples
+    --------
+    >>> refitter = GarmentRefitter(garment, source_body)          # doctest: +SKIP
+    >>> results = [refitter.refit(t) for t in target_bodies]      # doctest: +SKIP
+    """
+
+    def __init__(self, garment: Mesh | Sequence[Mesh], source_body: Mesh,
+                 options: RefitOptions | None = None, tightness=None):
+        self.options = options or RefitOptions()
+        t0 = time.perf_counter()
+        garments = [garment] if isinstance(garment, Mesh) else list(garment)
+        if not garments:
+            raise InputError("no garment given")
+        self.garment_sizes = [g.n_vertices for g in garments]
+        self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
+        self.source = source_body
+        self.timings: dict[str, float] = {}
+
+        # 1. binding to the source body
+        self._source_proximity = BodyProximity(source_body)
+        self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
+        self.displacement = self.garment.points - self.binding.point
+        t1 = time.perf_counter()
+        self.timings["bind"] = t1 - t0
+
+        # 2. tightness
+        if tightness is None:
+            weights = None
+        elif len(garments) > 1:
+            parts = list(tightness)
+            if len(parts) != len(garments):
+                raise InputError(f"{len(parts)} tightness arrays for {len(garments)} garments")
+            weights = np.concatenate([
+                np.full(g.n_vertices, self.options.tightness) if w is None else np.broadcast_to(
+                    np.asarray(w, dtype=float), (g.n_vertices,))
+                for g, w in zip(garments, parts)
+            ])
+        else:
+            weights = np.broadcast_to(np.asarray(tightness, dtype=float), (self.garment.n_vertices,)) \
+                if np.ndim(tightness) == 0 else tightness
+        self.mass = tightness_weights(self.garment, weights, self.options.tightness)
+
+        # 3. stencils
+        heights = None
+        faces = None
+        if self.options.use_clusters:
+            faces = self.binding.face
+            body_normals = source_body.vertex_normals()
+            src_frames, _ = frames_at(self.binding, source_body, body_normals,
+                                      np.zeros_like(body_normals))
+            heights = np.einsum("ma,ma->m", self.displacement, src_frames[:, :, 2])
+        self.stencils: Stencils = build_stencils(
+            self.garment,
+            seams=self.options.use_seams,
+            binding_faces=faces,
+            heights=heights,
+            max_set_size=self.options.max_set_size,
+            max_cluster_size=self.options.max_cluster_size,
+        )
+        t2 = time.perf_counter()
+        self.timings["stencils"] = t2 - t1
+
+        # 4. affine-invariant Laplacian and system matrix (the warp baseline needs neither)
+        self.laplacian = None
+        self.solver = None
+        if self.options.mode != "warp":
+            self.laplacian = affine_laplacian(self.garment.points, self.stencils)
+            t3 = time.perf_counter()
+            self.timings["assemble"] = t3 - t2
+            self.system = (self.laplacian + sp.diags(self.mass)).tocsr()
+            self.solver = SPDSolver(self.system, self.options.solver)
+            self.timings["factor"] = time.perf_counter() - t3
+        self.bbox_diagonal = self.garment.bbox_diagonal()
+        self.timings["prepare"] = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------------------
+    def split(self, points: np.ndarray) -> list[np.ndarray]:
+        """Split concatenated points back into one array per input garment."""
+        return np.split(points, np.cumsum(self.garment_sizes)[:-1])
+
+    def warp(self, target_body: Mesh, rotations: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Initial warp onto ``target_body``.
+
+        Returns
+        -------
+        points : (n,3) float
+            Bound points evaluated on the target plus rotated displacements.
+        displacements : (n,3) float
+            The rotated displacements (world space, at the warped surface points).
+        """
+        check_same_connectivity(self.source, target_body)
+        if rotations is None:
+            rotations = vertex_rotations(self.source, target_body)
+        rot = blend_rotations(rotations, self.binding, target_body)
+        d = np.einsum("mab,mb->ma", rot, self.displacement)
+        return self.binding.evaluate(target_body) + d, d
+
+    def refit(self, target_body: Mesh) -> RefitResult:
+        """Refit the prepared garment(s) to one target body.
+
+        Parameters
+        ----------
+        target_body : Mesh
+            Same connectivity as the source body (else ``ConnectivityMismatchError``).
+
+        Returns
+        -------
+        RefitResult
+        """
+        opts = self.options
+        t0 = time.perf_counter()
+        check_same_connectivity(self.source, target_body)
+        rotations = vertex_rotations(self.source, target_body)
+        z, d = self.warp(target_body, rotations)
+        warp_points = z.copy()
+        timings = {"warp": time.perf_counter() - t0}
+        if opts.mode == "warp" or opts.max_iterations == 0:
+            return RefitResult(z, self.split(z), 0, True, [], warp_points, timings)
+
+        t1 = time.perf_counter()
+        proximity = BodyProximity(target_body)
+        normals = target_body.vertex_normals()
+        # a frame field on the target: the source body's smooth field carried over by the
+        # per-vertex body rotations (smooth, and computed once per source pose)
+        field_src = direction_field(self.source)
+        field = np.einsum("vab,vb->va", rotations, field_src)
+        field -= np.einsum("va,va->v", field, normals)[:, None] * normals
+        field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
+        anchor_points = z - d
+        surface = SurfacePoints(self.binding.triangle, self.binding.bary, anchor_points,
+                                np.zeros(len(z)), self.binding.face)
+        frames, ok = frames_at(surface, target_body, normals, field)
+        timings["frames"] = time.perf_counter() - t1
+
+        tol = opts.tolerance * self.bbox_diagonal
+        x_prev = z
+        steps: list[float] = []
+        fallbacks = 0
+        converged = False
+        t_solve = t_rebind = 0.0
+        m = self.mass[:, None]
+        for _ in range(opts.max_iterations):
+            ta = time.perf_counter()
+            x = self.solver.solve(m * z)
+            tb = time.perf_counter()
+            step = float(np.max(np.linalg.norm(x - x_prev, axis=1)))
+            steps.append(step)
+            x_prev = x
+            # rebind: closest point on the target, displacement carried to the new point
+            # (x - d) is where the binding point belongs for the current displacement
+            query = (x - d + opts.anchor * anchor_points) / (1.0 + opts.anchor)
+            new_surface = proximity.query(query)
+            new_frames, new_ok = frames_at(new_surface, target_body, normals, field)
+            d, fb = transport(d, frames, ok, new_frames, new_ok, opts.max_twist_deg)
+            fallbacks += int(fb.sum())
+            frames, ok = new_frames, new_ok
+            z = new_surface.point + d
+            t_solve += tb - ta
+            t_rebind += time.perf_counter() - tb
+            if step < tol:
+                converged = True
+                break
+        timings["solve"] = t_solve
+        timings["rebind"] = t_rebind
+        timings["total"] = time.perf_counter() - t0
+        if not np.all(np.isfinite(x)):  # pragma: no cover - would be a solver bug
+            raise FloatingPointError("refit produced non-finite points")
+        return RefitResult(x, self.split(x), len(steps), converged, steps, warp_points, timings, fallbacks)
+
+
+def refit(garment: Mesh | Sequence[Mesh], source_body: Mesh, target_body: Mesh,
+          options: RefitOptions | None = None, tightness=None) -> RefitResult:
+    """Refit a garment from ``source_body`` to ``target_body`` (one-off).
+
+    For several targets, build one :class:`GarmentRefitter` and call its ``refit``: the
+    binding and the factorisation are then done once.
+
+    Parameters
+    ----------
+    garment : Mesh or sequence of Mesh
+    source_body, target_body : Mesh
+        Same connectivity.
+    options : RefitOptions, optional
+    tightness : (n,) float, optional
+
+    Returns
+    -------
+    RefitResult
+    """
+    check_same_connectivity(source_body, target_body)
+    return GarmentRefitter(garment, source_body, options, tightness).refit(target_body)

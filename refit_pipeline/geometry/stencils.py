@@ -1,0 +1,201 @@
+"""Stencils: which vertices each garment vertex is kept affinely consistent with.
+
+A stencil N_v is a set of other garment vertices. The relaxation keeps the shape of
+every stencil up to an affine map, so the stencil choice decides what is preserved:
+
+- one-ring: vertices sharing a face with v (local shape, edge spans);
+- seam sets: every vertex on a sewing panel's boundary gets that boundary (panels keep
+  their outline up to an affine map, so seams stay straight and matched);
+- clusters: garment vertices bound to the same body face get each other (layers and
+  fold-overs keep their stacking order and spacing).
+
+Cost bound: a set of B members appended to each of its members makes a dense B×B block
+in the system matrix (and a stencil of size ~B per member, which costs (B+1)² matrix
+entries). Sets larger than ``max_set_size`` are therefore represented by a
+deterministic subset of ``max_set_size`` members (farthest-point samples for seams,
+height quantiles for clusters so every stacked layer is represented); every member
+still gets the subset, so each member stays tied to the whole set through it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .mesh import Mesh
+
+__all__ = [
+    "Stencils",
+    "one_ring_pattern",
+    "panel_boundary_sets",
+    "cluster_sets",
+    "build_stencils",
+    "farthest_point_subset",
+]
+
+
+@dataclass
+class Stencils:
+    """Per-vertex stencils in CSR layout.
+
+    Attributes
+    ----------
+    indptr : (n+1,) int
+    indices : (nnz,) int
+        ``indices[indptr[v]:indptr[v+1]]`` are the stencil members of v (sorted, v excluded).
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+
+    @property
+    def sizes(self) -> np.ndarray:
+        """(n,) int stencil size of every vertex."""
+        return np.diff(self.indptr)
+
+    def of(self, v: int) -> np.ndarray:
+        return self.indices[self.indptr[v]:self.indptr[v + 1]]
+
+    @classmethod
+    def from_pattern(cls, pattern: sp.spmatrix) -> "Stencils":
+        m = sp.csr_matrix(pattern, copy=True)
+        m.setdiag(0)
+        m.eliminate_zeros()
+        m.sort_indices()
+        return cls(m.indptr.astype(np.int64), m.indices.astype(np.int64))
+
+
+def one_ring_pattern(mesh: Mesh) -> sp.csr_matrix:
+    """(n,n) sparse 0/1: v's one-ring, all vertices sharing a face with v."""
+    return mesh.topology.vertex_adjacency
+
+
+def farthest_point_subset(points: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` farthest-point samples of ``points`` (deterministic).
+
+    Parameters
+    ----------
+    points : (b,3) float
+    k : int
+
+    Returns
+    -------
+    (min(k,b),) int, sorted.
+    """
+    b = points.shape[0]
+    if b <= k:
+        return np.arange(b)
+    chosen = np.empty(k, dtype=np.int64)
+    # start from the point farthest from the centroid so the result is order-independent
+    chosen[0] = int(np.argmax(np.linalg.norm(points - points.mean(0), axis=1)))
+    d = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for i in range(1, k):
+        chosen[i] = int(np.argmax(d))
+        d = np.minimum(d, np.linalg.norm(points - points[chosen[i]], axis=1))
+    return np.sort(chosen)
+
+
+def panel_boundary_sets(mesh: Mesh) -> list[np.ndarray]:
+    """Boundary vertices of every UV island (sewing panel).
+
+    A panel's boundary is made of the mesh edges that only one face of the panel uses:
+    seams (where the neighbour face belongs to another panel) and open borders (hems).
+
+    Returns
+    -------
+    list of (b_i,) int arrays, one per panel with a boundary; empty without UVs.
+    """
+    islands = mesh.uv_islands()
+    if islands is None:
+        return []
+    t = mesh.topology
+    a = t.face_vertex_indices
+    b = t.face_vertex_indices[t.corner_next]
+    e = np.sort(np.stack([a, b], 1), 1)
+    isl = islands[t.corner_face]
+    # count each (island, edge) pair; count 1 means boundary of that island
+    key = np.stack([isl, e[:, 0], e[:, 1]], 1)
+    uniq, counts = np.unique(key, axis=0, return_counts=True)
+    bnd = uniq[counts == 1]
+    sets = []
+    for island in np.unique(bnd[:, 0]):
+        rows = bnd[bnd[:, 0] == island]
+        sets.append(np.unique(rows[:, 1:]))
+    return sets
+
+
+def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None) -> list[np.ndarray]:
+    """Garment vertices grouped by the body face they are bound to.
+
+    Parameters
+    ----------
+    binding_faces : (n,) int
+        Body face of every garment vertex.
+    heights : (n,) float, optional
+        Signed offset above the body; used to order members so a subset keeps every layer.
+
+    Returns
+    -------
+    list of (c_i,) int arrays with c_i >= 2, each ordered by height when given.
+    """
+    order = np.lexsort((heights if heights is not None else np.zeros(len(binding_faces)), binding_faces))
+    f = binding_faces[order]
+    cut = np.flatnonzero(np.diff(f)) + 1
+    groups = np.split(order, cut)
+    return [g for g in groups if g.size >= 2]
+
+
+def _set_subset_ordered(members: np.ndarray, k: int) -> np.ndarray:
+    """Evenly spaced members of an ordered set (height quantiles), at most k."""
+    if members.size <= k:
+        return members
+    return members[np.round(np.linspace(0, members.size - 1, k)).astype(np.int64)]
+
+
+def _append_sets(rows: list, cols: list, members: np.ndarray, subset: np.ndarray):
+    r = np.repeat(members, subset.size)
+    c = np.tile(subset, members.size)
+    rows.append(r)
+    cols.append(c)
+
+
+def build_stencils(
+    mesh: Mesh,
+    *,
+    seams: bool = True,
+    binding_faces: np.ndarray | None = None,
+    heights: np.ndarray | None = None,
+    max_set_size: int = 24,
+    max_cluster_size: int = 8,
+) -> Stencils:
+    """Stencils of every garment vertex: one-ring, plus seam sets and clusters if asked.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The garment (several garments concatenated for a layer group).
+    seams : bool
+        Append panel boundary sets (needs UVs; silently none without).
+    binding_faces : (n,) int, optional
+        Body face per garment vertex; when given, same-face clusters are appended.
+    heights : (n,) float, optional
+        Signed height above the body, to pick cluster subsets across layers.
+    max_set_size, max_cluster_size : int
+        Cost bounds (see module notes).
+    """
+    pattern = one_ring_pattern(mesh).tocoo()
+    rows, cols = [pattern.row.astype(np.int64)], [pattern.col.astype(np.int64)]
+    if seams:
+        for members in panel_boundary_sets(mesh):
+            subset = members[farthest_point_subset(mesh.points[members], max_set_size)]
+            _append_sets(rows, cols, members, subset)
+    if binding_faces is not None:
+        for members in cluster_sets(np.asarray(binding_faces), heights):
+            _append_sets(rows, cols, members, _set_subset_ordered(members, max_cluster_size))
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    n = mesh.n_vertices
+    m = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
+    return Stencils.from_pattern(m)

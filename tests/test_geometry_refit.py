@@ -1,0 +1,174 @@
+import numpy as np
+import pytest
+
+from refit_pipeline import GarmentRefitter, Mesh, RefitOptions, refit
+from refit_pipeline.errors import ConnectivityMismatchError, InputError
+from refit_pipeline.geometry.binding import closest_points
+
+from geometry_fixtures import band_garment, body_sphere, fold_over_garment, random_rotation
+
+BODY = body_sphere(32, 16)
+
+
+def _tol(mesh: Mesh) -> float:
+    return 1e-6 * mesh.bbox_diagonal()
+
+
+@pytest.mark.parametrize("mode", ["full", "relax", "warp"])
+def test_identity_refit_returns_the_input(mode):
+    g = band_garment()
+    r = refit(g, BODY, BODY.with_points(BODY.points.copy()), RefitOptions(mode=mode))
+    assert np.abs(r.points - g.points).max() < _tol(g)
+    assert r.converged
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rigid_motion_moves_the_garment_rigidly(seed):
+    rng = np.random.default_rng(seed)
+    rot, shift = random_rotation(rng), rng.normal(size=3) * 3
+    g = band_garment(twist=0.4)
+    r = refit(g, BODY, BODY.with_points(BODY.points @ rot.T + shift))
+    assert np.abs(r.points - (g.points @ rot.T + shift)).max() < _tol(g)
+
+
+def test_affine_body_change_gives_the_affine_garment_change():
+    # a garment lying on the body surface (zero gap): every stage commutes with affine maps
+    rng = np.random.default_rng(5)
+    g = band_garment(gap=0.0, n_around=50)
+    on_body = closest_points(BODY, g.points).point
+    g = g.with_points(on_body)
+    a = np.eye(3) + 0.25 * rng.normal(size=(3, 3))
+    target = BODY.with_points(BODY.points @ a.T + [0.5, -1, 2])
+    r = refit(g, BODY, target)
+    expected = g.points @ a.T + [0.5, -1, 2]
+    assert np.abs(r.points - expected).max() < 1e-6 * np.linalg.norm(np.ptp(expected, 0))
+
+
+@pytest.mark.parametrize("scale", [0.7, 1.5])
+def test_gap_to_the_body_is_kept_on_a_scaled_body(scale):
+    g = band_garment(gap=0.04)
+    target = BODY.with_points(BODY.points * scale)
+    r = refit(g, BODY, target)
+    gap_src = closest_points(BODY, g.points).distance
+    gap_dst = closest_points(target, r.points).distance
+    assert np.abs(gap_dst - gap_src).mean() < 0.05 * gap_src.mean()
+    assert r.converged
+
+
+def _inflated(body: Mesh, amount: float) -> Mesh:
+    return body.with_points(body.points + amount * body.vertex_normals())
+
+
+def test_gap_kept_on_an_inflated_stretched_body():
+    g = band_garment(gap=0.05, twist=0.3)
+    target = _inflated(BODY.with_points(BODY.points * [1.3, 0.9, 1.1]), 0.1)
+    r = refit(g, BODY, target)
+    gap_src = closest_points(BODY, g.points).distance
+    gap_dst = closest_points(target, r.points).distance
+    assert np.abs(gap_dst - gap_src).mean() < 0.1 * gap_src.mean()
+    assert np.all(np.isfinite(r.points))
+
+
+def _signed_gap(body, pts):
+    cp = closest_points(body, pts)
+    n = body.triangle_normals()[cp.triangle]
+    return np.einsum("ma,ma->m", pts - cp.point, n)
+
+
+def test_outer_layer_stays_outside_inner_layer():
+    inner = band_garment(gap=0.03, n_around=44, n_down=12, name="shirt")
+    outer = band_garment(gap=0.06, n_around=37, n_down=9, y_range=(-0.4, 0.4), name="jacket")
+    target = BODY.with_points(BODY.points * [1.25, 0.85, 0.9])
+    refitter = GarmentRefitter([inner, outer], BODY)
+    r = refitter.refit(target)
+    shirt, jacket = r.garment_points
+    assert shirt.shape == inner.points.shape and jacket.shape == outer.points.shape
+    # every jacket vertex sits farther from the body than the shirt vertices under it
+    gi, go = _signed_gap(target, shirt), _signed_gap(target, jacket)
+    cp_in = closest_points(target, shirt).point
+    cp_out = closest_points(target, jacket).point
+    nearest = np.argmin(np.linalg.norm(cp_out[:, None] - cp_in[None], axis=2), axis=1)
+    assert np.all(go > gi[nearest] + 0.01)
+
+
+def test_fold_over_stays_folded():
+    cuff = fold_over_garment()
+    target = BODY.with_points(BODY.points * [0.8, 1.2, 0.8])
+    r = refit(cuff, BODY, target)
+    n_around, n_down, n_fold = 36, 8, 4
+    gaps = _signed_gap(target, r.points).reshape(n_down + n_fold, n_around)
+    # the folded-back rows (outer sheet) stay above the bottom rows of the leg (inner sheet)
+    assert np.all(gaps[n_down:].min(axis=1) > gaps[n_down - n_fold:n_down].max(axis=1) + 0.01)
+
+
+def test_refitter_reuses_preparation_for_many_targets():
+    g = band_garment()
+    targets = [BODY.with_points(BODY.points * s) for s in ([1.2, 1, 1], [1, 0.8, 1.1], [0.9, 0.9, 0.9])]
+    refitter = GarmentRefitter(g, BODY)
+    solver = refitter.solver
+    batch = [refitter.refit(t) for t in targets]
+    assert refitter.solver is solver  # one factorisation for every target
+    for t, res in zip(targets, batch):
+        np.testing.assert_allclose(res.points, refit(g, BODY, t).points, atol=1e-12)
+        assert res.converged and res.iterations <= 25
+
+
+def test_modes_differ_and_warp_is_the_first_stage():
+    g = band_garment(twist=0.5)
+    target = BODY.with_points(BODY.points * [1.3, 0.8, 1.0])
+    warp = refit(g, BODY, target, RefitOptions(mode="warp"))
+    full = refit(g, BODY, target)
+    assert warp.iterations == 0 and full.iterations > 0
+    np.testing.assert_allclose(full.warp_points, warp.points)
+    assert np.abs(full.points - warp.points).max() > 1e-6
+
+
+def test_warp_includes_the_in_plane_twist():
+    # twisting the body about its axis must twist the garment with it (not only align normals)
+    ang = np.radians(25)
+    c, s = np.cos(ang), np.sin(ang)
+    y = BODY.points[:, 1:2]
+    x, z = BODY.points[:, 0:1], BODY.points[:, 2:3]
+    k = y * 1.0  # twist grows with height
+    twisted = np.hstack([x * np.cos(k * ang) - z * np.sin(k * ang), y, x * np.sin(k * ang) + z * np.cos(k * ang)])
+    g = band_garment(gap=0.05)
+    w = refit(g, BODY, BODY.with_points(twisted), RefitOptions(mode="warp"))
+    # compare with twisting the garment analytically (the band is thin in y)
+    gy = g.points[:, 1:2]
+    gk = gy * 1.0
+    gx, gz = g.points[:, 0:1], g.points[:, 2:3]
+    expected = np.hstack([gx * np.cos(gk * ang) - gz * np.sin(gk * ang), gy, gx * np.sin(gk * ang) + gz * np.cos(gk * ang)])
+    assert np.abs(w.points - expected).max() < 0.01
+    del c, s
+
+
+def test_bad_inputs_are_clear_errors():
+    g = band_garment()
+    with pytest.raises(ConnectivityMismatchError):
+        refit(g, BODY, body_sphere(30, 16))
+    with pytest.raises(InputError, match="tightness"):
+        GarmentRefitter(g, BODY, tightness=np.ones(3))
+    with pytest.raises(InputError, match="tightness"):
+        GarmentRefitter(g, BODY, tightness=-np.ones(g.n_vertices))
+    with pytest.raises(ValueError, match="mode"):
+        RefitOptions(mode="magic")
+
+
+def test_output_finite_under_extreme_targets():
+    g = band_garment()
+    rng = np.random.default_rng(9)
+    for target in (BODY.with_points(BODY.points * 1e-3), BODY.with_points(BODY.points * 1e3),
+                   BODY.with_points(BODY.points + rng.normal(scale=0.2, size=BODY.points.shape))):
+        r = refit(g, BODY, target, RefitOptions(max_iterations=10))
+        assert np.all(np.isfinite(r.points))
+
+
+def test_tightness_weights_low_lets_the_garment_smooth_more():
+    rng = np.random.default_rng(4)
+    g = band_garment(gap=0.05)
+    bumpy = BODY.with_points(BODY.points + rng.normal(scale=0.02, size=BODY.points.shape))
+    tight = refit(g, BODY, bumpy, tightness=np.full(g.n_vertices, 10.0))
+    loose = refit(g, BODY, bumpy, tightness=np.full(g.n_vertices, 0.05))
+    dist_tight = np.linalg.norm(tight.points - tight.warp_points, axis=1).mean()
+    dist_loose = np.linalg.norm(loose.points - loose.warp_points, axis=1).mean()
+    assert dist_loose > dist_tight
