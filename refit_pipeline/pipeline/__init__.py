@@ -1,0 +1,1 @@
+"""Batch pipeline: config loading, task planning, execution and progress reporting."""

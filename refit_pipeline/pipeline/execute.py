@@ -1,0 +1,249 @@
+"""Worker side: refit one unit (garment or layer group) to a list of targets.
+
+Runs in the main process (``--workers 1``) or in a worker process. Takes and returns
+plain picklable data (paths, names, numpy arrays): USD stages cannot be pickled.
+
+Each garment pose (frame) is prepared once (binding, stencils, factorisation: the
+engine's :class:`~refit_pipeline.GarmentRefitter`) and reused for every target.
+"""
+
+from __future__ import annotations
+
+import logging
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from refit_pipeline.errors import ConnectivityMismatchError, InputError
+from refit_pipeline.pipeline.frames import format_frames, select_times
+from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
+
+log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[str, float], None]  # (task id, fraction of that task done)
+
+
+@dataclass
+class JobSpec:
+    """One unit and the targets to refit it to (picklable)."""
+
+    unit: str
+    garments: list[GarmentJob]
+    source: BodyRef
+    targets: list[BodyRef]
+    outputs: dict[str, dict[str, str]]  # target -> garment -> output file
+    frames: tuple[int, ...] | None
+    solver: dict
+    units_policy: str = "convert"
+    task_format: str = "usdc"
+
+
+@dataclass
+class JobResult:
+    unit: str
+    done: list[str] = field(default_factory=list)  # targets written
+    failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
+    frames: int = 0
+    seconds: float = 0.0
+
+
+@dataclass
+class _Body:
+    ref: BodyRef
+    evaluator: object
+    fingerprint: str
+    matrix: np.ndarray  # (3, 3) body units -> garment units
+    time_scale: float  # body time code = garment time code * time_scale
+    base_mesh: object = None
+
+    def mesh(self, time: float | None):
+        from pxr import Usd
+
+        tc = Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time * self.time_scale)
+        pts = self.evaluator.points(tc) @ self.matrix
+        return self.base_mesh.with_points(pts)
+
+
+class UnitData:
+    """A unit's garments opened and read once: pieces, frames, layer metadata."""
+
+    def __init__(self, garments: list[GarmentJob], frames: tuple[int, ...] | None):
+        from pxr import Usd, UsdGeom
+
+        from refit_pipeline.usd.garment import GarmentPiece, garment_mesh_prims
+        from refit_pipeline.usd.layers import LayerMetadata
+        from refit_pipeline.usd.stage import open_stage, stage_units
+
+        self.stages = {}
+        self.pieces: dict[str, list[GarmentPiece]] = {}
+        self.roots: dict[str, str] = {}
+        for g in garments:
+            stage = self.stages[g.name] = open_stage(g.stage)
+            root, prims = garment_mesh_prims(stage, g.prims)
+            self.roots[g.name] = root
+            subsets = dict(g.tightness_subsets)
+            pieces = [GarmentPiece(p, seams=g.seams, uv_name=g.uv, tightness_default=g.tightness_default,
+                                   tightness_primvar=g.tightness_primvar, tightness_family=g.tightness_family,
+                                   tightness_subsets=subsets) for p in prims]
+            missing = set(subsets) - set().union(*(p.matched_subsets for p in pieces))
+            if missing:
+                raise InputError(f"{g.stage}: garment {g.name!r}: no GeomSubset named "
+                                 f"{', '.join(sorted(missing))} (tightness.subsets)")
+            self.pieces[g.name] = pieces
+        first = garments[0]
+        stage0 = self.stages[first.name]
+        self.units = stage_units(stage0)
+        for g in garments[1:]:
+            u = stage_units(self.stages[g.name])
+            if u != self.units:
+                raise InputError(f"{g.stage}: units/up axis ({u.meters_per_unit}, {u.up_axis}) differ from "
+                                 f"layer-group partner {first.stage} ({self.units.meters_per_unit}, "
+                                 f"{self.units.up_axis})")
+        all_times = sorted({t for ps in self.pieces.values() for p in ps for t in p.times})
+        if not all_times:
+            self.times: list[float | None] = [None]  # static garment: one pose, default value
+        else:
+            self.times = select_times(all_times, frames)
+            if not self.times:
+                raise InputError(f"{first.stage}: none of the selected frames {format_frames(frames)} "
+                                 f"exist in the garment (it has {format_frames(all_times)})")
+            if frames is not None:
+                absent = sorted(set(frames) - {int(t) for t in self.times})
+                if absent:
+                    log.warning("%s: frames %s are not in the garment; skipped", first.name,
+                                format_frames(absent))
+        self.tcps = stage0.GetTimeCodesPerSecond()
+        timed = [t for t in self.times if t is not None]
+        self.meta = LayerMetadata(
+            meters_per_unit=self.units.meters_per_unit, up_axis=self.units.up_axis,
+            time_codes_per_second=self.tcps, frames_per_second=stage0.GetFramesPerSecond(),
+            start_time_code=min(timed) if timed else None, end_time_code=max(timed) if timed else None)
+        self._usd_time = lambda t: Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)
+        del UsdGeom
+
+    def flat_pieces(self):
+        return [p for ps in self.pieces.values() for p in ps]
+
+
+def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> _Body:
+    """Open a character stage, find its body mesh and the conversions into garment space."""
+    from refit_pipeline import Mesh
+    from refit_pipeline.usd.garment import default_prim
+    from refit_pipeline.usd.mesh import read_topology
+    from refit_pipeline.usd.skel import BodyEvaluator, resolve_body_prim
+    from refit_pipeline.usd.stage import conversion_matrix, get_prim, open_stage, stage_units, units_differ
+
+    stage = open_stage(ref.stage)
+    prim = resolve_body_prim(get_prim(stage, ref.prim) if ref.prim else default_prim(stage))
+    topo = read_topology(prim)
+    units = stage_units(stage)
+    if units_differ(units, garment_units):
+        msg = (f"{ref.stage}: character {ref.name!r} is in metersPerUnit={units.meters_per_unit:g}, "
+               f"upAxis={units.up_axis}; the garment is in metersPerUnit={garment_units.meters_per_unit:g}, "
+               f"upAxis={garment_units.up_axis}")
+        if policy == "error":
+            raise InputError(msg + " (units: error)")
+        log.info("%s; converting the body", msg)
+    tcps = stage.GetTimeCodesPerSecond()
+    body = _Body(ref, BodyEvaluator(prim), topo.fingerprint, conversion_matrix(units, garment_units),
+                 tcps / garment_tcps)
+    body.base_mesh = Mesh(np.zeros((topo.num_points, 3)), topo.counts, topo.indices, name=f"{ref.stage}:{prim.GetPath()}")
+    body._stage = stage  # keep the stage (and its locked layers) alive
+    return body
+
+
+def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: dict, policy: str,
+               progress: Callable[[str, float], None] | None = None):
+    """Refit every garment piece of ``data`` to every target, frame by frame.
+
+    Returns
+    -------
+    results : {target name: {piece prim path per garment: {time: (n, 3) float32 local points}}}
+        keyed as results[target][garment][prim path][time].
+    failed : {target name: (kind, message)}
+    """
+    from refit_pipeline import GarmentRefitter, RefitOptions
+
+    opts = RefitOptions(mode=solver["mode"], seams=any(p.uv is not None for p in data.flat_pieces()),
+                        clusters=solver["clusters"], max_iterations=solver["max_iterations"],
+                        tolerance=solver["tolerance"])
+    src = open_body(source, data.units, data.tcps, policy)
+    bodies: dict[str, _Body] = {}
+    failed: dict[str, tuple[str, str]] = {}
+    for t in targets:
+        try:
+            b = open_body(t, data.units, data.tcps, policy)
+        except InputError as exc:
+            failed[t.name] = (type(exc).__name__, str(exc))
+            continue
+        if b.fingerprint != src.fingerprint:
+            exc = ConnectivityMismatchError(
+                f"{t.stage}: body of {t.name!r} does not share connectivity with source {source.name!r} "
+                f"({b.fingerprint} vs {src.fingerprint})")
+            failed[t.name] = (type(exc).__name__, str(exc))
+            continue
+        bodies[t.name] = b
+    pieces = data.flat_pieces()
+    owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
+    results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
+    n_frames = len(data.times)
+    for fi, t in enumerate(data.times):
+        tc = data._usd_time(t)
+        meshes = [p.engine_mesh(p.world_points(tc)) for p in pieces]
+        refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
+                                   tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness)
+        for name in list(bodies):
+            try:
+                res = refitter.refit(bodies[name].mesh(t))
+            except InputError as exc:
+                failed[name] = (type(exc).__name__, f"frame {t}: {exc}")
+                del bodies[name], results[name]
+                continue
+            parts = res.garment_points if len(pieces) > 1 else [res.points]
+            for (g, p), world in zip(owner, parts):
+                results[name][g][p.path][t] = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
+            if not res.converged and solver["mode"] == "full":
+                log.debug("%s -> %s frame %s: not converged after %d iterations", source.name, name, t,
+                          res.iterations)
+            if progress:
+                progress(name, (fi + 1) / n_frames)
+    return results, failed
+
+
+def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
+    """Refit one unit to its targets and write one task file per garment per target.
+
+    A target that fails (bad body, connectivity mismatch) is reported and the others go
+    on. Files are written only after every frame of a target succeeded, atomically.
+    """
+    from refit_pipeline.usd.layers import build_task_layer, export_atomic
+
+    t0 = _time.perf_counter()
+    result = JobResult(spec.unit)
+    try:
+        data = UnitData(spec.garments, spec.frames)
+        cb = (lambda target, frac: progress(f"{spec.unit}__{target}", frac)) if progress else None
+        per_target, failed = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb)
+    except InputError as exc:
+        for t in spec.targets:
+            result.failed[t.name] = (type(exc).__name__, str(exc))
+        return result
+    result.failed.update(failed)
+    result.frames = len(data.times)
+    for target, garments in per_target.items():
+        try:
+            for g, samples in garments.items():
+                export_atomic(build_task_layer(samples, data.meta, spec.task_format), spec.outputs[target][g])
+        except InputError as exc:
+            result.failed[target] = (type(exc).__name__, str(exc))
+            continue
+        result.done.append(target)
+    result.seconds = _time.perf_counter() - t0
+    return result
+
+
+def task_file_paths(spec: JobSpec) -> list[Path]:
+    return [Path(p) for outs in spec.outputs.values() for p in outs.values()]

@@ -1,0 +1,299 @@
+"""Expand a config into tasks, and decide which are up to date.
+
+A *task* is one refit unit (a garment, or a layer group of garments refit together)
+times one target character. Its id is ``<unit>__<target>``. It writes one task file
+per garment: ``<output>/tasks/<garment>/<target>.<ext>``.
+
+A task is up to date when the manifest holds an entry whose key equals the task's
+key and every output listed there still exists with the recorded SHA-256. The key
+hashes everything that determines the output: the bytes of every layer the garment
+and both body stages use, prim paths, the resolved options and frames, and the code
+version (package version plus a hash of the engine and USD sources).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from refit_pipeline.errors import ConfigError
+from refit_pipeline.pipeline.config import LoadedConfig
+from refit_pipeline.pipeline.frames import parse_frames
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GarmentJob:
+    """Everything a worker needs to read one garment (plain data, picklable)."""
+
+    name: str
+    stage: str
+    prims: tuple[str, ...] | None
+    tightness_default: float
+    tightness_primvar: str | None
+    tightness_family: str | None
+    tightness_subsets: tuple[tuple[str, float], ...]
+    seams: bool
+    uv: str
+
+
+@dataclass(frozen=True)
+class BodyRef:
+    """A character's body: stage file and prim path (None = defaultPrim)."""
+
+    name: str
+    stage: str
+    prim: str | None
+
+
+@dataclass
+class Task:
+    """One refit unit x one target character."""
+
+    unit: str
+    target: str
+    garments: list[str]
+    outputs: dict[str, str]  # garment name -> absolute output path
+    key: str = ""
+
+    @property
+    def id(self) -> str:
+        return f"{self.unit}__{self.target}"
+
+
+@dataclass
+class Plan:
+    """The tasks of a run plus what the runner needs to execute them."""
+
+    config: LoadedConfig
+    out_dir: Path
+    frames: tuple[int, ...] | None
+    tasks: list[Task]
+    garments: dict[str, GarmentJob]
+    bodies: dict[str, BodyRef]
+    sources: dict[str, str]  # unit -> source character
+    solver: dict[str, Any]
+    manifest: "Manifest" = field(repr=False, default=None)  # type: ignore[assignment]
+
+    def task_file(self, garment: str, target: str) -> Path:
+        ext = self.config.model.output.task_format
+        return self.out_dir / "tasks" / garment / f"{target}.{ext}"
+
+    def assembly_file(self, garment: str) -> Path:
+        ext = self.config.model.output.assembly_format
+        return self.out_dir / "garments" / f"{garment}.{ext}"
+
+
+# -- hashing -----------------------------------------------------------------------------------
+
+@lru_cache(maxsize=None)
+def file_sha256(path: str, mtime_ns: int = 0, size: int = 0) -> str:
+    """SHA-256 of a file's bytes (cached per path, mtime and size)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    st = os.stat(path)
+    return file_sha256(str(path), st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=None)
+def code_version() -> str:
+    """Package version plus a hash of the sources that shape outputs."""
+    import refit_pipeline
+
+    root = Path(refit_pipeline.__file__).parent
+    h = hashlib.sha256(getattr(refit_pipeline, "__version__", "0").encode())
+    for sub in ("geometry", "usd", "pipeline"):
+        for f in sorted((root / sub).rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def layer_files(stage_path: str) -> list[str]:
+    """Real paths of every layer a stage uses (root, sublayers, references, payloads)."""
+    from refit_pipeline.usd.stage import open_stage
+
+    stage = open_stage(stage_path)
+    paths = {layer.realPath for layer in stage.GetUsedLayers() if layer.realPath}
+    return sorted(paths)
+
+
+def inputs_digest(stage_paths: list[str]) -> str:
+    """Hash of the bytes of every layer used by the given stages."""
+    # content only, not paths: moving a project does not invalidate its outputs
+    digests = sorted(sha256_of(f) for f in {f for s in stage_paths for f in _cached_layer_files(s)})
+    return hashlib.sha256("".join(digests).encode()).hexdigest()
+
+
+@lru_cache(maxsize=None)
+def _cached_layer_files(stage_path: str) -> tuple[str, ...]:
+    return tuple(layer_files(stage_path))
+
+
+# -- manifest ----------------------------------------------------------------------------------
+
+class Manifest:
+    """``<output>/manifest.json``: per task id, its key and output hashes.
+
+    Written atomically after every finished task, with sorted keys and no timestamps,
+    so an unchanged re-run leaves it byte-identical.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.tasks: dict[str, dict[str, Any]] = {}
+        if path.is_file():
+            try:
+                data = json.loads(path.read_text())
+                if data.get("version") == MANIFEST_VERSION:
+                    self.tasks = dict(data.get("tasks", {}))
+            except (OSError, ValueError):
+                self.tasks = {}  # a damaged manifest only costs a re-run
+
+    def is_up_to_date(self, task: Task) -> bool:
+        entry = self.tasks.get(task.id)
+        if not entry or entry.get("key") != task.key:
+            return False
+        outputs = entry.get("outputs", {})
+        if set(outputs) != {self._rel(p) for p in task.outputs.values()}:
+            return False
+        for rel, digest in outputs.items():
+            p = self.path.parent / rel
+            if not p.is_file() or sha256_of(p) != digest:
+                return False
+        return True
+
+    def record(self, task: Task) -> None:
+        self.tasks[task.id] = {
+            "key": task.key,
+            "unit": task.unit,
+            "target": task.target,
+            "outputs": {self._rel(p): sha256_of(p) for p in task.outputs.values()},
+        }
+
+    def forget(self, task: Task) -> None:
+        self.tasks.pop(task.id, None)
+
+    def _rel(self, p: str | Path) -> str:
+        return Path(os.path.relpath(p, self.path.parent)).as_posix()
+
+    def text(self) -> str:
+        return json.dumps({"version": MANIFEST_VERSION, "tasks": self.tasks}, indent=2, sort_keys=True) + "\n"
+
+    def save(self) -> None:
+        """Atomic write; skipped when the bytes would not change."""
+        text = self.text()
+        if self.path.is_file() and self.path.read_text() == text:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, self.path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+
+# -- planning ----------------------------------------------------------------------------------
+
+def _garment_job(cfg: LoadedConfig, name: str) -> GarmentJob:
+    g = cfg.model.garments[name]
+    prims = g.prims()
+    return GarmentJob(
+        name=name,
+        stage=str(cfg.resolve(g.stage)),
+        prims=tuple(prims) if prims else None,
+        tightness_default=g.tightness.default,
+        tightness_primvar=g.tightness.primvar,
+        tightness_family=g.tightness.subset_family,
+        tightness_subsets=tuple(sorted(g.tightness.subsets.items())),
+        seams=g.seams.enabled,
+        uv=g.seams.uv,
+    )
+
+
+def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: list[str] | None = None,
+              frames: str | None = None, out_dir: str | None = None) -> Plan:
+    """Expand ``cfg`` into tasks (with keys), filtered by garment / target names.
+
+    Parameters
+    ----------
+    garments : names of garments or layer groups to run (a garment selects its whole group).
+    targets : names of target characters to run.
+    frames : a frame expression overriding the config's ``frames``.
+
+    Raises
+    ------
+    ConfigError
+        Unknown garment or target names, or a bad frame expression.
+    """
+    model = cfg.model
+    try:
+        frame_sel = parse_frames(frames if frames is not None else model.frames)
+    except ConfigError as exc:
+        raise ConfigError(f"--frames: {exc}" if frames is not None else f"{cfg.path}: {exc}") from None
+    units = cfg.units()
+    if garments:
+        known = set(model.garments) | {u for u, _ in units}
+        bad = [g for g in garments if g not in known]
+        if bad:
+            raise ConfigError(f"--garment: unknown garment or layer group {bad[0]!r} "
+                              f"(known: {', '.join(sorted(known))})")
+        wanted = set(garments)
+        units = [(u, m) for u, m in units if u in wanted or wanted & set(m)]
+    if targets:
+        bad = [t for t in targets if t not in model.characters]
+        if bad:
+            raise ConfigError(f"--target: unknown character {bad[0]!r} "
+                              f"(known: {', '.join(model.characters)})")
+    base_out = cfg.resolve(out_dir if out_dir is not None else model.output.directory)
+    bodies = {n: BodyRef(n, str(cfg.resolve(c.stage)), c.prim) for n, c in model.characters.items()}
+    solver = model.solver.model_dump()
+    plan = Plan(cfg, base_out, frame_sel, [], {}, bodies, {}, solver)
+    for unit, members in units:
+        source = model.garments[members[0]].source
+        plan.sources[unit] = source
+        for m in members:
+            plan.garments[m] = _garment_job(cfg, m)
+        for target in cfg.targets_of(members[0]):
+            if targets and target not in targets:
+                continue
+            task = Task(unit, target, list(members),
+                        {m: str(plan.task_file(m, target)) for m in members})
+            task.key = task_key(plan, task)
+            plan.tasks.append(task)
+    plan.manifest = Manifest(base_out / MANIFEST_NAME)
+    return plan
+
+
+def task_key(plan: Plan, task: Task) -> str:
+    """Hash of everything that determines a task's output bytes."""
+    src = plan.bodies[plan.sources[task.unit]]
+    tgt = plan.bodies[task.target]
+    garments = [plan.garments[m] for m in task.garments]
+    payload = {
+        "code": code_version(),
+        "inputs": inputs_digest([g.stage for g in garments] + [src.stage, tgt.stage]),
+        "garments": [{k: v for k, v in asdict(g).items() if k != "stage"} for g in garments],
+        "source_prim": src.prim,
+        "target_prim": tgt.prim,
+        "frames": list(plan.frames) if plan.frames is not None else "all",
+        "solver": plan.solver,
+        "units": plan.config.model.units,
+        "format": plan.config.model.output.task_format,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()

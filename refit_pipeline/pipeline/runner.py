@@ -1,0 +1,234 @@
+"""Execute a plan: skip up-to-date tasks, run the rest, record them, write assemblies.
+
+``--workers N`` runs refit units in a ``ProcessPoolExecutor`` (spawn context: pxr is
+not fork-safe once its thread pool is running). Workers receive file and prim paths
+and write their own task files; only the main process writes the manifest and the
+assembly layers, so every file has exactly one writer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue as _queue
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from refit_pipeline.errors import InputError
+from refit_pipeline.pipeline.execute import JobResult, JobSpec, run_job
+from refit_pipeline.pipeline.plan import Plan, Task
+from refit_pipeline.pipeline.progress import Progress
+
+log = logging.getLogger(__name__)
+
+INPUT_ERROR_KINDS = {"InputError", "TopologyError", "ConnectivityMismatchError"}
+
+
+@dataclass
+class RunSummary:
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # task id -> (kind, message)
+    assemblies: list[str] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        if not self.failed:
+            return 0
+        kinds = {k for k, _ in self.failed.values()}
+        return 3 if kinds <= INPUT_ERROR_KINDS else 4
+
+
+def task_status(plan: Plan, force: bool) -> dict[str, bool]:
+    """{task id: up to date?}."""
+    return {t.id: (not force) and plan.manifest.is_up_to_date(t) for t in plan.tasks}
+
+
+def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
+    """Group pending tasks by unit; split targets so that ``workers`` processes have work.
+
+    Splitting a unit's targets costs one extra preparation per frame per chunk, so it is
+    only done when there are fewer units than workers.
+    """
+    by_unit: dict[str, list[Task]] = {}
+    for t in tasks:
+        by_unit.setdefault(t.unit, []).append(t)
+    chunks_per_unit = max(1, math.ceil(workers / max(len(by_unit), 1))) if workers > 1 else 1
+    jobs = []
+    for unit, ts in by_unit.items():
+        n = min(chunks_per_unit, len(ts))
+        size = math.ceil(len(ts) / n)
+        for i in range(0, len(ts), size):
+            part = ts[i:i + size]
+            jobs.append(JobSpec(
+                unit=unit,
+                garments=[plan.garments[g] for g in part[0].garments],
+                source=plan.bodies[plan.sources[unit]],
+                targets=[plan.bodies[t.target] for t in part],
+                outputs={t.target: dict(t.outputs) for t in part},
+                frames=plan.frames,
+                solver=plan.solver,
+                units_policy=plan.config.model.units,
+                task_format=plan.config.model.output.task_format,
+            ))
+    return jobs
+
+
+def _worker_init(log_level: int, log_json: bool) -> None:
+    from refit_pipeline.pipeline.logs import setup_logging
+
+    setup_logging(log_level, log_json)
+
+
+def _run_job_with_queue(spec: JobSpec, q) -> JobResult:
+    return run_job(spec, lambda task_id, frac: q.put((task_id, frac)))
+
+
+def _thread_env(workers: int) -> dict[str, str]:
+    """Thread limits so N workers share the slot's cores instead of oversubscribing them."""
+    per = str(max(1, (os.cpu_count() or 1) // max(workers, 1)))
+    names = ["PXR_WORK_THREAD_LIMIT", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"]
+    return {n: per for n in names if n not in os.environ}
+
+
+def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode: str = "auto",
+             log_level: int = logging.INFO, log_json: bool = False) -> RunSummary:
+    """Run every task of ``plan`` that is not up to date, then (re)write the assemblies."""
+    summary = RunSummary()
+    status = task_status(plan, force)
+    pending = [t for t in plan.tasks if not status[t.id]]
+    summary.skipped = [t.id for t in plan.tasks if status[t.id]]
+    for tid in summary.skipped:
+        log.info("up to date: %s", tid)
+    tasks_by_id = {t.id: t for t in plan.tasks}
+    progress = Progress(len(pending), progress_mode)
+    jobs = make_jobs(plan, pending, workers)
+
+    def finish(result: JobResult) -> None:
+        for target in result.done:
+            task = tasks_by_id[f"{result.unit}__{target}"]
+            plan.manifest.record(task)
+            summary.ran.append(task.id)
+            progress.update(task.id, 1.0)
+            progress.status(f"done: {task.id} ({result.frames} frames, {result.seconds:.1f}s)")
+        for target, (kind, msg) in result.failed.items():
+            task = tasks_by_id[f"{result.unit}__{target}"]
+            plan.manifest.forget(task)
+            summary.failed[task.id] = (kind, msg)
+            progress.update(task.id, 1.0)
+            progress.status(f"FAILED: {task.id}: {msg}")
+        plan.manifest.save()
+
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            for job in jobs:
+                finish(run_job(job, progress.update))
+        else:
+            _run_parallel(jobs, workers, progress, finish, log_level, log_json)
+    finally:
+        progress.close()
+    summary.assemblies = [str(p) for p in write_assemblies(plan)]
+    return summary
+
+
+def _run_parallel(jobs, workers, progress, finish, log_level, log_json) -> None:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    env = _thread_env(workers)
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)  # spawned children inherit the environment at start
+    try:
+        with ctx.Manager() as manager:
+            q = manager.Queue()
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                     initargs=(log_level, log_json)) as pool:
+                futures = {pool.submit(_run_job_with_queue, job, q): job for job in jobs}
+                pending = set(futures)
+                try:
+                    while pending:
+                        done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                        _drain(q, progress)
+                        for f in done:
+                            finish(f.result())
+                    _drain(q, progress)
+                except BaseException:
+                    for f in pending:
+                        f.cancel()
+                    raise
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _drain(q, progress: Progress) -> None:
+    while True:
+        try:
+            task_id, frac = q.get_nowait()
+        except _queue.Empty:
+            return
+        progress.update(task_id, frac)
+
+
+def write_assemblies(plan: Plan) -> list[Path]:
+    """One assembly layer per garment of the plan; variants for every up-to-date task.
+
+    The source character's variant is the untouched original and is the default
+    selection. Written only when the bytes change.
+    """
+    from refit_pipeline.usd.garment import garment_mesh_prims
+    from refit_pipeline.usd.layers import LayerMetadata, Variant, build_assembly_layer
+    from refit_pipeline.usd.stage import open_stage, stage_units
+
+    cfg = plan.config
+    out_cfg = cfg.model.output
+    written = []
+    done_tasks = {(t.unit, t.target): t for t in plan.tasks if plan.manifest.is_up_to_date(t)}
+    unit_of = {g: t.unit for t in plan.tasks for g in t.garments}
+    for unit, members in cfg.units():
+        if unit not in plan.sources:
+            continue
+        for g in members:
+            gj = plan.garments[g]
+            stage = open_stage(gj.stage)
+            root, _ = garment_mesh_prims(stage, gj.prims)
+            units = stage_units(stage)
+            meta = LayerMetadata(
+                units.meters_per_unit, units.up_axis, stage.GetTimeCodesPerSecond(), stage.GetFramesPerSecond(),
+                stage.GetStartTimeCode() if stage.HasAuthoredTimeCodeRange() else None,
+                stage.GetEndTimeCode() if stage.HasAuthoredTimeCodeRange() else None)
+            source = plan.sources[unit]
+            variants = [Variant(source, None)]
+            for target in cfg.targets_of(g):
+                if (unit_of.get(g, unit), target) in done_tasks:
+                    variants.append(Variant(target, plan.task_file(g, target)))
+            out = plan.assembly_file(g)
+            layer = build_assembly_layer(out, root_path=root, garment_file=Path(gj.stage),
+                                         variant_set=out_cfg.variant_set, variants=variants,
+                                         default_variant=source, meta=meta, arc=out_cfg.arc)
+            export_if_changed(layer, out)
+            written.append(out)
+    return written
+
+
+def export_if_changed(layer, path: Path) -> bool:
+    """Atomically write ``layer`` to ``path`` unless the file already has those bytes."""
+    from refit_pipeline.usd.layers import export_atomic
+
+    tmp_dir = path.parent
+    tmp_dir.mkdir(parents=True, exist_ok=True)
+    probe = path.with_name(f"{path.stem}.{os.getpid()}.probe{path.suffix}")
+    try:
+        if not layer.Export(str(probe)):
+            raise InputError(f"{path}: USD export failed")
+        if path.is_file() and path.read_bytes() == probe.read_bytes():
+            return False
+    finally:
+        probe.unlink(missing_ok=True)
+    export_atomic(layer, path)
+    return True

@@ -1,0 +1,175 @@
+"""Author the pipeline's output layers.
+
+Layout (see docs/CLI.md):
+
+- a *task file* per garment x target holding only ``over`` specs with ``points`` and
+  ``extent`` time samples, in the garment prim's local space;
+- an *assembly layer* per garment that references (or payloads) the untouched
+  garment asset and carries a variant set, one variant per character. The source
+  character's variant is empty (the original); every other variant references its
+  task file. A reference inside a variant is stronger than the prim's own reference
+  to the asset (LIVRPS), so selecting a variant shows the refit points.
+
+All authoring is Sdf-level inside ``Sdf.ChangeBlock`` on an anonymous layer, then
+:func:`export_atomic` writes it to ``name.<pid>.tmp.<ext>`` and ``os.replace`` s it into
+place, so readers never see a half-written file and a re-run writes identical bytes.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Vt
+
+from refit_pipeline.errors import RefitError
+
+
+@dataclass(frozen=True)
+class LayerMetadata:
+    """Stage metadata copied from the source garment so times and units line up."""
+
+    meters_per_unit: float
+    up_axis: str
+    time_codes_per_second: float
+    frames_per_second: float
+    start_time_code: float | None = None
+    end_time_code: float | None = None
+
+
+class OutputWriteError(RefitError):
+    """Writing an output file failed."""
+
+
+# {prim path: {time code or None (default value): (n, 3) local-space points}}
+PointSamples = dict[str, dict[float | None, np.ndarray]]
+
+
+def _new_layer(ext: str, meta: LayerMetadata) -> Sdf.Layer:
+    layer = Sdf.Layer.CreateAnonymous(f"refit.{ext}")
+    root = layer.pseudoRoot
+    root.SetInfo("metersPerUnit", float(meta.meters_per_unit))
+    root.SetInfo("upAxis", meta.up_axis)
+    layer.timeCodesPerSecond = float(meta.time_codes_per_second)
+    layer.framesPerSecond = float(meta.frames_per_second)
+    if meta.start_time_code is not None and meta.end_time_code is not None:
+        layer.startTimeCode = float(meta.start_time_code)
+        layer.endTimeCode = float(meta.end_time_code)
+    return layer
+
+
+def _extent(points: np.ndarray) -> Vt.Vec3fArray:
+    p = points.astype(np.float32)
+    return Vt.Vec3fArray.FromNumpy(np.stack([p.min(axis=0), p.max(axis=0)]))
+
+
+def _author_point_overs(layer: Sdf.Layer, samples: PointSamples) -> None:
+    """``over`` specs with points + extent for every prim in ``samples`` (inside a ChangeBlock)."""
+    for prim_path in sorted(samples):
+        spec = Sdf.CreatePrimInLayer(layer, Sdf.Path(prim_path))
+        points_attr = Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
+        extent_attr = Sdf.AttributeSpec(spec, "extent", Sdf.ValueTypeNames.Float3Array)
+        for time in sorted(samples[prim_path], key=lambda t: -np.inf if t is None else t):
+            pts = np.ascontiguousarray(samples[prim_path][time], dtype=np.float32)
+            value = Vt.Vec3fArray.FromNumpy(pts)
+            if time is None:
+                points_attr.default = value
+                extent_attr.default = _extent(pts)
+            else:
+                layer.SetTimeSample(points_attr.path, float(time), value)
+                layer.SetTimeSample(extent_attr.path, float(time), _extent(pts))
+
+
+def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usdc") -> Sdf.Layer:
+    """An anonymous layer with only ``over`` specs holding the refit points and extents."""
+    layer = _new_layer(ext, meta)
+    with Sdf.ChangeBlock():
+        _author_point_overs(layer, samples)
+    return layer
+
+
+def asset_path_from(layer_file: Path, target: Path) -> str:
+    """``target`` as an asset path relative to the directory of ``layer_file``.
+
+    Always starts with ``./`` or ``../`` so Ar anchors it to the layer, never to a search path.
+    """
+    rel = os.path.relpath(Path(target).resolve(), Path(layer_file).resolve().parent).replace(os.sep, "/")
+    return rel if rel.startswith("../") else f"./{rel}"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One variant of the assembly: ``task_file`` None means the untouched original."""
+
+    name: str
+    task_file: Path | None
+
+
+def build_assembly_layer(out_file: Path, *, root_path: str, garment_file: Path, variant_set: str,
+                         variants: list[Variant], default_variant: str, meta: LayerMetadata,
+                         arc: str = "reference") -> Sdf.Layer:
+    """An anonymous layer that brings in the garment asset and carries the variant set.
+
+    Parameters
+    ----------
+    out_file : where the layer will be written (asset paths are made relative to it).
+    root_path : the garment asset's root prim, e.g. ``/Garment``; the assembly uses the same path.
+    arc : ``"reference"`` or ``"payload"`` for the untouched garment asset.
+    """
+    layer = _new_layer(out_file.suffix.lstrip(".") or "usda", meta)
+    path = Sdf.Path(root_path)
+    with Sdf.ChangeBlock():
+        prim = Sdf.CreatePrimInLayer(layer, path)
+        prim.specifier = Sdf.SpecifierDef
+        source = asset_path_from(out_file, garment_file)
+        if arc == "payload":
+            prim.payloadList.Prepend(Sdf.Payload(source, path))
+        else:
+            prim.referenceList.Prepend(Sdf.Reference(source, path))
+        vset = Sdf.VariantSetSpec(prim, variant_set)
+        prim.variantSetNameList.Prepend(variant_set)
+        for v in variants:
+            vspec = Sdf.VariantSpec(vset, v.name)
+            if v.task_file is not None:
+                vspec.primSpec.referenceList.Prepend(Sdf.Reference(asset_path_from(out_file, v.task_file), path))
+        prim.variantSelections[variant_set] = default_variant
+        if len(path.GetPrefixes()) == 1:
+            layer.defaultPrim = path.name
+    return layer
+
+
+def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, samples: PointSamples,
+                      meta: LayerMetadata) -> Sdf.Layer:
+    """One-off output: the garment asset referenced at its own path, refit points authored over it."""
+    layer = _new_layer(out_file.suffix.lstrip(".") or "usda", meta)
+    path = Sdf.Path(root_path)
+    with Sdf.ChangeBlock():
+        prim = Sdf.CreatePrimInLayer(layer, path)
+        prim.specifier = Sdf.SpecifierDef
+        prim.referenceList.Prepend(Sdf.Reference(asset_path_from(out_file, garment_file), path))
+        _author_point_overs(layer, samples)
+        if len(path.GetPrefixes()) == 1:
+            layer.defaultPrim = path.name
+    return layer
+
+
+def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
+    """Write ``layer`` to ``path`` atomically.
+
+    Exports to ``<stem>.<pid>.tmp<suffix>`` (a real extension so the right file format
+    is chosen) in the same directory, then ``os.replace`` s it over ``path``. On any
+    failure the temporary file is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        if not layer.Export(str(tmp)):
+            raise OutputWriteError(f"{path}: USD export failed")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path

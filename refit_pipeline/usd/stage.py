@@ -1,0 +1,105 @@
+"""Open source stages safely and describe their units.
+
+Every source layer is locked as soon as it is opened (``SetPermissionToSave(False)``,
+``SetPermissionToEdit(False)``), so no code path in the pipeline can modify an input
+asset, even by accident.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Tf, Usd, UsdGeom
+
+from refit_pipeline.errors import InputError
+
+
+@dataclass(frozen=True)
+class StageUnits:
+    """Linear unit and up axis of a stage (after USD's fallbacks: 0.01 m and Y)."""
+
+    meters_per_unit: float
+    up_axis: str  # "Y" or "Z"
+
+
+def lock_layers(stage: Usd.Stage) -> None:
+    """Forbid editing and saving every layer the stage uses (sublayers, references, ...)."""
+    for layer in stage.GetUsedLayers():
+        layer.SetPermissionToSave(False)
+        layer.SetPermissionToEdit(False)
+
+
+def open_stage(path: str | os.PathLike) -> Usd.Stage:
+    """Open a source stage with all payloads loaded and every used layer locked.
+
+    Raises
+    ------
+    InputError
+        The file is missing or cannot be parsed (message names the file).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as exc:
+        raise InputError(f"{path}: cannot open USD stage: {_first_line(exc)}") from exc
+    if stage is None:
+        raise InputError(f"{path}: cannot open USD stage")
+    lock_layers(stage)
+    return stage
+
+
+def _first_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:300]
+
+
+def stage_units(stage: Usd.Stage) -> StageUnits:
+    """Units of ``stage``; missing metadata takes USD's fallbacks (0.01, "Y")."""
+    return StageUnits(float(UsdGeom.GetStageMetersPerUnit(stage)), str(UsdGeom.GetStageUpAxis(stage)))
+
+
+def get_prim(stage: Usd.Stage, prim_path: str) -> Usd.Prim:
+    """The prim at ``prim_path``, or an :class:`InputError` naming file and prim."""
+    if not Sdf.Path.IsValidPathString(prim_path) or not Sdf.Path(prim_path).IsAbsolutePath():
+        raise InputError(f"{stage_file(stage)}: invalid prim path {prim_path!r}")
+    prim = stage.GetPrimAtPath(prim_path)
+    if not prim or not prim.IsValid():
+        raise InputError(f"{stage_file(stage)}: no prim at {prim_path}")
+    return prim
+
+
+def stage_file(stage: Usd.Stage) -> str:
+    """Path of the stage's root layer as given when opened."""
+    layer = stage.GetRootLayer()
+    return layer.realPath or layer.identifier
+
+
+# Rotation taking Z-up coordinates to Y-up coordinates (x, y, z) -> (x, z, -y), and back.
+_Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def conversion_matrix(src: StageUnits, dst: StageUnits) -> np.ndarray:
+    """3x3 matrix taking row-vector points in ``src`` units/axis to ``dst``.
+
+    Use as ``points @ M``. Scale is ``src.meters_per_unit / dst.meters_per_unit``.
+
+    Returns
+    -------
+    (3, 3) float64
+    """
+    m = np.eye(3) * (src.meters_per_unit / dst.meters_per_unit)
+    if src.up_axis != dst.up_axis:
+        # Row vectors: p_y = p_z @ R^T where R maps column vectors Z-up -> Y-up.
+        rot = _Z_TO_Y.T if (src.up_axis, dst.up_axis) == ("Z", "Y") else _Z_TO_Y
+        m = m @ rot
+    return m
+
+
+def units_differ(a: StageUnits, b: StageUnits) -> bool:
+    """True when converting between ``a`` and ``b`` is not the identity."""
+    return a.up_axis != b.up_axis or not np.isclose(a.meters_per_unit, b.meters_per_unit, rtol=1e-9)
