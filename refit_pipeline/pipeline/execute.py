@@ -247,3 +247,52 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
 
 def task_file_paths(spec: JobSpec) -> list[Path]:
     return [Path(p) for outs in spec.outputs.values() for p in outs.values()]
+
+
+def parse_stage_prim(text: str, option: str) -> tuple[str, str | None]:
+    """``STAGE.usd:/Prim/Path`` -> (stage, prim path); ``STAGE.usd`` -> (stage, None)."""
+    from refit_pipeline.errors import ConfigError
+
+    stage, sep, prim = text.rpartition(":/")
+    if not sep:
+        return text, None
+    prim = "/" + prim
+    if not stage:
+        raise ConfigError(f"{option}: expected STAGE.usd:/Prim/Path, got {text!r}")
+    return stage, prim
+
+
+def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None],
+              target: tuple[str, str | None], out: str, frames: tuple[int, ...] | None,
+              tightness: float = 1.0, tightness_primvar: str | None = "refit:tightness",
+              seams: bool | str = "auto", solver: dict | None = None, units_policy: str = "convert",
+              progress: Callable[[float], None] | None = None) -> dict:
+    """One-off refit without a config: write ``out`` holding the garment at its own prim
+    path (the asset referenced) with the refit points for every selected frame over it.
+
+    Returns
+    -------
+    dict with ``frames`` (count) and ``output`` (path).
+    """
+    from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
+    from refit_pipeline.usd.layers import build_refit_layer, export_atomic
+
+    solver = solver or {"mode": "full", "clusters": True, "max_iterations": 25, "tolerance": 1e-4}
+    gjob = GarmentJob(name="garment", stage=garment[0], prims=(garment[1],) if garment[1] else None,
+                      tightness_default=tightness, tightness_primvar=tightness_primvar, tightness_family=None,
+                      tightness_subsets=(), seams=seams, uv="st")
+    data = UnitData([gjob], frames)
+    src = BodyRef("source", source[0], source[1])
+    tgt = BodyRef("target", target[0], target[1])
+    cb = (lambda _t, frac: progress(frac)) if progress else None
+    results, failed = refit_unit(data, src, [tgt], solver, units_policy, cb)
+    if failed:
+        kind, msg = failed["target"]
+        from refit_pipeline import errors
+
+        raise getattr(errors, kind, InputError)(msg)
+    out_path = Path(out)
+    layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
+                              samples=results["target"]["garment"], meta=data.meta)
+    export_atomic(layer, out_path)
+    return {"frames": len(data.times), "output": str(out_path)}

@@ -40,7 +40,7 @@ class GarmentJob:
     tightness_primvar: str | None
     tightness_family: str | None
     tightness_subsets: tuple[tuple[str, float], ...]
-    seams: bool
+    seams: bool | str  # True, False, or "auto" (use UVs where present)
     uv: str
 
 
@@ -245,7 +245,7 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
     try:
         frame_sel = parse_frames(frames if frames is not None else model.frames)
     except ConfigError as exc:
-        raise ConfigError(f"--frames: {exc}" if frames is not None else f"{cfg.path}: {exc}") from None
+        raise ConfigError(f"--{exc}" if frames is not None else f"{cfg.path}: {exc}") from None
     units = cfg.units()
     if garments:
         known = set(model.garments) | {u for u, _ in units}

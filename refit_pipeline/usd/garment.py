@@ -70,7 +70,7 @@ class GarmentPiece:
     times : sorted time codes of points / ancestor transforms (empty if static)
     """
 
-    def __init__(self, prim: Usd.Prim, *, seams: bool, uv_name: str, tightness_default: float,
+    def __init__(self, prim: Usd.Prim, *, seams: bool | str, uv_name: str, tightness_default: float,
                  tightness_primvar: str | None, tightness_family: str | None,
                  tightness_subsets: dict[str, float]):
         self.prim = prim
@@ -80,10 +80,13 @@ class GarmentPiece:
         self.uv = self.uv_indices = None
         if seams:
             uv = read_uv(prim, uv_name)
-            if uv is None:
+            if uv is None and seams == "auto":
+                pass  # one-off refits use seams only where UVs exist
+            elif uv is None:
                 raise InputError(f"{self.name}: seams are on but primvar {uv_name!r} is missing "
                                  "(set seams: false or name the UV primvar with seams.uv)")
-            self.uv, self.uv_indices = uv
+            else:
+                self.uv, self.uv_indices = uv
         n = self.topology.num_points
         weights = None
         if tightness_primvar:

@@ -1,0 +1,215 @@
+"""Command line interface: ``refit-pipeline`` (also ``python -m refit_pipeline``).
+
+Exit codes (docs/CLI.md):
+
+- 0 success
+- 1 validation failures (the ``validate`` command)
+- 2 usage or config error
+- 3 bad input asset (missing file or prim, bad topology, connectivity mismatch, units refused)
+- 4 internal error (a bug: run with ``--debug`` for the traceback)
+- 130 interrupted
+
+Errors are printed as one line per problem on stderr, without a traceback unless
+``--debug`` is given.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import traceback
+
+import click
+
+from refit_pipeline.errors import ConfigError, InputError
+
+EXIT_OK = 0
+EXIT_VALIDATION = 1
+EXIT_USAGE = 2
+EXIT_INPUT = 3
+EXIT_INTERNAL = 4
+EXIT_INTERRUPTED = 130
+
+PROGRESS_CHOICES = ["auto", "bar", "plain", "openjd", "none"]
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Only warnings and errors.")
+@click.option("--log-json", is_flag=True, help="Log to stderr as one JSON object per line.")
+@click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
+@click.version_option(package_name="refit-pipeline", prog_name="refit-pipeline")
+@click.pass_context
+def cli(ctx: click.Context, verbose: int, quiet: bool, log_json: bool, debug: bool) -> None:
+    """Refit garments from one character body to others that share its mesh connectivity."""
+    from refit_pipeline.pipeline.logs import setup_logging
+
+    level = logging.WARNING if quiet else (logging.DEBUG if verbose > 1 or debug else logging.INFO)
+    setup_logging(level, log_json)
+    ctx.obj = {"level": level, "log_json": log_json, "debug": debug}
+
+
+@cli.command()
+@click.argument("config", type=click.Path(dir_okay=False))
+@click.option("--garment", "garments", multiple=True, metavar="G",
+              help="Only this garment or layer group (repeatable).")
+@click.option("--target", "targets", multiple=True, metavar="T", help="Only this target character (repeatable).")
+@click.option("--frames", metavar="EXPR", help="Frames to refit, e.g. '1-10,20,30-40:2' (overrides the config).")
+@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="Worker processes.")
+@click.option("--force", is_flag=True, help="Redo tasks even when the manifest says they are up to date.")
+@click.option("--dry-run", is_flag=True, help="Print the tasks and their state; write nothing.")
+@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
+@click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto",
+              show_default=True, help="Progress display; 'openjd' prints openjd_progress lines on stdout.")
+@click.pass_context
+def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir, progress_mode) -> int:
+    """Refit every garment to every target in every pose, as described by CONFIG."""
+    from refit_pipeline.pipeline.config import load_config
+    from refit_pipeline.pipeline.plan import make_plan
+    from refit_pipeline.pipeline.runner import run_plan, task_status
+
+    cfg = load_config(config)
+    plan = make_plan(cfg, garments=list(garments) or None, targets=list(targets) or None, frames=frames,
+                     out_dir=out_dir)
+    selected = plan.tasks
+    if dry_run:
+        status = task_status(plan, force)
+        for t in selected:
+            state = "up-to-date" if status[t.id] else "run"
+            outs = ", ".join(os.path.relpath(p) for p in t.outputs.values())
+            click.echo(f"{state:10s} {t.id:30s} {outs}")
+        click.echo(f"{sum(not s for s in status.values())} to run, {sum(status.values())} up to date; "
+                   f"output {plan.out_dir}", err=True)
+        return EXIT_OK
+    summary = run_plan(plan, workers=workers, force=force, progress_mode=progress_mode,
+                       log_level=ctx.obj["level"], log_json=ctx.obj["log_json"])
+    for tid, (kind, msg) in summary.failed.items():
+        click.echo(f"error: task {tid}: {msg}", err=True)
+    logging.getLogger("refit_pipeline").info(
+        "%d ran, %d up to date, %d failed; %d assembly layers in %s", len(summary.ran), len(summary.skipped),
+        len(summary.failed), len(summary.assemblies), plan.out_dir / "garments")
+    return summary.exit_code
+
+
+@cli.command()
+@click.option("--source", required=True, metavar="STAGE.usd:/Prim", help="Source character body.")
+@click.option("--target", required=True, metavar="STAGE.usd:/Prim", help="Target character body.")
+@click.option("--garment", required=True, metavar="STAGE.usd:/Prim", help="Garment mesh (or prim above meshes).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Output layer (.usd/.usda/.usdc).")
+@click.option("--frames", metavar="EXPR", help="Frames to refit (default: every frame the garment has).")
+@click.option("--tightness", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Tightness weight for every vertex (default: primvars:refit:tightness where present, else 1).")
+@click.option("--tightness-primvar", default=None, metavar="NAME",
+              help="Per-vertex tightness primvar (default 'refit:tightness' unless --tightness is given).")
+@click.option("--seams/--no-seams", default=True, show_default=True, help="Use the 'st' UV panels as seams where present.")
+@click.option("--mode", type=click.Choice(["full", "warp", "relax"]), default="full", show_default=True)
+@click.option("--units", "units_policy", type=click.Choice(["convert", "error"]), default="convert", show_default=True,
+              help="Convert bodies to the garment's metersPerUnit/upAxis, or refuse when they differ.")
+@click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto", show_default=True)
+def refit(source, target, garment, output, frames, tightness, tightness_primvar, seams, mode, units_policy,
+          progress_mode) -> int:
+    """One-off refit of GARMENT from SOURCE to TARGET, no config needed.
+
+    OUTPUT references the garment asset at its own prim path and carries the refit
+    points (one time sample per frame) over it.
+    """
+    from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
+    from refit_pipeline.pipeline.frames import parse_frames
+    from refit_pipeline.pipeline.progress import Progress
+
+    ext = os.path.splitext(output)[1]
+    if ext not in (".usd", ".usda", ".usdc"):
+        raise ConfigError(f"-o/--output: {output!r} must end in .usd, .usda or .usdc")
+    try:
+        frame_sel = parse_frames(frames) if frames is not None else None
+    except ConfigError as exc:
+        raise ConfigError(f"--{exc}") from None
+    primvar = tightness_primvar if tightness_primvar is not None else (None if tightness is not None else "refit:tightness")
+    progress = Progress(1, progress_mode)
+    try:
+        info = refit_one(garment=parse_stage_prim(garment, "--garment"), source=parse_stage_prim(source, "--source"),
+                         target=parse_stage_prim(target, "--target"), out=output, frames=frame_sel,
+                         tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
+                         seams="auto" if seams else False,
+                         solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4},
+                         units_policy=units_policy, progress=lambda f: progress.update("refit", f))
+    finally:
+        progress.close()
+    logging.getLogger("refit_pipeline").info("wrote %s (%d frames)", info["output"], info["frames"])
+    return EXIT_OK
+
+
+@cli.command()
+@click.argument("stage", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+def inspect(stage, as_json) -> int:
+    """Meshes, point counts, connectivity fingerprints, time samples and skel bindings of STAGE."""
+    from refit_pipeline.usd.inspect import format_inspect, inspect_stage
+
+    info = inspect_stage(stage)
+    click.echo(json.dumps(info, indent=2) if as_json else format_inspect(info))
+    return EXIT_OK
+
+
+@cli.command()
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write to a file instead of stdout.")
+def schema(output) -> int:
+    """Print the config's JSON Schema (for editor completion of the YAML)."""
+    from refit_pipeline.pipeline.config import json_schema_text
+
+    text = json_schema_text()
+    if output:
+        tmp = f"{output}.{os.getpid()}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, output)
+    else:
+        click.echo(text, nl=False)
+    return EXIT_OK
+
+
+def _one_line(exc: BaseException) -> str:
+    return str(exc).strip() or type(exc).__name__
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console-script entry point; returns the process exit code (see module docstring)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args or os.environ.get("REFIT_PIPELINE_DEBUG") == "1"
+    try:
+        rv = cli.main(args=args, prog_name="refit-pipeline", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("interrupted", err=True)
+        return EXIT_INTERRUPTED
+    except click.ClickException as exc:  # usage errors
+        exc.show()
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        return EXIT_INTERRUPTED
+    except ConfigError as exc:
+        if debug:
+            traceback.print_exc()
+        for line in _one_line(exc).splitlines():
+            click.echo(f"config error: {line}", err=True)
+        return EXIT_USAGE
+    except InputError as exc:
+        if debug:
+            traceback.print_exc()
+        click.echo(f"input error: {_one_line(exc)}", err=True)
+        return EXIT_INPUT
+    except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
+        if debug:
+            traceback.print_exc()
+        click.echo(f"internal error: {type(exc).__name__}: {_one_line(exc)} (run with --debug for details)", err=True)
+        return EXIT_INTERNAL
+    return rv if isinstance(rv, int) else EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())
