@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from .stencils import Stencils
 
-__all__ = ["affine_projectors", "affine_laplacian", "affine_residuals"]
+__all__ = ["affine_projectors", "affine_laplacian", "affine_residuals", "stencil_rms"]
 
 #: eigenvalues of Ē_vᵀĒ_v below this fraction of the largest are treated as zero, so
 #: flat (planar) and collinear stencils still get a proper projector
@@ -64,14 +64,17 @@ def _groups_by_size(stencils: Stencils):
         yield s, verts, nb
 
 
-def affine_laplacian(rest_points: np.ndarray, stencils: Stencils) -> sp.csr_matrix:
-    """The affine-invariant Laplacian L = Σ_v S_vᵀ W_v S_v.
+def affine_laplacian(rest_points: np.ndarray, stencils: Stencils,
+                     weights: np.ndarray | None = None) -> sp.csr_matrix:
+    """The affine-invariant Laplacian L = Σ_v α_v S_vᵀ W_v S_v.
 
     Parameters
     ----------
     rest_points : (n,3) float
         Garment rest positions x̄.
     stencils : Stencils
+    weights : (n,) float, optional
+        Per-stencil energy weights α_v (default 1).
 
     Returns
     -------
@@ -83,6 +86,8 @@ def affine_laplacian(rest_points: np.ndarray, stencils: Stencils) -> sp.csr_matr
     for s, verts, nb in _groups_by_size(stencils):
         edges = rest_points[nb] - rest_points[verts][:, None, :]
         w = affine_projectors(edges)
+        if weights is not None:
+            w = w * weights[verts][:, None, None]
         w1 = w.sum(axis=2)  # (g,s) = W·1
         # local matrix over [nb..., v]: [[W, -W1], [-W1ᵀ, 1ᵀW1]]
         g = verts.size
@@ -102,6 +107,15 @@ def affine_laplacian(rest_points: np.ndarray, stencils: Stencils) -> sp.csr_matr
     )
     lap.sum_duplicates()
     return lap
+
+
+def stencil_rms(rest_points: np.ndarray, stencils: Stencils) -> np.ndarray:
+    """(n,) float: root-mean-square rest length of each vertex's stencil edges (0 if empty)."""
+    sizes = stencils.sizes
+    owner = np.repeat(np.arange(rest_points.shape[0]), sizes)
+    sq = np.sum((rest_points[stencils.indices] - rest_points[owner]) ** 2, axis=1)
+    tot = np.bincount(owner, weights=sq, minlength=rest_points.shape[0])
+    return np.sqrt(tot / np.maximum(sizes, 1))
 
 
 def affine_residuals(rest_points: np.ndarray, points: np.ndarray, stencils: Stencils) -> np.ndarray:

@@ -290,13 +290,11 @@ class Mesh:
         # weld uv values so islands do not depend on whether st is indexed
         _, uv_id = np.unique(np.round(self.uv, 9), axis=0, return_inverse=True)
         cu = uv_id.reshape(-1)[self.uv_indices]
-        key = np.stack([t.face_vertex_indices, cu], axis=1)
-        _, corner_key = np.unique(key, axis=0, return_inverse=True)
-        corner_key = corner_key.reshape(-1)
+        # a corner is identified by (vertex, uv value); an edge by its two corners
+        _, corner_key = np.unique(t.face_vertex_indices * (cu.max() + 1) + cu, return_inverse=True)
         a, b = corner_key, corner_key[t.corner_next]
-        ekey = np.sort(np.stack([a, b], 1), 1)
-        _, einv = np.unique(ekey, axis=0, return_inverse=True)
-        einv = einv.reshape(-1)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        _, einv = np.unique(lo * (corner_key.max() + 1) + hi, return_inverse=True)
         # faces sharing an edge in (vertex, uv) space are joined
         m = sp.csr_matrix((np.ones(einv.size), (einv, t.corner_face)), shape=(einv.max() + 1, t.n_faces))
         ff = (m.T @ m).tocsr()

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from .affine import affine_laplacian
+from .affine import affine_laplacian, stencil_rms
 from .binding import BodyProximity, SurfacePoints
 from .frames import blend_rotations, direction_field, frames_at, transport, vertex_rotations
 from .mesh import Mesh, check_same_connectivity
@@ -64,6 +64,9 @@ class RefitOptions:
     max_twist_deg : float
         Largest frame-field twist accepted per transport step before falling back to the
         smallest rotation between normals.
+    set_weight : float
+        Weight of stencils enlarged by seam sets or clusters, relative to a one-ring
+        stencil of the same vertex after scale normalisation (see ``_stencil_weights``).
     anchor : float
         Rebinding weight pulling each binding point back toward its initial-warp point
         (0 = the talk's plain closest point). Without it, a body with a near-symmetry
@@ -78,10 +81,11 @@ class RefitOptions:
     max_iterations: int = 25
     tolerance: float = 1e-4
     tightness: float = 1.0
-    max_set_size: int = 24
+    max_set_size: int = 16
     max_cluster_size: int = 8
     max_twist_deg: float = 30.0
     anchor: float = 0.1
+    set_weight: float = 1.0
     solver: str = "auto"
 
     def __post_init__(self):
@@ -252,7 +256,8 @@ class GarmentRefitter:
         self.laplacian = None
         self.solver = None
         if self.options.mode != "warp":
-            self.laplacian = affine_laplacian(self.garment.points, self.stencils)
+            self.laplacian = affine_laplacian(self.garment.points, self.stencils,
+                                              self._stencil_weights())
             t3 = time.perf_counter()
             self.timings["assemble"] = t3 - t2
             self.system = (self.laplacian + sp.diags(self.mass)).tocsr()
@@ -260,6 +265,25 @@ class GarmentRefitter:
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
         self.timings["prepare"] = time.perf_counter() - t0
+
+    def _stencil_weights(self) -> np.ndarray | None:
+        """Energy weight per stencil: (one-ring size / stencil size)², times the set weight.
+
+        ||E_v W_v||² grows with the square of the stencil's extent, so a seam set spanning
+        a whole panel would outweigh the tightness term by orders of magnitude and pull the
+        garment off the body. Scaling each enlarged stencil back to its one-ring's size
+        makes its energy a relative (scale-free) measure, comparable to the one-ring's.
+        """
+        ring = build_stencils(self.garment, seams=False)
+        if ring.indices.size == self.stencils.indices.size:
+            return None
+        r_ring = stencil_rms(self.garment.points, ring)
+        r_all = stencil_rms(self.garment.points, self.stencils)
+        enlarged = self.stencils.sizes > ring.sizes
+        w = np.ones(self.garment.n_vertices)
+        ok = enlarged & (r_all > 0)
+        w[ok] = (r_ring[ok] / r_all[ok]) ** 2 * self.options.set_weight
+        return w
 
     # ------------------------------------------------------------------------------
     def split(self, points: np.ndarray) -> list[np.ndarray]:

@@ -7,7 +7,9 @@ every stencil up to an affine map, so the stencil choice decides what is preserv
 - seam sets: every vertex on a sewing panel's boundary gets that boundary (panels keep
   their outline up to an affine map, so seams stay straight and matched);
 - clusters: garment vertices bound to the same body face get each other (layers and
-  fold-overs keep their stacking order and spacing).
+  fold-overs keep their stacking order and spacing). Only body faces covered by two or
+  more garment sheets form clusters: on a single sheet the one-rings already hold those
+  vertices together, and skipping them keeps the matrix as sparse as the one-ring.
 
 Cost bound: a set of B members appended to each of its members makes a dense B×B block
 in the system matrix (and a stencil of size ~B per member, which costs (B+1)² matrix
@@ -24,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from scipy.sparse.csgraph import connected_components
+
 from .mesh import Mesh
 
 __all__ = [
@@ -31,6 +35,7 @@ __all__ = [
     "one_ring_pattern",
     "panel_boundary_sets",
     "cluster_sets",
+    "sheet_labels",
     "build_stencils",
     "farthest_point_subset",
 ]
@@ -113,20 +118,40 @@ def panel_boundary_sets(mesh: Mesh) -> list[np.ndarray]:
     t = mesh.topology
     a = t.face_vertex_indices
     b = t.face_vertex_indices[t.corner_next]
-    e = np.sort(np.stack([a, b], 1), 1)
-    isl = islands[t.corner_face]
+    n = np.int64(mesh.n_vertices)
+    isl = islands[t.corner_face].astype(np.int64)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
     # count each (island, edge) pair; count 1 means boundary of that island
-    key = np.stack([isl, e[:, 0], e[:, 1]], 1)
-    uniq, counts = np.unique(key, axis=0, return_counts=True)
+    key = (isl * n + lo) * n + hi
+    uniq, counts = np.unique(key, return_counts=True)
     bnd = uniq[counts == 1]
+    b_isl, rest = np.divmod(bnd, n * n)
+    b_lo, b_hi = np.divmod(rest, n)
     sets = []
-    for island in np.unique(bnd[:, 0]):
-        rows = bnd[bnd[:, 0] == island]
-        sets.append(np.unique(rows[:, 1:]))
+    order = np.argsort(b_isl, kind="stable")
+    b_isl, b_lo, b_hi = b_isl[order], b_lo[order], b_hi[order]
+    cut = np.flatnonzero(np.diff(b_isl)) + 1
+    for lo_i, hi_i in zip(np.split(b_lo, cut), np.split(b_hi, cut)):
+        sets.append(np.unique(np.concatenate([lo_i, hi_i])))
     return sets
 
 
-def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None) -> list[np.ndarray]:
+def sheet_labels(mesh: Mesh, binding_faces: np.ndarray) -> np.ndarray:
+    """(n,) int: connected patches of garment vertices that share a binding face.
+
+    Two face-sharing garment vertices bound to the same body face are one patch of one
+    sheet. A body face whose garment vertices fall into several patches is covered by
+    several sheets: stacked layers, or both sides of a fold-over.
+    """
+    adj = mesh.topology.vertex_adjacency.tocoo()
+    keep = binding_faces[adj.row] == binding_faces[adj.col]
+    n = mesh.n_vertices
+    g = sp.csr_matrix((np.ones(int(keep.sum())), (adj.row[keep], adj.col[keep])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None,
+                 sheets: np.ndarray | None = None) -> list[np.ndarray]:
     """Garment vertices grouped by the body face they are bound to.
 
     Parameters
@@ -135,16 +160,26 @@ def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None) -
         Body face of every garment vertex.
     heights : (n,) float, optional
         Signed offset above the body; used to order members so a subset keeps every layer.
+    sheets : (n,) int, optional
+        :func:`sheet_labels`; when given, only faces covered by two or more sheets form
+        clusters (a single sheet is already held together by its one-rings).
 
     Returns
     -------
     list of (c_i,) int arrays with c_i >= 2, each ordered by height when given.
     """
+    binding_faces = np.asarray(binding_faces)
     order = np.lexsort((heights if heights is not None else np.zeros(len(binding_faces)), binding_faces))
     f = binding_faces[order]
     cut = np.flatnonzero(np.diff(f)) + 1
-    groups = np.split(order, cut)
-    return [g for g in groups if g.size >= 2]
+    if sheets is not None:
+        # faces whose members span >= 2 sheet patches
+        pair = np.unique(np.stack([binding_faces, sheets], 1), axis=0)
+        faces, n_sheets = np.unique(pair[:, 0], return_counts=True)
+        multi = set(faces[n_sheets >= 2].tolist())
+        groups = [g for g in np.split(order, cut) if g.size >= 2 and int(binding_faces[g[0]]) in multi]
+        return groups
+    return [g for g in np.split(order, cut) if g.size >= 2]
 
 
 def _set_subset_ordered(members: np.ndarray, k: int) -> np.ndarray:
@@ -192,7 +227,9 @@ def build_stencils(
             subset = members[farthest_point_subset(mesh.points[members], max_set_size)]
             _append_sets(rows, cols, members, subset)
     if binding_faces is not None:
-        for members in cluster_sets(np.asarray(binding_faces), heights):
+        binding_faces = np.asarray(binding_faces)
+        sheets = sheet_labels(mesh, binding_faces)
+        for members in cluster_sets(binding_faces, heights, sheets):
             _append_sets(rows, cols, members, _set_subset_ordered(members, max_cluster_size))
     r = np.concatenate(rows)
     c = np.concatenate(cols)

@@ -1,0 +1,117 @@
+"""Engine speed benchmark: per-stage times and the scale curve (not part of the tests).
+
+Synthetic but body-sized: a 13k-vertex quad ellipsoid "body" (the size of the MakeHuman
+body mesh) and tube garments of 5k..200k vertices wrapped around it with their own
+tessellation. Target bodies are smooth non-rigid deformations of the source.
+
+Usage::
+
+    python bench/bench_engine.py [--sizes 5000,20000,50000,100000,200000] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+
+from geometry_fixtures import band_garment, body_sphere  # noqa: E402
+
+from refit_pipeline import GarmentRefitter  # noqa: E402
+from refit_pipeline.geometry.binding import BodyProximity  # noqa: E402
+
+
+def body_13k():
+    # 116 x 116 lat-long quads ~ 13.3k vertices, ellipsoid of human proportions (cm)
+    return body_sphere(n_lon=116, n_lat=117, radii=(30.0, 90.0, 20.0))
+
+
+def garment_of_size(n: int):
+    n_around = int(np.sqrt(n * 4))
+    n_down = max(n // n_around, 2)
+    g = band_garment(body_radius=1.0, gap=0.02, n_around=n_around, n_down=n_down, y_range=(-0.6, 0.6), panels=4)
+    return g.with_points(g.points * [30.0, 90.0, 20.0])
+
+
+def target_bodies(body, k=3):
+    out = []
+    for i in range(k):
+        p = body.points.copy()
+        s = 1.0 + 0.15 * np.sin(p[:, 1] / 40.0 + i)  # belly / chest change with height
+        p[:, 0] *= s * (0.9 + 0.1 * i)
+        p[:, 2] *= s
+        p[:, 1] *= 0.85 + 0.1 * i
+        out.append(body.with_points(p))
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="5000,20000,50000,100000,200000")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    body = body_13k()
+    targets = target_bodies(body)
+    rows = []
+
+    # binding throughput on the 13k body
+    rng = np.random.default_rng(0)
+    q = body.points[rng.integers(0, body.n_vertices, 50000)] + rng.normal(scale=1.0, size=(50000, 3))
+    prox = BodyProximity(body)
+    prox.query(q[:100])
+    t = time.perf_counter()
+    prox.query(q)
+    bind_rate = 50000 / (time.perf_counter() - t)
+    print(f"body: {body.n_vertices} vertices, {body.n_faces} faces; binding {bind_rate / 1e6:.2f} M queries/s")
+
+    for n in [int(s) for s in args.sizes.split(",")]:
+        g = garment_of_size(n)
+        t0 = time.perf_counter()
+        refitter = GarmentRefitter(g, body)
+        prep = time.perf_counter() - t0
+        refitter.refit(targets[0])  # warm the frame-field cache for the source pose
+        per_target, iters, conv = [], [], []
+        for tb in targets[1:]:
+            t1 = time.perf_counter()
+            r = refitter.refit(tb)
+            per_target.append(time.perf_counter() - t1)
+            iters.append(r.iterations)
+            conv.append(r.converged)
+        row = {
+            "vertices": g.n_vertices,
+            "nnz": int(refitter.system.nnz),
+            **{k: round(v, 3) for k, v in refitter.timings.items()},
+            "prepare_total": round(prep, 3),
+            "per_target": round(float(np.mean(per_target)), 3),
+            "per_iteration": round(float(np.mean(per_target)) / max(np.mean(iters), 1), 4),
+            "iterations": float(np.mean(iters)),
+            "converged": all(conv),
+        }
+        rows.append(row)
+        print(
+            f"{row['vertices']:>7} verts  bind {row['bind']:.3f}s  stencils {row['stencils']:.3f}s  "
+            f"assemble {row['assemble']:.3f}s  factor {row['factor']:.3f}s  prepare {row['prepare_total']:.2f}s  "
+            f"| per target {row['per_target']:.2f}s ({row['iterations']:.1f} it, {row['per_iteration'] * 1000:.0f} ms/it)"
+            f"  converged={row['converged']}"
+        )
+    info = {
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "binding_queries_per_s": round(bind_rate),
+        "rows": rows,
+    }
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(info, fh, indent=2)
+    return info
+
+
+if __name__ == "__main__":
+    main()
