@@ -227,9 +227,11 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         data = UnitData(spec.garments, spec.frames)
         cb = (lambda target, frac: progress(f"{spec.unit}__{target}", frac)) if progress else None
         per_target, failed = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb)
-    except InputError as exc:
+    except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
+        if not isinstance(exc, InputError):
+            log.debug("unit %s failed", spec.unit, exc_info=True)
         for t in spec.targets:
-            result.failed[t.name] = (type(exc).__name__, str(exc))
+            result.failed[t.name] = (type(exc).__name__, _describe(exc))
         return result
     result.failed.update(failed)
     result.frames = len(data.times)
@@ -237,12 +239,18 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         try:
             for g, samples in garments.items():
                 export_atomic(build_task_layer(samples, data.meta, spec.task_format), spec.outputs[target][g])
-        except InputError as exc:
-            result.failed[target] = (type(exc).__name__, str(exc))
+        except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
+            log.debug("writing %s -> %s failed", spec.unit, target, exc_info=True)
+            result.failed[target] = (type(exc).__name__, _describe(exc))
             continue
         result.done.append(target)
     result.seconds = _time.perf_counter() - t0
     return result
+
+
+def _describe(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, InputError) else f"{type(exc).__name__}: {text}"
 
 
 def task_file_paths(spec: JobSpec) -> list[Path]:
