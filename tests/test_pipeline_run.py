@@ -184,7 +184,6 @@ def test_units_are_converted_or_refused(config_file, assets, capsys):
     assert "metersPerUnit=1" in capsys.readouterr().err
 
 
-@pytest.mark.slow
 def test_workers_give_the_same_bytes(config_file, assets, hashes):
     assert _run(config_file) == 0
     out = assets["root"] / "out"

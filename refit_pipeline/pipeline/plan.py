@@ -286,6 +286,7 @@ def task_key(plan: Plan, task: Task) -> str:
     tgt = plan.bodies[task.target]
     garments = [plan.garments[m] for m in task.garments]
     payload = {
+        "task": task.id,
         "code": code_version(),
         "inputs": inputs_digest([g.stage for g in garments] + [src.stage, tgt.stage]),
         "garments": [{k: v for k, v in asdict(g).items() if k != "stage"} for g in garments],
