@@ -98,31 +98,27 @@ def test_good_config_and_defaults(tmp_path):
     assert cfg.resolve("a.usdc") == (tmp_path / "a.usdc").resolve()
 
 
-def test_plan_ids_are_stable_and_filters_apply(tmp_path):
-    cfg = load_config(_write(tmp_path, GOOD))
+def test_plan_ids_are_stable_and_filters_apply(tmp_path, monkeypatch):
     from refit_pipeline.pipeline import plan as plan_mod
 
-    plan_mod._cached_layer_files.cache_clear()
-    # files are empty placeholders: plan without opening them
-    plan_mod._cached_layer_files = lambda s: ()  # noqa: E731 - keep the test independent of USD
-    try:
-        plan = make_plan(cfg)
-        assert [t.id for t in plan.tasks] == ["upper__wide", "upper__tall", "pants__base"]
-        again = make_plan(cfg)
-        assert [t.key for t in plan.tasks] == [t.key for t in again.tasks]
-        assert len({t.key for t in plan.tasks}) == 3
-        assert [t.id for t in make_plan(cfg, garments=["jacket"], targets=["tall"]).tasks] == ["upper__tall"]
-        assert make_plan(cfg, frames="1").tasks[0].key != plan.tasks[0].key
-        with pytest.raises(ConfigError, match="--garment: unknown garment or layer group 'hat'"):
-            make_plan(cfg, garments=["hat"])
-        with pytest.raises(ConfigError, match="--target: unknown character 'giant'"):
-            make_plan(cfg, targets=["giant"])
-        with pytest.raises(ConfigError, match="--frames: cannot parse"):
-            make_plan(cfg, frames="x")
-    finally:
-        import importlib
-
-        importlib.reload(plan_mod)
+    cfg = load_config(_write(tmp_path, GOOD))
+    # the stage files are empty placeholders: plan without opening them
+    monkeypatch.setattr(plan_mod, "_cached_layer_files", lambda s: ())
+    plan = make_plan(cfg)
+    assert [t.id for t in plan.tasks] == ["upper__wide", "upper__tall", "pants__base"]
+    again = make_plan(cfg)
+    assert [t.key for t in plan.tasks] == [t.key for t in again.tasks]
+    assert len({t.key for t in plan.tasks}) == 3
+    assert [t.id for t in make_plan(cfg, garments=["jacket"], targets=["tall"]).tasks] == ["upper__tall"]
+    assert make_plan(cfg, frames="1").tasks[0].key != plan.tasks[0].key
+    assert plan.tasks[0].outputs == {"shirt": str(tmp_path / "refit_output/tasks/shirt/wide.usdc"),
+                                     "jacket": str(tmp_path / "refit_output/tasks/jacket/wide.usdc")}
+    with pytest.raises(ConfigError, match="--garment: unknown garment or layer group 'hat'"):
+        make_plan(cfg, garments=["hat"])
+    with pytest.raises(ConfigError, match="--target: unknown character 'giant'"):
+        make_plan(cfg, targets=["giant"])
+    with pytest.raises(ConfigError, match="--frames: cannot parse"):
+        make_plan(cfg, frames="x")
 
 
 @pytest.mark.parametrize("edit, expected", [
