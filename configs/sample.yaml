@@ -1,0 +1,59 @@
+# yaml-language-server: $schema=./schema.json
+#
+# Refit every sample garment to every sample character in every pose.
+#
+#   refit-pipeline run configs/sample.yaml            # all tasks
+#   refit-pipeline run configs/sample.yaml --dry-run  # what would run
+#
+# Paths are relative to this file. Reference: docs/CONFIG.md.
+version: 1
+
+characters:
+  # Skinned bodies (UsdSkel): evaluated per frame. The *_baked.usdc stages hold the
+  # same points as time samples and work just as well here.
+  adult_male:   {stage: ../sample_assets/characters/adult_male.usdc,   prim: /Character/Body}
+  adult_female: {stage: ../sample_assets/characters/adult_female.usdc, prim: /Character/Body}
+  teen_male:    {stage: ../sample_assets/characters/teen_male.usdc,    prim: /Character/Body}
+  teen_female:  {stage: ../sample_assets/characters/teen_female.usdc,  prim: /Character/Body}
+  child:        {stage: ../sample_assets/characters/child.usdc,        prim: /Character/Body}
+  heavy_adult:  {stage: ../sample_assets/characters/heavy_adult.usdc,  prim: /Character/Body}
+  elder:        {stage: ../sample_assets/characters/elder.usdc,        prim: /Character/Body}
+
+garments:
+  # tshirt + hoodie are refit together as layers (inner first).
+  tshirt:
+    stage: ../sample_assets/garments/tshirt.usdc
+    prim: /Garment/Tshirt
+    source: adult_male
+    targets: all
+    layer_group: upper
+    tightness: {primvar: "refit:tightness"}
+    seams: {enabled: true, uv: st}
+  hoodie:
+    stage: ../sample_assets/garments/hoodie.usdc
+    prim: /Garment/Hoodie
+    source: adult_male
+    targets: all
+    layer_group: upper
+    tightness: {primvar: "refit:tightness"}
+  jeans:
+    stage: ../sample_assets/garments/jeans.usdc
+    prim: /Garment/Jeans
+    source: adult_male
+    tightness: {primvar: "refit:tightness"}
+  skirt:
+    stage: ../sample_assets/garments/skirt.usdc
+    prim: /Garment/Skirt
+    source: adult_female
+    tightness: {primvar: "refit:tightness"}
+
+frames: all
+
+solver:
+  mode: full
+  max_iterations: 25
+  tolerance: 1.0e-4
+
+output:
+  directory: ../out/sample
+  variant_set: fit
