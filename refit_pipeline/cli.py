@@ -36,7 +36,7 @@ PROGRESS_CHOICES = ["auto", "bar", "plain", "openjd", "none"]
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
-@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
+@click.option("-v", "--verbose", count=True, help="Debug log output.")
 @click.option("-q", "--quiet", is_flag=True, help="Only warnings and errors.")
 @click.option("--log-json", is_flag=True, help="Log to stderr as one JSON object per line.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
@@ -46,7 +46,7 @@ def cli(ctx: click.Context, verbose: int, quiet: bool, log_json: bool, debug: bo
     """Refit garments from one character body to others that share its mesh connectivity."""
     from refit_pipeline.pipeline.logs import setup_logging
 
-    level = logging.WARNING if quiet else (logging.DEBUG if verbose > 1 or debug else logging.INFO)
+    level = logging.WARNING if quiet else (logging.DEBUG if verbose or debug else logging.INFO)
     setup_logging(level, log_json)
     ctx.obj = {"level": level, "log_json": log_json, "debug": debug}
 
