@@ -45,8 +45,11 @@ def test_laplacian_annihilates_affine_functions_and_is_psd():
     solver = SPDSolver(a)
     b = rng.normal(size=(g.n_vertices, 3))
     np.testing.assert_allclose(a @ solver.solve(b), b, atol=1e-8)
-    lu = SPDSolver(a, backend="scipy")
-    np.testing.assert_allclose(lu.solve(b), solver.solve(b), atol=1e-8)
+    assert solver.backend == "cvxopt"
+    for backend in ("cholespy", "scipy"):
+        other = SPDSolver(a, backend=backend)
+        np.testing.assert_allclose(other.solve(b), solver.solve(b), atol=1e-8)
+    np.testing.assert_allclose(solver.solve(b[:, 0]), solver.solve(b)[:, 0], atol=1e-12)
 
 
 def test_affine_residual_zero_for_affine_maps_positive_for_bending():

@@ -43,13 +43,13 @@ def affine_projectors(rest_edges: np.ndarray, cutoff: float = EIGEN_CUTOFF) -> n
         Symmetric projectors with W Ē = 0.
     """
     g, s, _ = rest_edges.shape
-    gram = np.einsum("gsi,gsj->gij", rest_edges, rest_edges)
+    gram = np.matmul(np.swapaxes(rest_edges, 1, 2), rest_edges)
     lam, u = np.linalg.eigh(gram)
     top = lam[:, -1:]
     keep = lam > cutoff * np.maximum(top, np.finfo(float).tiny)
     inv_sqrt = np.where(keep, 1.0 / np.sqrt(np.where(keep, lam, 1.0)), 0.0)
-    q = np.einsum("gsi,gij,gj->gsj", rest_edges, u, inv_sqrt)  # orthonormal basis of range(Ē)
-    w = -np.einsum("gsj,gtj->gst", q, q)
+    q = np.matmul(rest_edges, u * inv_sqrt[:, None, :])  # orthonormal basis of range(Ē)
+    w = -np.matmul(q, np.swapaxes(q, 1, 2))
     w[:, np.arange(s), np.arange(s)] += 1.0
     return w
 
@@ -135,7 +135,7 @@ def affine_residuals(rest_points: np.ndarray, points: np.ndarray, stencils: Sten
         rest = rest_points[nb] - rest_points[verts][:, None, :]
         cur = points[nb] - points[verts][:, None, :]
         w = affine_projectors(rest)
-        r = np.einsum("gst,gti->gsi", w, cur)
+        r = np.matmul(w, cur)
         scale_rest = np.linalg.norm(rest.reshape(len(verts), -1), axis=1)
         scale_cur = np.linalg.norm(cur.reshape(len(verts), -1), axis=1)
         # measure relative to the deformed ring size so uniform scaling does not count

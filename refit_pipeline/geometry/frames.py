@@ -25,6 +25,9 @@ from .mesh import Mesh
 __all__ = [
     "vertex_rotations",
     "blend_rotations",
+    "apply_rotations",
+    "rotations_to_quaternions",
+    "quaternions_to_rotations",
     "direction_field",
     "frames_at",
     "rotation_between",
@@ -35,11 +38,12 @@ __all__ = [
 def _polar_rotation(h: np.ndarray) -> np.ndarray:
     """(g,3,3) rotations R maximising tr(R H) (Kabsch), proper (det +1)."""
     u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.einsum("gji,gkj->gik", vt, u)))
+    v_ut = np.matmul(np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2))  # V Uᵀ
+    d = np.sign(np.linalg.det(v_ut))
     d[d == 0] = 1.0
     vt = vt.copy()
     vt[:, 2, :] *= d[:, None]
-    return np.einsum("gji,gkj->gik", vt, u)
+    return np.matmul(np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2))
 
 
 def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
@@ -64,17 +68,70 @@ def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
     es /= np.maximum(np.linalg.norm(es, axis=1, keepdims=True), 1e-300)
     et /= np.maximum(np.linalg.norm(et, axis=1, keepdims=True), 1e-300)
     n = source.n_vertices
-    outer = np.einsum("ea,eb->eab", et, es).reshape(-1, 9)
+    outer = (et[:, :, None] * es[:, None, :]).reshape(-1, 9)
     h = np.stack([np.bincount(i, weights=outer[:, k], minlength=n) for k in range(9)], axis=1)
     ns, nt = source.vertex_normals(), target.vertex_normals()
     valence = np.bincount(i, minlength=n).astype(float)
     # the normal weighs as much as all ring edges together: align normals first
-    h += (np.einsum("va,vb->vab", nt, ns) * valence[:, None, None]).reshape(-1, 9)
+    h += (nt[:, :, None] * ns[:, None, :] * valence[:, None, None]).reshape(-1, 9)
     return _polar_rotation(h.reshape(n, 3, 3).transpose(0, 2, 1))
 
 
-def blend_rotations(rotations: np.ndarray, surface: SurfacePoints, mesh: Mesh) -> np.ndarray:
-    """Rotation at surface points: barycentric blend of vertex rotations, re-orthogonalised.
+def rotations_to_quaternions(r: np.ndarray) -> np.ndarray:
+    """(g,3,3) rotations -> (g,4) unit quaternions (w, x, y, z), w >= 0 (Shepperd's method)."""
+    g = r.shape[0]
+    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    diag = np.stack([tr, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1)
+    k = np.argmax(diag, axis=1)
+    q = np.empty((g, 4))
+    for case in range(4):
+        m = k == case
+        if not m.any():
+            continue
+        rm = r[m]
+        if case == 0:
+            s = np.sqrt(1.0 + diag[m, 0]) * 2
+            q[m] = np.stack([0.25 * s, (rm[:, 2, 1] - rm[:, 1, 2]) / s, (rm[:, 0, 2] - rm[:, 2, 0]) / s,
+                             (rm[:, 1, 0] - rm[:, 0, 1]) / s], 1)
+        elif case == 1:
+            s = np.sqrt(1.0 + rm[:, 0, 0] - rm[:, 1, 1] - rm[:, 2, 2]) * 2
+            q[m] = np.stack([(rm[:, 2, 1] - rm[:, 1, 2]) / s, 0.25 * s, (rm[:, 0, 1] + rm[:, 1, 0]) / s,
+                             (rm[:, 0, 2] + rm[:, 2, 0]) / s], 1)
+        elif case == 2:
+            s = np.sqrt(1.0 + rm[:, 1, 1] - rm[:, 0, 0] - rm[:, 2, 2]) * 2
+            q[m] = np.stack([(rm[:, 0, 2] - rm[:, 2, 0]) / s, (rm[:, 0, 1] + rm[:, 1, 0]) / s, 0.25 * s,
+                             (rm[:, 1, 2] + rm[:, 2, 1]) / s], 1)
+        else:
+            s = np.sqrt(1.0 + rm[:, 2, 2] - rm[:, 0, 0] - rm[:, 1, 1]) * 2
+            q[m] = np.stack([(rm[:, 1, 0] - rm[:, 0, 1]) / s, (rm[:, 0, 2] + rm[:, 2, 0]) / s,
+                             (rm[:, 1, 2] + rm[:, 2, 1]) / s, 0.25 * s], 1)
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
+    """(g,4) quaternions (w, x, y, z), normalised here -> (g,3,3) rotations."""
+    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)
+    w, x, y, z = q.T
+    r = np.empty((q.shape[0], 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def blend_rotations(rotations: np.ndarray, surface: SurfacePoints, mesh: Mesh,
+                    quaternions: np.ndarray | None = None) -> np.ndarray:
+    """Rotation at surface points: barycentric blend of the corners' vertex rotations.
+
+    The blend is a normalised weighted sum of the corners' quaternions (signs aligned to
+    the first corner), a smooth rotation that equals the vertex rotation at a vertex.
 
     Parameters
     ----------
@@ -82,16 +139,24 @@ def blend_rotations(rotations: np.ndarray, surface: SurfacePoints, mesh: Mesh) -
     surface : SurfacePoints
     mesh : Mesh
         Body whose triangulation the surface points refer to.
+    quaternions : (n_body,4) float, optional
+        ``rotations`` as quaternions, if already computed.
 
     Returns
     -------
     (m,3,3) float
     """
+    quat = rotations_to_quaternions(rotations) if quaternions is None else quaternions
     tri = mesh.triangles[surface.triangle]
-    b = surface.bary
-    blend = np.einsum("mk,mkab->mab", b, rotations[tri])
-    # polar decomposition of the blend (closest rotation); H is Rᵀ in Kabsch's convention
-    return _polar_rotation(blend.transpose(0, 2, 1))
+    qc = quat[tri]  # (m,3,4)
+    sign = np.where(np.sum(qc * qc[:, :1], axis=2) < 0, -1.0, 1.0)
+    blend = np.sum(qc * (sign * surface.bary)[:, :, None], axis=1)
+    return quaternions_to_rotations(blend)
+
+
+def apply_rotations(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(m,3): rot[i] @ v[i] for (m,3,3) rotations and (m,3) vectors."""
+    return np.matmul(rot, v[:, :, None])[:, :, 0]
 
 
 _FIELD_CACHE: dict[str, np.ndarray] = {}
@@ -153,10 +218,10 @@ def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np
     """
     tri = mesh.triangles[surface.triangle]
     b = surface.bary
-    nrm = np.einsum("mk,mka->ma", b, normals[tri])
+    nrm = np.sum(normals[tri] * b[:, :, None], axis=1)
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-    tan = np.einsum("mk,mka->ma", b, field[tri])
-    tan -= np.einsum("ma,ma->m", tan, nrm)[:, None] * nrm
+    tan = np.sum(field[tri] * b[:, :, None], axis=1)
+    tan -= np.sum(tan * nrm, axis=1)[:, None] * nrm
     length = np.linalg.norm(tan, axis=1)
     # vertex vectors that cancel (|mean| < 0.5) mean the field turns fast here
     ok = length > 0.5
@@ -177,13 +242,13 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     (m,3,3) float
     """
     v = np.cross(a, b)
-    c = np.einsum("ma,ma->m", a, b)
+    c = np.sum(a * b, axis=1)
     k = np.zeros((a.shape[0], 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
     k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         f = np.where(c > -1 + 1e-12, 1.0 / (1.0 + c), 0.0)
-    r = np.eye(3)[None] + k + np.einsum("mab,mbc->mac", k, k) * f[:, None, None]
+    r = np.eye(3)[None] + k + np.matmul(k, k) * f[:, None, None]
     # antiparallel normals: rotate by pi about any axis orthogonal to a
     anti = c <= -1 + 1e-12
     if anti.any():
@@ -216,11 +281,12 @@ def transport(d: np.ndarray, frames_from: np.ndarray, ok_from: np.ndarray, frame
     fallback : (m,) bool
         Where the smallest rotation between normals was used.
     """
-    q = np.einsum("mab,mcb->mac", frames_to, frames_from)  # F_to F_fromᵀ
+    q = np.matmul(frames_to, np.swapaxes(frames_from, 1, 2))  # F_to F_fromᵀ
     r_min = rotation_between(frames_from[:, :, 2], frames_to[:, :, 2])
-    # twist = the part of the frame change that normal alignment does not explain
-    twist = np.einsum("mba,mbc->mac", r_min, q)  # R_minᵀ Q, a rotation about n_from
-    cos_t = np.clip((np.trace(twist, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    # twist = the part of the frame change that normal alignment does not explain:
+    # R_minᵀ Q is a rotation about n_from; its trace gives the angle
+    tr = np.sum(r_min * q, axis=(1, 2))
+    cos_t = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
     fallback = (~ok_from) | (~ok_to) | (cos_t < np.cos(np.radians(max_twist_deg)))
     rot = np.where(fallback[:, None, None], r_min, q)
-    return np.einsum("mab,mb->ma", rot, d), fallback
+    return apply_rotations(rot, d), fallback

@@ -288,7 +288,8 @@ class Mesh:
             return None
         t = self.topology
         # weld uv values so islands do not depend on whether st is indexed
-        _, uv_id = np.unique(np.round(self.uv, 9), axis=0, return_inverse=True)
+        welded = np.ascontiguousarray(np.round(self.uv, 9) + 0.0)  # +0.0 folds -0.0 into 0.0
+        _, uv_id = np.unique(welded.view(np.complex128).reshape(-1), return_inverse=True)
         cu = uv_id.reshape(-1)[self.uv_indices]
         # a corner is identified by (vertex, uv value); an edge by its two corners
         _, corner_key = np.unique(t.face_vertex_indices * (cu.max() + 1) + cu, return_inverse=True)

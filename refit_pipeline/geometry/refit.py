@@ -28,7 +28,14 @@ import scipy.sparse as sp
 from ..errors import InputError
 from .affine import affine_laplacian, stencil_rms
 from .binding import BodyProximity, SurfacePoints
-from .frames import blend_rotations, direction_field, frames_at, transport, vertex_rotations
+from .frames import (
+    apply_rotations,
+    blend_rotations,
+    direction_field,
+    frames_at,
+    transport,
+    vertex_rotations,
+)
 from .mesh import Mesh, check_same_connectivity
 from .solver import SPDSolver
 from .stencils import Stencils, build_stencils
@@ -240,7 +247,7 @@ class GarmentRefitter:
             body_normals = source_body.vertex_normals()
             src_frames, _ = frames_at(self.binding, source_body, body_normals,
                                       np.zeros_like(body_normals))
-            heights = np.einsum("ma,ma->m", self.displacement, src_frames[:, :, 2])
+            heights = np.sum(self.displacement * src_frames[:, :, 2], axis=1)
         self.stencils: Stencils = build_stencils(
             self.garment,
             seams=self.options.use_seams,
@@ -304,7 +311,7 @@ class GarmentRefitter:
         if rotations is None:
             rotations = vertex_rotations(self.source, target_body)
         rot = blend_rotations(rotations, self.binding, target_body)
-        d = np.einsum("mab,mb->ma", rot, self.displacement)
+        d = apply_rotations(rot, self.displacement)
         return self.binding.evaluate(target_body) + d, d
 
     def refit(self, target_body: Mesh) -> RefitResult:
@@ -335,8 +342,8 @@ class GarmentRefitter:
         # a frame field on the target: the source body's smooth field carried over by the
         # per-vertex body rotations (smooth, and computed once per source pose)
         field_src = direction_field(self.source)
-        field = np.einsum("vab,vb->va", rotations, field_src)
-        field -= np.einsum("va,va->v", field, normals)[:, None] * normals
+        field = apply_rotations(rotations, field_src)
+        field -= np.sum(field * normals, axis=1)[:, None] * normals
         field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
         anchor_points = z - d
         surface = SurfacePoints(self.binding.triangle, self.binding.bary, anchor_points,
