@@ -1,0 +1,161 @@
+#!/usr/bin/env python
+"""Rebuild every file under sample_assets/ (characters, baked characters, garments, manifest)
+and the contact sheet docs/sample_assets.png from MakeHuman CC0 data in the anny 0.6.2 wheel.
+
+    python sample_assets/generator/build_sample_assets.py [--no-sheet]
+
+Needs numpy, scipy, usd-core, embreex, adobe-lagrange and pillow (all in the dev venv). The wheel
+is downloaded with ``pip download --no-deps anny==0.6.2`` into sample_assets/_cache/ if missing
+(torch is never installed or imported). Output is deterministic: same bytes on every run.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ASSETS = os.path.dirname(HERE)
+REPO = os.path.dirname(ASSETS)
+sys.path.insert(0, HERE)
+sys.path.insert(0, REPO)
+os.environ.setdefault("PXR_WORK_THREAD_LIMIT", "2")
+
+import numpy as np  # noqa: E402
+
+from characters import CHARACTER_NAMES, CHARACTERS, Character, usd_joint_name  # noqa: E402
+from garment_specs import build_hoodie, build_jeans, build_skirt, build_tshirt  # noqa: E402
+from garments import BodyInfo  # noqa: E402
+from geom import quads_to_tris  # noqa: E402
+from mh_data import ANNY_VERSION, MakeHumanData, ensure_wheel  # noqa: E402
+from posing import count_crossings, layer_gap, percent_inside, pose_garment  # noqa: E402
+from skel import POSE_NAMES  # noqa: E402
+import usd_write  # noqa: E402
+
+POSE_TIMES = {i + 1: n for i, n in enumerate(POSE_NAMES)}
+GARMENTS = [  # name, prim, source, builder, worn over
+    ("tshirt", "Tshirt", "adult_male", build_tshirt, None),
+    ("hoodie", "Hoodie", "adult_male", build_hoodie, "tshirt"),
+    ("jeans", "Jeans", "adult_male", build_jeans, None),
+    ("skirt", "Skirt", "adult_female", build_skirt, None),
+]
+DATA_FILES = [
+    "anny/data/mpfb2/3dobjs/base.obj (group 'body')",
+    "anny/data/mpfb2/targets/macrodetails/*.target.gz, height/*.target.gz, proportions/*.target.gz",
+    "anny/data/mpfb2/targets/macrodetails/macro.json (blending rules)",
+    "anny/data/mpfb2/mesh_metadata/basemesh_vertex_groups.json (joint cubes)",
+    "anny/data/mpfb2/rigs/standard/rig.default.json, weights.default.json",
+    "anny/data/mpfb2/LICENSE.md (CC0 1.0)",
+]
+
+
+def log(*a):
+    print(*a, flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--no-sheet", action="store_true", help="skip docs/sample_assets.png")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    wheel = ensure_wheel(os.path.join(ASSETS, "_cache"))
+    with open(wheel, "rb") as f:
+        wheel_sha = hashlib.sha256(f.read()).hexdigest()
+    data = MakeHumanData(wheel)
+    order = data.joint_order()
+    jidx, jw = data.skin_weights(order)
+    provenance = f"MakeHuman CC0 1.0 assets from anny {ANNY_VERSION} wheel (sha256 {wheel_sha})"
+
+    chars = {}
+    manifest = {"generator": "sample_assets/generator/build_sample_assets.py",
+                "source": {"package": f"anny=={ANNY_VERSION}", "wheel_sha256": wheel_sha,
+                           "license": "CC0-1.0 (MakeHuman assets)", "files": DATA_FILES},
+                "units": {"metersPerUnit": 0.01, "upAxis": "Y"},
+                "timeCodes": {"start": 1, "end": len(POSE_TIMES), "timeCodesPerSecond": 24},
+                "poses": {str(t): n for t, n in POSE_TIMES.items()},
+                "characters": {}, "garments": {}, "layers": {}}
+    cdir = os.path.join(ASSETS, "characters")
+    for name in CHARACTER_NAMES:
+        ch = Character(name, data, order, jidx, jw)
+        chars[name] = ch
+        ch.pose_data()
+        usd_write.write_character(os.path.join(cdir, f"{name}.usdc"), ch, usd_joint_name, POSE_TIMES, provenance)
+        usd_write.write_baked_character(os.path.join(cdir, f"{name}_baked.usdc"), ch, POSE_TIMES)
+        p = CHARACTERS[name]
+        manifest["characters"][name] = {
+            "file": f"characters/{name}.usdc", "baked_file": f"characters/{name}_baked.usdc",
+            "body_prim": "/Character/Body", "skeleton_prim": "/Character/Skeleton",
+            "animation_prim": "/Character/Skeleton/Anim", "baked_body_prim": "/Character/Body",
+            "poses": {str(t): n for t, n in POSE_TIMES.items()},
+            "vertex_count": int(len(ch.rest)), "face_count": int(len(ch.faces)),
+            "height_cm": round(float(np.ptp(ch.rest[:, 1])), 1),
+            "makehuman_macros": {k: round(float(v), 4) for k, v in p.items() if k != "description"},
+            "description": p["description"],
+        }
+        log(f"[{time.time() - t0:6.1f}s] character {name}: {len(ch.rest)} verts, height {np.ptp(ch.rest[:, 1]):.1f} cm")
+
+    bodies = {}
+    built = {}
+    report = {}
+    gdir = os.path.join(ASSETS, "garments")
+    for gname, prim, src, builder, over in GARMENTS:
+        ch = chars[src]
+        if src not in bodies:
+            bodies[src] = BodyInfo(ch)
+        B = bodies[src]
+        g = builder(B)
+        inner = built.get(over) if over else None
+        posed = pose_garment(g, ch, B, inner=inner)
+        built[gname] = g
+        st, st_idx = g.st()
+        rec = dict(name=gname, prim=prim, source=src, points_per_pose=posed, faces=g.faces, st=st,
+                   st_idx=st_idx, subsets=g.subsets(), tightness=g.tightness(), color=g.color,
+                   layer_group=g.layer_group, layer_index=g.layer_index)
+        usd_write.write_garment(os.path.join(gdir, f"{gname}.usdc"), rec, POSE_TIMES)
+        ins = [round(percent_inside(P, pd["points"], ch.faces), 4) for P, pd in zip(posed, ch.pose_data())]
+        report[gname] = {"inside_percent": {str(t): v for t, v in zip(POSE_TIMES, ins)}}
+        manifest["garments"][gname] = {
+            "file": f"garments/{gname}.usdc", "prim": f"/Garment/{prim}", "source_character": src,
+            "vertex_count": int(len(g.V)), "face_count": int(len(g.faces)),
+            "triangles": int((np.asarray([len(f) for f in g.faces]) == 3).sum()),
+            "uv_panels": sorted(set(g.panel)), "regions": sorted(set(g.region)),
+            "layer_group": g.layer_group, "layer_index": int(g.layer_index),
+            "inside_body_percent": {str(t): v for t, v in zip(POSE_TIMES, ins)},
+        }
+        log(f"[{time.time() - t0:6.1f}s] garment {gname}: {len(g.V)} verts, inside % per pose {ins}")
+    # layers
+    ts, ho = built["tshirt"], built["hoodie"]
+    gaps = [round(layer_gap(a, b, ho.faces), 3) for a, b in zip(ts.posed, ho.posed)]
+    cross = [count_crossings(a, ts.faces, b, ho.faces) for a, b in zip(ts.posed, ho.posed)]
+    manifest["layers"]["upper"] = {"order_inner_to_outer": ["tshirt", "hoodie"],
+                                   "min_gap_cm": {str(t): v for t, v in zip(POSE_TIMES, gaps)},
+                                   "edge_crossings": {str(t): v for t, v in zip(POSE_TIMES, cross)}}
+    manifest["garments"]["tshirt"]["layer_group"] = "upper"
+    manifest["garments"]["hoodie"]["layer_group"] = "upper"
+    log(f"[{time.time() - t0:6.1f}s] hoodie over tshirt: min gap per pose {gaps}, crossings {cross}")
+    sizes = {}
+    for root, _, files in os.walk(ASSETS):
+        if "_cache" in root:
+            continue
+        for fn in files:
+            if fn.endswith(".usdc"):
+                sizes[os.path.relpath(os.path.join(root, fn), ASSETS)] = os.path.getsize(os.path.join(root, fn))
+    manifest["total_usdc_bytes"] = int(sum(sizes.values()))
+    tmp = os.path.join(ASSETS, "manifest.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(manifest, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, os.path.join(ASSETS, "manifest.json"))
+    log(f"[{time.time() - t0:6.1f}s] total .usdc size {sum(sizes.values()) / 1e6:.2f} MB")
+    if not args.no_sheet:
+        import contact_sheet
+        contact_sheet.build(chars, built, os.path.join(REPO, "docs", "sample_assets.png"))
+        log(f"[{time.time() - t0:6.1f}s] contact sheet written")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

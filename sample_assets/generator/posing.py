@@ -1,0 +1,168 @@
+"""Pose garments on their source body: weight transfer, LBS, penetration and layer resolution, checks."""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from garments import dense_body_weights, smoothstep, weights_from_body
+from geom import ClosestPoint, Inside, adjacency, quads_to_tris, vertex_normals
+
+
+def garment_tris(g):
+    return quads_to_tris(g.faces)
+
+
+def _body_frame(ch, pd):
+    V = pd["points"]
+    T = quads_to_tris(ch.faces)
+    return V, T, ClosestPoint(V, T), Inside(V, T), vertex_normals(V, ch.faces)
+
+
+def push_out_of_body(P, body, clearance, A, iters=10):
+    """Move garment points that are inside the body, or closer than ``clearance``, out along the
+    body normal; smooth the correction into the neighbourhood so no spikes appear."""
+    Vb, Tb, cp, inside, Nb = body
+    deg = np.asarray(A.sum(1)).ravel()
+    M = sp.diags(1.0 / np.maximum(deg, 1)) @ A
+    P = P.copy()
+    for it in range(iters + 1):
+        c, f, b = cp.query(P)
+        n = np.einsum("nk,nkd->nd", b, Nb[Tb[f]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        ins = inside(P)
+        s = ((P - c) * n).sum(1)
+        s = np.where(ins, -np.abs(np.linalg.norm(P - c, axis=1)), s)
+        bad = s < clearance
+        if not bad.any():
+            break
+        target = c + n * clearance
+        D = np.zeros_like(P)
+        D[bad] = target[bad] - P[bad]
+        if it < iters:
+            # spread the correction (keeps cloth smooth), then apply
+            for _ in range(3):
+                D2 = M @ D
+                keep = np.linalg.norm(D2, axis=1) > np.linalg.norm(D, axis=1)
+                D[keep] = D2[keep]
+        P = P + D
+    return P
+
+
+def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0):
+    """Keep an outer layer at least ``gap`` outside an inner layer (along the inner layer's normals).
+    Only where the outer layer lies over the inner layer's interior (not beyond its hems)."""
+    T = quads_to_tris(inner_faces)
+    from geom import boundary_edges
+    onb = np.zeros(len(inner_pts), bool)
+    onb[boundary_edges(inner_faces).reshape(-1)] = True
+    tri_b = onb[T].any(1)
+    cp = ClosestPoint(inner_pts, T)
+    Ni = vertex_normals(inner_pts, inner_faces)
+    deg = np.asarray(A.sum(1)).ravel()
+    M = sp.diags(1.0 / np.maximum(deg, 1)) @ A
+    P = P.copy()
+    for it in range(iters + 1):
+        c, f, b = cp.query(P)
+        n = np.einsum("nk,nkd->nd", b, Ni[T[f]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        s = ((P - c) * n).sum(1)
+        dist = np.linalg.norm(P - c, axis=1)
+        bad = (s < gap) & (dist < np.where(tri_b[f], 1.6, reach))
+        if not bad.any():
+            break
+        D = np.zeros_like(P)
+        D[bad] = ((gap - s[bad]) + 0.05)[:, None] * n[bad]
+        if it < iters:
+            for _ in range(3):
+                D2 = M @ D
+                keep = np.linalg.norm(D2, axis=1) > np.linalg.norm(D, axis=1)
+                D[keep] = D2[keep]
+        P = P + D
+    return P
+
+
+def pull_inside_layer(P, outer_pts, outer_faces, gap, A, body, clearance, iters=4):
+    """Move inner-layer points that come within ``gap`` of the outer layer inwards (along the outer
+    layer's normals), never closer than ``clearance`` to the body."""
+    T = quads_to_tris(outer_faces)
+    cp = ClosestPoint(outer_pts, T)
+    No = vertex_normals(outer_pts, outer_faces)
+    P = P.copy()
+    for it in range(iters):
+        c, f, b = cp.query(P)
+        n = np.einsum("nk,nkd->nd", b, No[T[f]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        s = ((c - P) * n).sum(1)  # > 0: P is inside (below) the outer layer
+        bad = s < gap
+        if not bad.any():
+            break
+        P[bad] -= ((gap - s[bad]) + 0.05)[:, None] * n[bad]
+        P = push_out_of_body(P, body, clearance, A, iters=2)
+    return P
+
+
+def pose_garment(g, ch, B, smooth_iters=4, inner=None):
+    """List of posed points (one per character pose) for a garment authored on ``ch``.
+
+    ``inner``: an already posed garment this one is worn over; where the two are close, this
+    garment takes its skin weights from the inner layer so both layers deform alike."""
+    A = adjacency(g.faces, len(g.V))
+    Wd, _ = dense_body_weights(B, g.V)
+    if inner is not None:
+        T = quads_to_tris(inner.faces)
+        cp = ClosestPoint(inner.V, T)
+        c, f, b = cp.query(g.V)
+        Wi = np.einsum("nk,nkj->nj", b, inner.dense_w[T[f]])
+        alpha = smoothstep(5.0, 3.0, np.linalg.norm(g.V - c, axis=1))[:, None]
+        Wd = alpha * Wi + (1 - alpha) * Wd
+    jidx, jw, dense = weights_from_body(B, g.V, smooth_adj=A, smooth_iters=getattr(g, "skin_smooth", smooth_iters),
+                                        dense=Wd)
+    g.jidx, g.jw, g.dense_w = jidx, jw, dense
+    out = []
+    for pd in ch.pose_data():
+        P = ch.skel.skin(g.V, jidx, jw, pd["A"], pd["t"])
+        body = _body_frame(ch, pd)
+        P = push_out_of_body(P, body, g.min_clearance, A)
+        if inner is not None:
+            k = len(out)
+            P = push_outside_layer(P, inner.posed[k], inner.faces, 0.8, A)
+        out.append(P)
+    g.posed = out
+    return out
+
+
+# ------------------------------------------------------------------------------------- checks
+def percent_inside(P, ch_points, body_faces):
+    T = quads_to_tris(body_faces)
+    return 100.0 * Inside(ch_points, T)(P).mean()
+
+
+def layer_gap(inner_P, outer_P, outer_faces):
+    """Smallest distance from the inner layer's vertices to the outer layer's surface."""
+    cp = ClosestPoint(outer_P, quads_to_tris(outer_faces))
+    c, _, _ = cp.query(inner_P)
+    return float(np.linalg.norm(inner_P - c, axis=1).min())
+
+
+def count_crossings(P1, F1, P2, F2):
+    """Number of edges of mesh 1 that pierce a triangle of mesh 2 (and vice versa)."""
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh
+
+    total = 0
+    for Pa, Fa, Pb, Fb in ((P1, F1, P2, F2), (P2, F2, P1, F1)):
+        scene = rtcs.EmbreeScene()
+        TriangleMesh(scene, Pb[quads_to_tris(Fb)].astype(np.float32))
+        k = Fa.shape[1]
+        e = np.concatenate([Fa[:, [i, (i + 1) % k]] for i in range(k)])
+        e = np.unique(np.sort(e, 1), axis=0)
+        o = Pa[e[:, 0]]
+        d = Pa[e[:, 1]] - o
+        L = np.linalg.norm(d, axis=1)
+        ok = L > 1e-6
+        o, d, L = o[ok], d[ok], L[ok]
+        res = scene.run(o.astype(np.float32), (d / L[:, None]).astype(np.float32), output=1)
+        tfar = np.asarray(res["tfar"])
+        hit = (np.asarray(res["geomID"]) >= 0) & (tfar < L)
+        total += int(hit.sum())
+    return total
