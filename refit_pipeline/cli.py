@@ -74,7 +74,7 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
     cfg = load_config(config)
     plan = make_plan(cfg, garments=list(garments) or None, targets=list(targets) or None, frames=frames,
                      out_dir=out_dir)
-    selected = plan.tasks
+    selected = plan.selected
     if dry_run:
         status = task_status(plan, force)
         for t in selected:

@@ -109,7 +109,7 @@ def test_plan_ids_are_stable_and_filters_apply(tmp_path, monkeypatch):
     again = make_plan(cfg)
     assert [t.key for t in plan.tasks] == [t.key for t in again.tasks]
     assert len({t.key for t in plan.tasks}) == 3
-    assert [t.id for t in make_plan(cfg, garments=["jacket"], targets=["tall"]).tasks] == ["upper__tall"]
+    assert [t.id for t in make_plan(cfg, garments=["jacket"], targets=["tall"]).selected] == ["upper__tall"]
     assert make_plan(cfg, frames="1").tasks[0].key != plan.tasks[0].key
     assert plan.tasks[0].outputs == {"shirt": str(tmp_path / "refit_output/tasks/shirt/wide.usdc"),
                                      "jacket": str(tmp_path / "refit_output/tasks/jacket/wide.usdc")}

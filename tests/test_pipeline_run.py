@@ -190,3 +190,69 @@ def test_workers_give_the_same_bytes(config_file, assets, hashes):
     serial = hashes(out)
     assert _run(config_file, "--force", "--workers", "2") == 0
     assert hashes(out) == serial
+
+
+def test_z_up_body_is_converted(config_file, assets):
+    assert _run(config_file, "--target", "wide") == 0
+    out = assets["root"] / "out"
+    y_up = _variant_points(out / "garments/shirt.usda", "/Garment/Shirt", "wide", 2)[0]
+    from pxr import Sdf, Vt
+    path = assets["root"] / "characters/wide.usdc"
+    write_baked_character(path, (1.2, 1.0, 1.1), (1, 2, 3), up_axis="Z")
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    for t in layer.ListTimeSamplesForPath("/Character/Body.points"):
+        v = np.asarray(layer.QueryTimeSample("/Character/Body.points", t))
+        z_up = np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1)  # Y-up (x, y, z) -> Z-up (x, -z, y)
+        layer.SetTimeSample("/Character/Body.points", t, Vt.Vec3fArray.FromNumpy(z_up.astype(np.float32)))
+    layer.Save()
+    assert _run(config_file, "--target", "wide") == 0
+    np.testing.assert_allclose(_variant_points(out / "garments/shirt.usda", "/Garment/Shirt", "wide", 2)[0],
+                               y_up, atol=1e-3)
+
+
+def test_static_garment_gives_default_values(tmp_path):
+    from synthetic_stages import write_garment
+
+    (tmp_path / "characters").mkdir()
+    write_baked_character(tmp_path / "characters/a.usdc", frames=())
+    write_baked_character(tmp_path / "characters/b.usdc", (1.2, 1.0, 1.0), frames=())
+    write_garment(tmp_path / "g.usda", frames=())
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("version: 1\ncharacters:\n  a: {stage: characters/a.usdc}\n  b: {stage: characters/b.usdc}\n"
+                   "garments:\n  g: {stage: g.usda, source: a}\noutput: {directory: out}\n")
+    assert _run(cfg) == 0
+    stage = Usd.Stage.Open(str(tmp_path / "out/garments/g.usda"))
+    stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").SetVariantSelection("b")
+    attr = stage.GetPrimAtPath("/Garment/Tshirt").GetAttribute("points")
+    assert attr.GetTimeSamples() == []
+    pts = np.asarray(attr.Get())
+    assert np.ptp(pts[:, 0]) > 1.1 * np.ptp(garment_points(None)[:, 0])
+
+
+def test_outputs_never_overwrite_inputs(config_file, assets, capsys):
+    # an output directory laid over the assets, with usdc assemblies, would replace garments/shirt.usdc
+    text = config_file.read_text().replace("output: {directory: out}",
+                                           "output: {directory: ., assembly_format: usdc}")
+    config_file.write_text(text)
+    before = assets["shirt"].read_bytes()
+    assert _run(config_file) == 2
+    assert "would overwrite an input layer" in capsys.readouterr().err
+    assert assets["shirt"].read_bytes() == before
+    code = main(["refit", "--source", str(assets["base"]), "--target", str(assets["wide"]),
+                 "--garment", str(assets["shirt"]), "-o", str(assets["shirt"]), "--progress", "none"])
+    assert code == 2 and assets["shirt"].read_bytes() == before
+
+
+def test_concurrent_runs_merge_their_manifest_entries(config_file, assets):
+    # two farm chunks split by target share one output directory
+    plan_a = make_plan(load_config(config_file), targets=["wide"])
+    plan_b = make_plan(load_config(config_file), targets=["tall"])
+    from refit_pipeline.pipeline.runner import run_plan
+
+    run_plan(plan_a, progress_mode="none")
+    run_plan(plan_b, progress_mode="none")  # plan_b's manifest was read before plan_a wrote
+    manifest = json.loads((assets["root"] / "out/manifest.json").read_text())
+    assert set(manifest["tasks"]) == {"upper__wide", "upper__tall"}
+    stage = Usd.Stage.Open(str(assets["root"] / "out/garments/shirt.usda"))
+    names = stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").GetVariantNames()
+    assert names == ["base", "tall", "wide"]

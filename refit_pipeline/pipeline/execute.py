@@ -10,6 +10,7 @@ engine's :class:`~refit_pipeline.GarmentRefitter`) and reused for every target.
 from __future__ import annotations
 
 import logging
+import os
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -290,6 +291,14 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
                       tightness_default=tightness, tightness_primvar=tightness_primvar, tightness_family=None,
                       tightness_subsets=(), seams=seams, uv="st")
     data = UnitData([gjob], frames)
+    out_path = Path(out)
+    inputs = {os.path.realpath(p) for p in (garment[0], source[0], target[0])}
+    inputs |= {os.path.realpath(layer.realPath) for st in data.stages.values() for layer in st.GetUsedLayers()
+               if layer.realPath}
+    if os.path.realpath(out_path) in inputs:
+        from refit_pipeline.errors import ConfigError
+
+        raise ConfigError(f"-o/--output: {out} is an input layer; sources are never overwritten")
     src = BodyRef("source", source[0], source[1])
     tgt = BodyRef("target", target[0], target[1])
     cb = (lambda _t, frac: progress(frac)) if progress else None

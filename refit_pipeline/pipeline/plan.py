@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -62,6 +63,7 @@ class Task:
     garments: list[str]
     outputs: dict[str, str]  # garment name -> absolute output path
     key: str = ""
+    selected: bool = True  # False: only planned so assemblies know about it (--target filter)
 
     @property
     def id(self) -> str:
@@ -72,10 +74,14 @@ class Task:
 class Plan:
     """The tasks of a run plus what the runner needs to execute them."""
 
+    @property
+    def selected(self) -> list[Task]:
+        return [t for t in self.tasks if t.selected]
+
     config: LoadedConfig
     out_dir: Path
     frames: tuple[int, ...] | None
-    tasks: list[Task]
+    tasks: list[Task]  # every task of the selected units; see Task.selected
     garments: dict[str, GarmentJob]
     bodies: dict[str, BodyRef]
     sources: dict[str, str]  # unit -> source character
@@ -149,19 +155,27 @@ class Manifest:
     """``<output>/manifest.json``: per task id, its key and output hashes.
 
     Written atomically after every finished task, with sorted keys and no timestamps,
-    so an unchanged re-run leaves it byte-identical.
+    so an unchanged re-run leaves it byte-identical. Several ``run`` processes may share
+    one output directory (farm chunks split by ``--garment`` / ``--target``): saving takes
+    an exclusive lock on the directory, re-reads the file and merges only this process's
+    changes, so no process drops another's entries.
     """
 
     def __init__(self, path: Path):
         self.path = path
-        self.tasks: dict[str, dict[str, Any]] = {}
-        if path.is_file():
-            try:
-                data = json.loads(path.read_text())
-                if data.get("version") == MANIFEST_VERSION:
-                    self.tasks = dict(data.get("tasks", {}))
-            except (OSError, ValueError):
-                self.tasks = {}  # a damaged manifest only costs a re-run
+        self.tasks: dict[str, dict[str, Any]] = self._read()
+        self._dirty: set[str] = set()
+
+    def _read(self) -> dict[str, dict[str, Any]]:
+        if not self.path.is_file():
+            return {}
+        try:
+            data = json.loads(self.path.read_text())
+            if isinstance(data, dict) and data.get("version") == MANIFEST_VERSION:
+                return dict(data.get("tasks", {}))
+        except (OSError, ValueError):
+            pass
+        return {}  # a damaged or foreign manifest only costs a re-run
 
     def is_up_to_date(self, task: Task) -> bool:
         entry = self.tasks.get(task.id)
@@ -183,9 +197,11 @@ class Manifest:
             "target": task.target,
             "outputs": {self._rel(p): sha256_of(p) for p in task.outputs.values()},
         }
+        self._dirty.add(task.id)
 
     def forget(self, task: Task) -> None:
         self.tasks.pop(task.id, None)
+        self._dirty.add(task.id)
 
     def _rel(self, p: str | Path) -> str:
         return Path(os.path.relpath(p, self.path.parent)).as_posix()
@@ -194,18 +210,48 @@ class Manifest:
         return json.dumps({"version": MANIFEST_VERSION, "tasks": self.tasks}, indent=2, sort_keys=True) + "\n"
 
     def save(self) -> None:
-        """Atomic write; skipped when the bytes would not change."""
-        text = self.text()
-        if self.path.is_file() and self.path.read_text() == text:
-            return
+        """Merge this process's changes into the file on disk, atomically, under a lock.
+
+        Also refreshes :attr:`tasks` with entries other processes recorded. The file is
+        not rewritten when its bytes would not change.
+        """
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
-        try:
-            tmp.write_text(text)
-            os.replace(tmp, self.path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        with _dir_lock(self.path.parent):
+            merged = self._read()
+            for tid in self._dirty:
+                if tid in self.tasks:
+                    merged[tid] = self.tasks[tid]
+                else:
+                    merged.pop(tid, None)
+            self.tasks = merged
+            self._dirty.clear()
+            text = self.text()
+            if self.path.is_file() and self.path.read_text() == text:
+                return
+            tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
+            try:
+                tmp.write_text(text)
+                os.replace(tmp, self.path)
+            except BaseException:
+                tmp.unlink(missing_ok=True)
+                raise
+
+
+@contextmanager
+def _dir_lock(directory: Path):
+    """Exclusive advisory lock on a directory (POSIX flock; no-op where unavailable)."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: single-writer use only
+        yield
+        return
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
 
 
 # -- planning ----------------------------------------------------------------------------------
@@ -270,14 +316,27 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
         for m in members:
             plan.garments[m] = _garment_job(cfg, m)
         for target in cfg.targets_of(members[0]):
-            if targets and target not in targets:
-                continue
+            # tasks filtered out by --target stay in the plan (unselected) so that the
+            # assembly layers still list their variants when they are done
             task = Task(unit, target, list(members),
-                        {m: str(plan.task_file(m, target)) for m in members})
+                        {m: str(plan.task_file(m, target)) for m in members},
+                        selected=not targets or target in targets)
             task.key = task_key(plan, task)
             plan.tasks.append(task)
+    _refuse_overwriting_inputs(plan)
     plan.manifest = Manifest(base_out / MANIFEST_NAME)
     return plan
+
+
+def _refuse_overwriting_inputs(plan: Plan) -> None:
+    """An output path must never be one of the input layers (sources are never changed)."""
+    stages = {g.stage for g in plan.garments.values()} | {b.stage for b in plan.bodies.values()}
+    inputs = {os.path.realpath(f) for s in stages for f in _cached_layer_files(s)} | {os.path.realpath(s) for s in stages}
+    outputs = [p for t in plan.tasks for p in t.outputs.values()]  # selected or not
+    outputs += [str(plan.assembly_file(g)) for g in plan.garments] + [str(plan.out_dir / MANIFEST_NAME)]
+    for p in outputs:
+        if os.path.realpath(p) in inputs:
+            raise ConfigError(f"{plan.config.path}: output.directory: output file {p} would overwrite an input layer")
 
 
 def task_key(plan: Plan, task: Task) -> str:

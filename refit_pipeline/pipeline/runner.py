@@ -43,7 +43,7 @@ class RunSummary:
 
 def task_status(plan: Plan, force: bool) -> dict[str, bool]:
     """{task id: up to date?}."""
-    return {t.id: (not force) and plan.manifest.is_up_to_date(t) for t in plan.tasks}
+    return {t.id: (not force) and plan.manifest.is_up_to_date(t) for t in plan.selected}
 
 
 def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
@@ -98,8 +98,8 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     """Run every task of ``plan`` that is not up to date, then (re)write the assemblies."""
     summary = RunSummary()
     status = task_status(plan, force)
-    pending = [t for t in plan.tasks if not status[t.id]]
-    summary.skipped = [t.id for t in plan.tasks if status[t.id]]
+    pending = [t for t in plan.selected if not status[t.id]]
+    summary.skipped = [t.id for t in plan.selected if status[t.id]]
     for tid in summary.skipped:
         log.info("up to date: %s", tid)
     tasks_by_id = {t.id: t for t in plan.tasks}
@@ -188,6 +188,7 @@ def write_assemblies(plan: Plan) -> list[Path]:
     cfg = plan.config
     out_cfg = cfg.model.output
     written = []
+    plan.manifest.save()  # merge entries other processes recorded meanwhile
     done_tasks = {(t.unit, t.target): t for t in plan.tasks if plan.manifest.is_up_to_date(t)}
     unit_of = {g: t.unit for t in plan.tasks for g in t.garments}
     for unit, members in cfg.units():
