@@ -31,6 +31,7 @@ __all__ = [
     "direction_field",
     "frames_at",
     "rotation_between",
+    "smooth_normals",
     "transport",
 ]
 
@@ -228,6 +229,25 @@ def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np
     tan = tan / np.maximum(length, 1e-300)[:, None]
     bit = np.cross(nrm, tan)
     return np.stack([tan, bit, nrm], axis=2), ok
+
+
+def smooth_normals(body: Mesh, rounds: int = 4) -> np.ndarray:
+    """(n,3) unit vertex normals averaged over ``rounds`` one-ring neighbourhoods.
+
+    Displacements follow these normals during rebinding. A body crease (under a breast,
+    at an armpit) turns the raw normal by tens of degrees within a centimetre, and a
+    garment vertex above it would swing from side to side between rounds; normals smoothed
+    over a few rings turn gently and the loop settles.
+    """
+    n = body.vertex_normals()
+    if rounds <= 0:
+        return n
+    adj = body.topology.vertex_adjacency
+    w = body.vertex_areas()
+    for _ in range(rounds):
+        n = n * w[:, None] + adj @ (n * w[:, None])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return n
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -33,6 +33,7 @@ from .frames import (
     blend_rotations,
     direction_field,
     frames_at,
+    smooth_normals,
     transport,
     vertex_rotations,
 )
@@ -71,6 +72,12 @@ class RefitOptions:
     max_twist_deg : float
         Largest frame-field twist accepted per transport step before falling back to the
         smallest rotation between normals.
+    gap_scale : float
+        The anchor grows as anchor × (1 + gap / (gap_scale × target bbox diagonal)):
+        vertices far from the body keep their warp binding, tight ones slide freely.
+    normal_smoothing : int
+        One-ring averaging rounds of the target's normals used for transport (see
+        :func:`.frames.smooth_normals`); 0 uses the raw vertex normals.
     set_weight : float
         Weight of stencils enlarged by seam sets or clusters, relative to a one-ring
         stencil of the same vertex after scale normalisation (see ``_stencil_weights``).
@@ -91,7 +98,9 @@ class RefitOptions:
     max_set_size: int = 16
     max_cluster_size: int = 8
     max_twist_deg: float = 30.0
-    anchor: float = 0.1
+    anchor: float = 0.3
+    gap_scale: float = 0.01
+    normal_smoothing: int = 4
     set_weight: float = 1.0
     solver: str = "auto"
 
@@ -338,7 +347,7 @@ class GarmentRefitter:
 
         t1 = time.perf_counter()
         proximity = BodyProximity(target_body)
-        normals = target_body.vertex_normals()
+        normals = smooth_normals(target_body, opts.normal_smoothing)
         # a frame field on the target: the source body's smooth field carried over by the
         # per-vertex body rotations (smooth, and computed once per source pose)
         field_src = direction_field(self.source)
@@ -358,6 +367,15 @@ class GarmentRefitter:
         converged = False
         t_solve = t_rebind = 0.0
         m = self.mass[:, None]
+        # per-vertex damping of the rebinding target: a vertex whose target reverses
+        # direction between rounds (a two-state cycle over a body crease) takes half steps
+        gain = np.ones(len(z))
+        # loose vertices far from the body (a skirt hem) hang on a long lever arm: a small
+        # slide of their closest point swings them by centimetres, so they hold on to their
+        # warp binding more firmly than tight ones
+        scale = opts.gap_scale * target_body.bbox_diagonal()
+        anchor_w = (opts.anchor * (1.0 + np.linalg.norm(d, axis=1) / max(scale, 1e-300)))[:, None]
+        last_dz = np.zeros_like(z)
         for _ in range(opts.max_iterations):
             ta = time.perf_counter()
             x = self.solver.solve(m * z)
@@ -365,20 +383,26 @@ class GarmentRefitter:
             step = float(np.max(np.linalg.norm(x - x_prev, axis=1)))
             steps.append(step)
             x_prev = x
-            # rebind: closest point on the target, displacement carried to the new point
+            t_solve += tb - ta
+            if step < tol:
+                converged = True
+                t_rebind += time.perf_counter() - tb
+                break
+            # rebind: closest point on the target, displacement carried to the new point;
             # (x - d) is where the binding point belongs for the current displacement
-            query = (x - d + opts.anchor * anchor_points) / (1.0 + opts.anchor)
+            query = (x - d + anchor_w * anchor_points) / (1.0 + anchor_w)
             new_surface = proximity.query(query)
             new_frames, new_ok = frames_at(new_surface, target_body, normals, field)
             d, fb = transport(d, frames, ok, new_frames, new_ok, opts.max_twist_deg)
             fallbacks += int(fb.sum())
             frames, ok = new_frames, new_ok
-            z = new_surface.point + d
-            t_solve += tb - ta
+            dz = new_surface.point + d - z
+            reversed_ = np.sum(dz * last_dz, axis=1) < 0
+            gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
+            dz *= gain[:, None]
+            z = z + dz
+            last_dz = dz
             t_rebind += time.perf_counter() - tb
-            if step < tol:
-                converged = True
-                break
         timings["solve"] = t_solve
         timings["rebind"] = t_rebind
         timings["total"] = time.perf_counter() - t0
