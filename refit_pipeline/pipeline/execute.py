@@ -187,6 +187,14 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
             failed[t.name] = (type(exc).__name__, str(exc))
             continue
         bodies[t.name] = b
+    timed = [t for t in data.times if t is not None]
+    for b in [src, *bodies.values()]:
+        have = {round(t / b.time_scale, 6) for t in b.evaluator.time_samples()}
+        lacking = [t for t in timed if have and round(t, 6) not in have]
+        if lacking:
+            # USD holds or interpolates between samples: the pose may not match the garment's
+            log.warning("%s: body %r has no sample at frames %s of the garment; using USD's held/"
+                        "interpolated values", b.ref.stage, b.ref.name, format_frames(lacking))
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}

@@ -76,20 +76,29 @@ def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
     return jobs
 
 
-def _worker_init(log_level: int, log_json: bool) -> None:
+def _worker_init(log_level: int, log_json: bool, threads: int) -> None:
+    from pxr import Work
+
     from refit_pipeline.pipeline.logs import setup_logging
 
     setup_logging(log_level, log_json)
+    # Work.SetConcurrencyLimit rather than PXR_WORK_THREAD_LIMIT: same effect, no banner
+    if "PXR_WORK_THREAD_LIMIT" not in os.environ:
+        Work.SetConcurrencyLimit(threads)
 
 
 def _run_job_with_queue(spec: JobSpec, q) -> JobResult:
     return run_job(spec, lambda task_id, frac: q.put((task_id, frac)))
 
 
+def _threads_per_worker(workers: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(workers, 1))
+
+
 def _thread_env(workers: int) -> dict[str, str]:
     """Thread limits so N workers share the slot's cores instead of oversubscribing them."""
-    per = str(max(1, (os.cpu_count() or 1) // max(workers, 1)))
-    names = ["PXR_WORK_THREAD_LIMIT", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"]
+    per = str(_threads_per_worker(workers))
+    names = ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"]
     return {n: per for n in names if n not in os.environ}
 
 
@@ -144,7 +153,7 @@ def _run_parallel(jobs, workers, progress, finish, log_level, log_json) -> None:
         with ctx.Manager() as manager:
             q = manager.Queue()
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(log_level, log_json)) as pool:
+                                     initargs=(log_level, log_json, _threads_per_worker(workers))) as pool:
                 futures = {pool.submit(_run_job_with_queue, job, q): job for job in jobs}
                 pending = set(futures)
                 try:
@@ -152,7 +161,7 @@ def _run_parallel(jobs, workers, progress, finish, log_level, log_json) -> None:
                         done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
                         _drain(q, progress)
                         for f in done:
-                            finish(f.result())
+                            finish(_result_or_failure(f, futures[f]))
                     _drain(q, progress)
                 except BaseException:
                     for f in pending:
@@ -164,6 +173,18 @@ def _run_parallel(jobs, workers, progress, finish, log_level, log_json) -> None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _result_or_failure(future, job: JobSpec) -> JobResult:
+    """The job's result; a crashed worker (e.g. a parser crash) fails only that job's tasks."""
+    try:
+        return future.result()
+    except Exception as exc:  # noqa: BLE001 - BrokenProcessPool and the like
+        result = JobResult(job.unit)
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        for t in job.targets:
+            result.failed[t.name] = (type(exc).__name__, f"worker failed: {type(exc).__name__}: {text}")
+        return result
 
 
 def _drain(q, progress: Progress) -> None:

@@ -1,0 +1,76 @@
+"""The shipped config on the generated sample assets (skipped until sample_assets exist).
+
+The default suite runs one small slice (one garment, one target, one frame); the full
+sample run is marked slow.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Usd
+
+from refit_pipeline.cli import main
+from refit_pipeline.pipeline.config import load_config
+from refit_pipeline.pipeline.plan import make_plan
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_CONFIG = REPO / "configs" / "sample.yaml"
+
+
+def test_sample_config_covers_every_garment_and_character(sample_assets):
+    cfg = load_config(SAMPLE_CONFIG)
+    manifest = json.loads((sample_assets / "manifest.json").read_text())
+    assert set(cfg.model.characters) == set(manifest["characters"])
+    plan = make_plan(cfg)
+    n_chars = len(cfg.model.characters)
+    # tshirt+hoodie (one layer group), jeans, skirt: each to every character but its source
+    assert len(plan.tasks) == 3 * (n_chars - 1)
+    assert [u for u, _ in cfg.units()] == ["upper", "jeans", "skirt"]
+    assert cfg.model.frames == "all"
+
+
+def _points(assembly: Path, prim: str, variant: str, t: float):
+    stage = Usd.Stage.Open(str(assembly))
+    stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").SetVariantSelection(variant)
+    attr = stage.GetPrimAtPath(prim).GetAttribute("points")
+    return np.asarray(attr.Get(t)), attr.GetTimeSamples()
+
+
+def test_sample_slice_runs_and_resolves(sample_assets, tmp_path, hashes):
+    before = hashes(sample_assets / "garments") | hashes(sample_assets / "characters")
+    out = tmp_path / "out"
+    args = ["-q", "run", str(SAMPLE_CONFIG), "--garment", "skirt", "--target", "teen_female", "--frames", "2",
+            "--output", str(out), "--progress", "none"]
+    assert main(args) == 0
+    assembly = out / "garments/skirt.usda"
+    refit, samples = _points(assembly, "/Garment/Skirt", "teen_female", 2)
+    original, all_samples = _points(assembly, "/Garment/Skirt", "adult_female", 2)
+    assert samples == [2.0] and len(all_samples) >= 2
+    assert refit.shape == original.shape and np.isfinite(refit).all()
+    assert np.abs(refit - original).max() > 0.5  # centimetres: visibly refit
+    assert main(args) == 0  # up to date
+    assert (hashes(sample_assets / "garments") | hashes(sample_assets / "characters")) == before
+
+
+@pytest.mark.slow
+def test_full_sample_run(sample_assets, tmp_path):
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(SAMPLE_CONFIG), "--output", str(out), "--workers", "2", "--progress", "none"]) == 0
+    cfg = load_config(SAMPLE_CONFIG)
+    for garment, spec in cfg.model.garments.items():
+        stage = Usd.Stage.Open(str(out / f"garments/{garment}.usda"))
+        vset = stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit")
+        assert set(vset.GetVariantNames()) == set(cfg.model.characters)
+        prim = stage.GetPrimAtPath(spec.prims()[0])
+        src = {t: np.asarray(prim.GetAttribute("points").Get(t)) for t in prim.GetAttribute("points").GetTimeSamples()}
+        for target in cfg.targets_of(garment):
+            vset.SetVariantSelection(target)
+            attr = prim.GetAttribute("points")
+            assert attr.GetTimeSamples() == sorted(src)
+            for t, p in src.items():
+                q = np.asarray(attr.Get(t))
+                assert np.isfinite(q).all() and np.abs(q - p).max() > 0.5
