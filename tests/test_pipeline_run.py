@@ -36,7 +36,8 @@ def _variant_points(assembly, prim, variant, t):
 
 def test_run_writes_variants_that_resolve_to_refit_points(config_file, assets, hashes):
     before = hashes(assets["root"])
-    assert _run(config_file) == 0
+    with no_diagnostics():  # reading, skinning and authoring emit no USD warnings
+        assert _run(config_file) == 0
     out = assets["root"] / "out"
     # source files are untouched
     after = hashes(assets["root"])

@@ -47,15 +47,17 @@ def task_status(plan: Plan, force: bool) -> dict[str, bool]:
 
 
 def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
-    """Group pending tasks by unit; split targets so that ``workers`` processes have work.
+    """Group pending tasks by unit; with several workers, split each unit's targets.
 
-    Splitting a unit's targets costs one extra preparation per frame per chunk, so it is
-    only done when there are fewer units than workers.
+    With ``workers`` > 1 every unit is split into up to ``workers`` chunks of targets, so
+    a large unit (a layer group) does not leave the other workers idle at the end. A
+    chunk prepares the unit's garment poses again, which costs much less than refitting
+    (preparation is per frame, refits are per frame and target).
     """
     by_unit: dict[str, list[Task]] = {}
     for t in tasks:
         by_unit.setdefault(t.unit, []).append(t)
-    chunks_per_unit = max(1, math.ceil(workers / max(len(by_unit), 1))) if workers > 1 else 1
+    chunks_per_unit = workers if workers > 1 else 1
     jobs = []
     for unit, ts in by_unit.items():
         n = min(chunks_per_unit, len(ts))

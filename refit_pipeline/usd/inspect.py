@@ -105,7 +105,13 @@ def format_inspect(info: dict[str, Any]) -> str:
         else:
             lines.append(f"  points: {m['points']}  faces: {m['faces']} (sizes {m['faceSizes']})  "
                          f"connectivity: {m['fingerprint']}")
-        lines.append(f"  time samples: {m['timeSamples']}" + (f" (frames {m['frames']})" if m["frames"] else " (static)"))
+        if m["frames"]:
+            frames = f" (frames {m['frames']})"
+        elif "skel" in m:
+            frames = f" (skinned: animated by {m['skel']['skeleton']})"
+        else:
+            frames = " (static)"
+        lines.append(f"  points time samples: {m['timeSamples']}{frames}")
         if m["primvars"]:
             lines.append(f"  primvars: {', '.join(m['primvars'])}")
         if m["subsets"]:
