@@ -208,3 +208,19 @@ def test_body_prim_with_several_meshes_is_refused(tmp_path):
     layer.Save()
     with pytest.raises(InputError, match="2 meshes under this prim"):
         resolve_body_prim(prim_at(path, "/Character"))
+
+
+def test_open_stage_turns_usd_warnings_into_log_lines(tmp_path, caplog, monkeypatch):
+    stage = Usd.Stage.CreateNew(str(tmp_path / "broken.usda"))
+    stage.DefinePrim("/A").GetReferences().AddReference("./nothere.usda")
+    stage.GetRootLayer().Save()
+    del stage
+    import logging
+
+    logger = logging.getLogger("refit_pipeline")
+    monkeypatch.setattr(logger, "propagate", True)  # the CLI turns it off; caplog listens at the root
+    with caplog.at_level(logging.WARNING, logger="refit_pipeline"), no_diagnostics():
+        opened = open_stage(tmp_path / "broken.usda")
+    assert opened.GetPrimAtPath("/A")
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and "broken.usda: USD: " in msgs[0] and "nothere.usda" in msgs[0]

@@ -7,6 +7,7 @@ asset, even by accident.
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,8 @@ import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom
 
 from refit_pipeline.errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -43,17 +46,24 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
-    try:
-        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-    except Tf.ErrorException as exc:
-        raise InputError(f"{path}: cannot open USD stage: {_first_line(exc)}") from exc
+    # USD's own warnings (e.g. an unresolved reference) become one log line each that
+    # names the stage, instead of multi-line reports on stderr
+    with Tf.DiagnosticTrap() as trap:
+        try:
+            stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+        except Tf.ErrorException as exc:
+            trap.Clear()
+            raise InputError(f"{path}: cannot open USD stage: {_first_line(exc)}") from exc
+        for diag in list(trap.GetWarnings()) + list(trap.GetErrors()):
+            log.warning("%s: USD: %s", path, _first_line(diag.commentary))
+        trap.Clear()
     if stage is None:
         raise InputError(f"{path}: cannot open USD stage")
     lock_layers(stage)
     return stage
 
 
-def _first_line(exc: BaseException) -> str:
+def _first_line(exc: BaseException | str) -> str:
     text = " ".join(str(exc).split())
     return text[:300]
 
