@@ -58,7 +58,8 @@ class _Body:
     fingerprint: str
     matrix: np.ndarray  # (3, 3) body units -> garment units
     time_scale: float  # body time code = garment time code * time_scale
-    base_mesh: object = None
+    base_mesh: object = None  # engine Mesh with the body's connectivity; points replaced per frame
+    stage: object = None  # keeps the stage (and its locked layers) alive
 
     def mesh(self, time: float | None):
         from pxr import Usd
@@ -72,8 +73,6 @@ class UnitData:
     """A unit's garments opened and read once: pieces, frames, layer metadata."""
 
     def __init__(self, garments: list[GarmentJob], frames: tuple[int, ...] | None):
-        from pxr import Usd, UsdGeom
-
         from refit_pipeline.usd.garment import GarmentPiece, garment_mesh_prims
         from refit_pipeline.usd.layers import LayerMetadata
         from refit_pipeline.usd.stage import open_stage, stage_units
@@ -122,11 +121,16 @@ class UnitData:
             meters_per_unit=self.units.meters_per_unit, up_axis=self.units.up_axis,
             time_codes_per_second=self.tcps, frames_per_second=stage0.GetFramesPerSecond(),
             start_time_code=min(timed) if timed else None, end_time_code=max(timed) if timed else None)
-        self._usd_time = lambda t: Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)
-        del UsdGeom
 
     def flat_pieces(self):
         return [p for ps in self.pieces.values() for p in ps]
+
+    @staticmethod
+    def usd_time(t: float | None):
+        """Garment time code (None = the default value of a static garment)."""
+        from pxr import Usd
+
+        return Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)
 
 
 def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> _Body:
@@ -152,7 +156,7 @@ def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> 
     body = _Body(ref, BodyEvaluator(prim), topo.fingerprint, conversion_matrix(units, garment_units),
                  tcps / garment_tcps)
     body.base_mesh = Mesh(np.zeros((topo.num_points, 3)), topo.counts, topo.indices, name=f"{ref.stage}:{prim.GetPath()}")
-    body._stage = stage  # keep the stage (and its locked layers) alive
+    body.stage = stage
     return body
 
 
@@ -200,7 +204,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
     n_frames = len(data.times)
     for fi, t in enumerate(data.times):
-        tc = data._usd_time(t)
+        tc = data.usd_time(t)
         meshes = [p.engine_mesh(p.world_points(tc)) for p in pieces]
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness)
