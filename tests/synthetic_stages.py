@@ -154,7 +154,7 @@ def write_baked_character(path: Path, scale=(1.0, 1.0, 1.0), frames=(1, 2, 3), *
 
 
 def write_skel_character(path: Path, scale=(1.0, 1.0, 1.0), frames=(1, 2, 3), *, n: int = 4,
-                         with_blendshape=False) -> Path:
+                         with_blendshape=False, rigid=False) -> Path:
     """A character whose body is skinned to a 1-joint skeleton that walks along +X.
 
     The joint's translation per frame equals :func:`frame_offset`, so the skinned world
@@ -192,9 +192,12 @@ def write_skel_character(path: Path, scale=(1.0, 1.0, 1.0), frames=(1, 2, 3), *,
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(p.astype(np.float32)))
     binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
     binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
-    # vertex-varying influences (not rigid), all on the single joint
-    binding.CreateJointIndicesPrimvar(constant=False, elementSize=1).Set(Vt.IntArray([0] * len(p)))
-    binding.CreateJointWeightsPrimvar(constant=False, elementSize=1).Set(Vt.FloatArray([1.0] * len(p)))
+    if rigid:  # constant influences: UsdSkel treats the mesh as rigidly deformed
+        binding.CreateJointIndicesPrimvar(constant=True, elementSize=1).Set(Vt.IntArray([0]))
+        binding.CreateJointWeightsPrimvar(constant=True, elementSize=1).Set(Vt.FloatArray([1.0]))
+    else:  # vertex-varying influences, all on the single joint
+        binding.CreateJointIndicesPrimvar(constant=False, elementSize=1).Set(Vt.IntArray([0] * len(p)))
+        binding.CreateJointWeightsPrimvar(constant=False, elementSize=1).Set(Vt.FloatArray([1.0] * len(p)))
     binding.CreateGeomBindTransformAttr(ident)
     if with_blendshape:
         bs = UsdSkel.BlendShape.Define(stage, "/Character/Body/Belly")

@@ -180,9 +180,10 @@ def test_garment_prims_resolution(tmp_path):
         garment_mesh_prims(stage, ["/Nope"])
 
 
-@pytest.mark.parametrize("with_blendshape", [False, True])
-def test_skinned_body_world_points(tmp_path, with_blendshape):
-    path = write_skel_character(tmp_path / "c.usda", scale=(1.0, 1.2, 1.0), with_blendshape=with_blendshape)
+@pytest.mark.parametrize("with_blendshape, rigid", [(False, False), (True, False), (False, True)])
+def test_skinned_body_world_points(tmp_path, with_blendshape, rigid):
+    path = write_skel_character(tmp_path / "c.usda", scale=(1.0, 1.2, 1.0), with_blendshape=with_blendshape,
+                                rigid=rigid)
     stage = open_stage(path)
     prim = resolve_body_prim(stage.GetPrimAtPath("/Character"))
     assert prim.GetPath() == "/Character/Body"
