@@ -36,11 +36,11 @@ from skel import POSE_NAMES  # noqa: E402
 import usd_write  # noqa: E402
 
 POSE_TIMES = {i + 1: n for i, n in enumerate(POSE_NAMES)}
-GARMENTS = [  # name, prim, source, builder, worn over
-    ("tshirt", "Tshirt", "adult_male", build_tshirt, None),
-    ("hoodie", "Hoodie", "adult_male", build_hoodie, "tshirt"),
-    ("jeans", "Jeans", "adult_male", build_jeans, None),
-    ("skirt", "Skirt", "adult_female", build_skirt, None),
+GARMENTS = [  # name, prim, source, builder, worn over (posed first, innermost first)
+    ("jeans", "Jeans", "adult_male", build_jeans, []),
+    ("tshirt", "Tshirt", "adult_male", build_tshirt, []),
+    ("hoodie", "Hoodie", "adult_male", build_hoodie, ["tshirt"]),
+    ("skirt", "Skirt", "adult_female", build_skirt, []),
 ]
 DATA_FILES = [
     "anny/data/mpfb2/3dobjs/base.obj (group 'body')",
@@ -101,14 +101,14 @@ def main(argv=None):
     built = {}
     report = {}
     gdir = os.path.join(ASSETS, "garments")
+    manifest["garments"] = {n: None for n, *_ in sorted(GARMENTS)}
     for gname, prim, src, builder, over in GARMENTS:
         ch = chars[src]
         if src not in bodies:
             bodies[src] = BodyInfo(ch)
         B = bodies[src]
         g = builder(B)
-        inner = built.get(over) if over else None
-        posed = pose_garment(g, ch, B, inner=inner)
+        posed = pose_garment(g, ch, B, inner=[built[o] for o in over], weights_from=[built[o] for o in over])
         built[gname] = g
         st, st_idx = g.st()
         rec = dict(name=gname, prim=prim, source=src, points_per_pose=posed, faces=g.faces, st=st,
@@ -133,8 +133,21 @@ def main(argv=None):
     manifest["layers"]["upper"] = {"order_inner_to_outer": ["tshirt", "hoodie"],
                                    "min_gap_cm": {str(t): v for t, v in zip(POSE_TIMES, gaps)},
                                    "edge_crossings": {str(t): v for t, v in zip(POSE_TIMES, cross)}}
-    manifest["garments"]["tshirt"]["layer_group"] = "upper"
-    manifest["garments"]["hoodie"]["layer_group"] = "upper"
+    je = built["jeans"]
+    outfit = {}
+    for a, b in (("jeans", "tshirt"), ("jeans", "hoodie")):
+        ga, gb = built[a], built[b]
+        outfit[f"{b}_over_{a}"] = {str(t): count_crossings(pa, ga.faces, pb, gb.faces)
+                                   for t, pa, pb in zip(POSE_TIMES, ga.posed, gb.posed)}
+    manifest["layers"]["lower"] = {"order_inner_to_outer": ["jeans"], "character": "adult_male"}
+    manifest["layers"]["skirt"] = {"order_inner_to_outer": ["skirt"], "character": "adult_female"}
+    manifest["layers"]["upper"]["character"] = "adult_male"
+    manifest["layers"]["outfit_adult_male"] = {
+        "order_inner_to_outer": ["jeans", "tshirt", "hoodie"],
+        "note": ("informational: jeans and the tops are separate layer groups; they are apart at rest, "
+                 "but their hems are not resolved against each other in the posed frames"),
+        "edge_crossings": outfit}
+    log(f"[{time.time() - t0:6.1f}s] outfit crossings {outfit}")
     log(f"[{time.time() - t0:6.1f}s] hoodie over tshirt: min gap per pose {gaps}, crossings {cross}")
     sizes = {}
     for root, _, files in os.walk(ASSETS):

@@ -31,7 +31,7 @@ def build(chars, garments, path):
     labels.append(lab)
     pb = [[-95, 0, -75], [95, 190, 75]]
     combos = [("tshirt", ["tshirt"]), ("hoodie over tshirt", ["tshirt", "hoodie"]), ("jeans", ["jeans"]),
-              ("skirt", ["skirt"]), ("outfit: tshirt+hoodie+jeans", ["jeans", "tshirt", "hoodie"])]
+              ("skirt", ["skirt"])]
     for title, names in combos:
         src = garments[names[0]].source
         ch = chars[src]

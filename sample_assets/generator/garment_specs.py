@@ -136,10 +136,11 @@ def _upper_common(B, kind):
     y_open = neck[1] - 9.0
     chin_y = neck[1] + 6.0
 
-    def g_hood(P, cat):  # face opening of the hood, running down to a V at the sternum
-        ax = 3.0 + 6.5 * smoothstep(y_open, chin_y + 2, P[:, 1])
-        return np.maximum.reduce([np.abs(P[:, 0]) - ax, y_open - P[:, 1], (neck[2] + 1.0) - P[:, 2],
-                                  P[:, 1] - (head_top - 3.0)])
+    def g_hood(P, cat):  # oval face opening of the hood, running down to a rounded V at the sternum
+        top = head_top - 4.0
+        yc, ay, ax = 0.5 * (top + y_open), 0.5 * (top - y_open), 8.5
+        ell = np.sqrt((P[:, 0] / ax) ** 2 + ((P[:, 1] - yc) / ay) ** 2)
+        return np.maximum((ell - 1.0) * 8.0, (neck[2] + 1.0) - P[:, 2])
 
     def g_sl(A_):
         def f(P, cat):
@@ -282,7 +283,8 @@ def build_jeans(B, cuff_height=4.5, fold_radius=0.45):
                             np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 18.0)[..., ::-1] * [1, -1]
     region = panel.copy()
     region[wb] = "waistband"
-    tight = np.full(F0, 0.7)
+    # snug at the seat and hips, easier along the straight lower leg
+    tight = np.interp(C[:, 1], [knee[1] - 10, hip[1] - 10, hip[1]], [0.45, 0.7, 0.85])
     tight[wb] = 1.0
     inner_cuff = gface[:, 1] < cuff_height + 0.5
     # ---- rolled cuffs: continue each leg opening down, turn outwards and go back up outside
@@ -349,6 +351,8 @@ def build_jeans(B, cuff_height=4.5, fold_radius=0.45):
     g = Garment("jeans", "Jeans", B.ch.name, V, Q)
     g.panel, g.region, g.corner_uv, g.face_tight = panel, region, corner_uv, tight
     g.color = (0.25, 0.36, 0.6)
+    g.layer_group, g.layer_index = "lower", 0
+    g.layer_gap = 0.4  # tops worn over the waistband keep at least this much outside
     g.min_clearance = 0.3
     g.n_fold_faces = len(newQ)
     return g
@@ -377,12 +381,12 @@ def _outer_radius(V, T, center_y, center_xz, thetas, R0=90.0):
     return r
 
 
-def build_skirt(B, n_theta=144, row_step=1.0):
+def build_skirt(B, n_theta=160, row_step=0.9):
     j = B.joint
     hip = j("upperleg01.L")
     knee = j("lowerleg01.L")
     y_top = hip[1] + 9.0
-    y_hem = knee[1] + 3.0
+    y_hem = knee[1] + 6.0
     ny = int(round((y_top - y_hem) / row_step)) + 1
     ys = np.linspace(y_top, y_hem, ny)
     cxz = np.array([0.0, hip[2] + 1.0])
@@ -393,7 +397,7 @@ def build_skirt(B, n_theta=144, row_step=1.0):
     r = np.maximum.accumulate(rb, axis=0)
     depth = (y_top - ys) / (y_top - y_hem)
     ease = 0.9 + 0.8 * smoothstep(0.0, 0.25, depth)
-    flare = 7.0 * depth ** 1.4
+    flare = 5.0 * depth ** 1.4
     r = r + ease[:, None] + flare[:, None]
     # smooth around (circular) and down
     k = np.array([1, 4, 6, 4, 1], float) / 16
@@ -446,5 +450,24 @@ def build_skirt(B, n_theta=144, row_step=1.0):
     g.panel, g.region, g.corner_uv, g.face_tight = panel, region, corner_uv, tight
     g.color = (0.45, 0.3, 0.55)
     g.min_clearance = 0.4
-    g.skin_smooth = 40
+    g.layer_group, g.layer_index = "skirt", 0
+    g.skin_smooth = 6
+    depth_v = (y_top - V[:, 1]) / (y_top - y_hem)
+
+    def rig_weights(Bi, Wd, depth_v=depth_v, X=V[:, 0] - cxz[0], Zr=V[:, 2] - cxz[1]):
+        """Classic skirt rig: the waist follows the body, the lower skirt is carried by the thighs,
+        split left/right smoothly so the front and back centre lines never tear between the legs."""
+        names = Bi.ch.skel.index
+        fr = smoothstep(-4.0, 4.0, Zr)  # the front lies on the lap, the back hangs from the seat
+        a = (fr * smoothstep(0.0, 0.22, depth_v) + (1 - fr) * smoothstep(0.2, 0.9, depth_v))[:, None]
+        sL = smoothstep(-7.0, 7.0, X)
+        W = np.zeros_like(Wd)
+        b = 0.6 * smoothstep(0.75, 1.0, depth_v)  # the hem drapes over the knees
+        W[:, names["upperleg01.L"]] = sL * (1 - b)
+        W[:, names["upperleg01.R"]] = (1 - sL) * (1 - b)
+        W[:, names["lowerleg01.L"]] = sL * b
+        W[:, names["lowerleg01.R"]] = (1 - sL) * b
+        return (1 - a) * Wd + a * W
+
+    g.rig_weights = rig_weights
     return g

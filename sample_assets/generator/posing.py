@@ -48,7 +48,7 @@ def push_out_of_body(P, body, clearance, A, iters=10):
     return P
 
 
-def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0):
+def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0, mask=None):
     """Keep an outer layer at least ``gap`` outside an inner layer (along the inner layer's normals).
     Only where the outer layer lies over the inner layer's interior (not beyond its hems)."""
     T = quads_to_tris(inner_faces)
@@ -68,6 +68,8 @@ def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0):
         s = ((P - c) * n).sum(1)
         dist = np.linalg.norm(P - c, axis=1)
         bad = (s < gap) & (dist < np.where(tri_b[f], 1.6, reach))
+        if mask is not None:
+            bad &= mask
         if not bad.any():
             break
         D = np.zeros_like(P)
@@ -101,31 +103,49 @@ def pull_inside_layer(P, outer_pts, outer_faces, gap, A, body, clearance, iters=
     return P
 
 
-def pose_garment(g, ch, B, smooth_iters=4, inner=None):
+def pose_garment(g, ch, B, smooth_iters=4, inner=None, weights_from=None):
     """List of posed points (one per character pose) for a garment authored on ``ch``.
 
-    ``inner``: an already posed garment this one is worn over; where the two are close, this
-    garment takes its skin weights from the inner layer so both layers deform alike."""
+    ``inner``: already posed garments (a list, innermost first) this one is worn over; after
+    posing it is pushed to stay outside each of them. ``weights_from``: garments from which this
+    one takes its skin weights where it is close to them, so both layers deform alike."""
+    inner = [] if inner is None else (inner if isinstance(inner, (list, tuple)) else [inner])
     A = adjacency(g.faces, len(g.V))
     Wd, _ = dense_body_weights(B, g.V)
-    if inner is not None:
-        T = quads_to_tris(inner.faces)
-        cp = ClosestPoint(inner.V, T)
-        c, f, b = cp.query(g.V)
-        Wi = np.einsum("nk,nkj->nj", b, inner.dense_w[T[f]])
-        alpha = smoothstep(5.0, 3.0, np.linalg.norm(g.V - c, axis=1))[:, None]
-        Wd = alpha * Wi + (1 - alpha) * Wd
+    if getattr(g, "rig_weights", None) is not None:
+        Wd = g.rig_weights(B, Wd)
+    if weights_from:
+        best = np.full(len(g.V), np.inf)
+        Wi_best = np.zeros_like(Wd)
+        for lay in weights_from:
+            T = quads_to_tris(lay.faces)
+            cp = ClosestPoint(lay.V, T)
+            c, f, b = cp.query(g.V)
+            dist = np.linalg.norm(g.V - c, axis=1)
+            Wi = np.einsum("nk,nkj->nj", b, lay.dense_w[T[f]])
+            closer = dist < best
+            Wi_best[closer] = Wi[closer]
+            best[closer] = dist[closer]
+        alpha = smoothstep(5.0, 3.0, best)[:, None]
+        Wd = alpha * Wi_best + (1 - alpha) * Wd
     jidx, jw, dense = weights_from_body(B, g.V, smooth_adj=A, smooth_iters=getattr(g, "skin_smooth", smooth_iters),
                                         dense=Wd)
     g.jidx, g.jw, g.dense_w = jidx, jw, dense
+    # a layer only answers for the part of this garment that is not over a later (outer) inner layer
+    masks = []
+    for i, lay in enumerate(inner):
+        m = np.ones(len(g.V), bool)
+        for later in inner[i + 1:]:
+            c, _, _ = ClosestPoint(later.V, quads_to_tris(later.faces)).query(g.V)
+            m &= np.linalg.norm(g.V - c, axis=1) > 3.0
+        masks.append(m)
     out = []
-    for pd in ch.pose_data():
+    for k, pd in enumerate(ch.pose_data()):
         P = ch.skel.skin(g.V, jidx, jw, pd["A"], pd["t"])
         body = _body_frame(ch, pd)
         P = push_out_of_body(P, body, g.min_clearance, A)
-        if inner is not None:
-            k = len(out)
-            P = push_outside_layer(P, inner.posed[k], inner.faces, 0.8, A)
+        for lay, m in zip(inner, masks):
+            P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 0.8), A, mask=m)
         out.append(P)
     g.posed = out
     return out
