@@ -135,7 +135,7 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
                          seams="auto" if seams else False,
                          solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4},
-                         units_policy=units_policy, progress=lambda f: progress.update("refit", f))
+                         units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))
     finally:
         progress.close()
     logging.getLogger("refit_pipeline").info("wrote %s (%d frames)", info["output"], info["frames"])

@@ -257,3 +257,16 @@ def test_concurrent_runs_merge_their_manifest_entries(config_file, assets):
     stage = Usd.Stage.Open(str(assets["root"] / "out/garments/shirt.usda"))
     names = stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").GetVariantNames()
     assert names == ["base", "tall", "wide"]
+
+
+def test_parallel_jobs_split_frames_not_targets(config_file, assets):
+    from refit_pipeline.pipeline.runner import make_jobs
+
+    plan = make_plan(load_config(config_file))
+    serial = make_jobs(plan, plan.tasks, 1)
+    assert len(serial) == 1 and serial[0].times is None
+    jobs = make_jobs(plan, plan.tasks, 2)
+    # every garment pose is prepared once: chunks partition the frames, each takes all targets
+    assert sorted(t for j in jobs for t in j.times) == list(FRAMES)
+    assert all([b.name for b in j.targets] == ["wide", "tall"] for j in jobs)
+    assert len(jobs) == 2

@@ -224,4 +224,6 @@ def test_open_stage_turns_usd_warnings_into_log_lines(tmp_path, caplog, monkeypa
         opened = open_stage(tmp_path / "broken.usda")
     assert opened.GetPrimAtPath("/A")
     msgs = [r.getMessage() for r in caplog.records]
-    assert len(msgs) == 1 and "broken.usda: USD: " in msgs[0] and "nothere.usda" in msgs[0]
+    # one line per USD warning (USD may report the same problem once per composition pass)
+    assert msgs and all(m.startswith(f"{tmp_path / 'broken.usda'}: USD: ") and "\n" not in m for m in msgs)
+    assert any("nothere.usda" in m for m in msgs)

@@ -40,13 +40,20 @@ class JobSpec:
     solver: dict
     units_policy: str = "convert"
     task_format: str = "usdc"
+    times: tuple[float | None, ...] | None = None  # this chunk's time codes; None = every selected frame
 
 
 @dataclass
 class JobResult:
+    """What a job computed; the main process merges chunks and writes the files.
+
+    ``samples[target][garment][prim path][time]`` is a (n, 3) float32 array of local points.
+    """
+
     unit: str
-    done: list[str] = field(default_factory=list)  # targets written
+    samples: dict = field(default_factory=dict)
     failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
+    meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
     frames: int = 0
     seconds: float = 0.0
 
@@ -72,7 +79,8 @@ class _Body:
 class UnitData:
     """A unit's garments opened and read once: pieces, frames, layer metadata."""
 
-    def __init__(self, garments: list[GarmentJob], frames: tuple[int, ...] | None):
+    def __init__(self, garments: list[GarmentJob], frames: tuple[int, ...] | None,
+                 times: tuple[float | None, ...] | None = None):
         from refit_pipeline.usd.garment import GarmentPiece, garment_mesh_prims
         from refit_pipeline.usd.layers import LayerMetadata
         from refit_pipeline.usd.stage import open_stage, stage_units
@@ -116,11 +124,15 @@ class UnitData:
                     log.warning("%s: frames %s are not in the garment; skipped", first.name,
                                 format_frames(absent))
         self.tcps = stage0.GetTimeCodesPerSecond()
-        timed = [t for t in self.times if t is not None]
+        self.all_times = list(self.times)  # every selected frame; metadata describes them all
+        timed = [t for t in self.all_times if t is not None]
         self.meta = LayerMetadata(
             meters_per_unit=self.units.meters_per_unit, up_axis=self.units.up_axis,
             time_codes_per_second=self.tcps, frames_per_second=stage0.GetFramesPerSecond(),
             start_time_code=min(timed) if timed else None, end_time_code=max(timed) if timed else None)
+        if times is not None:  # a chunk of the frames (parallel runs)
+            wanted = set(times)
+            self.times = [t for t in self.all_times if t in wanted]
 
     def flat_pieces(self):
         return [p for ps in self.pieces.values() for p in ps]
@@ -164,6 +176,9 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                progress: Callable[[str, float], None] | None = None):
     """Refit every garment piece of ``data`` to every target, frame by frame.
 
+    ``progress(target, delta)`` is called after each frame of each target with the
+    fraction of that target's task it completed (1 / number of the unit's frames).
+
     Returns
     -------
     results : {target name: {piece prim path per garment: {time: (n, 3) float32 local points}}}
@@ -202,8 +217,8 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
-    n_frames = len(data.times)
-    for fi, t in enumerate(data.times):
+    n_frames = len(data.all_times)
+    for t in data.times:
         tc = data.usd_time(t)
         meshes = [p.engine_mesh(p.world_points(tc)) for p in pieces]
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
@@ -222,24 +237,24 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 log.debug("%s -> %s frame %s: not converged after %d iterations", source.name, name, t,
                           res.iterations)
             if progress:
-                progress(name, (fi + 1) / n_frames)
+                progress(name, 1.0 / n_frames)
     return results, failed
 
 
 def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
-    """Refit one unit to its targets and write one task file per garment per target.
+    """Refit one unit (or a chunk of its frames) to its targets; return the points.
 
-    A target that fails (bad body, connectivity mismatch) is reported and the others go
-    on. Files are written only after every frame of a target succeeded, atomically.
+    Each frame is prepared once and refit to every target. A target that fails (bad
+    body, connectivity mismatch, non-finite points) is reported and the others go on.
+    Nothing is written here: the main process writes a task file once every chunk of
+    its unit is done (:func:`write_task_files`).
     """
-    from refit_pipeline.usd.layers import build_task_layer, export_atomic
-
     t0 = _time.perf_counter()
     result = JobResult(spec.unit)
     try:
-        data = UnitData(spec.garments, spec.frames)
-        cb = (lambda target, frac: progress(f"{spec.unit}__{target}", frac)) if progress else None
-        per_target, failed = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb)
+        data = UnitData(spec.garments, spec.frames, spec.times)
+        cb = (lambda target, delta: progress(f"{spec.unit}__{target}", delta)) if progress else None
+        result.samples, failed = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
@@ -247,18 +262,53 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
             result.failed[t.name] = (type(exc).__name__, _describe(exc))
         return result
     result.failed.update(failed)
+    result.meta = data.meta
     result.frames = len(data.times)
-    for target, garments in per_target.items():
-        try:
-            for g, samples in garments.items():
-                export_atomic(build_task_layer(samples, data.meta, spec.task_format), spec.outputs[target][g])
-        except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
-            log.debug("writing %s -> %s failed", spec.unit, target, exc_info=True)
-            result.failed[target] = (type(exc).__name__, _describe(exc))
-            continue
-        result.done.append(target)
     result.seconds = _time.perf_counter() - t0
     return result
+
+
+def merge_results(into: JobResult, other: JobResult) -> None:
+    """Fold a chunk's result into ``into`` (frames are disjoint between chunks)."""
+    into.failed.update(other.failed)
+    into.meta = into.meta or other.meta
+    into.frames += other.frames
+    into.seconds += other.seconds
+    for target, garments in other.samples.items():
+        tgt = into.samples.setdefault(target, {})
+        for g, prims in garments.items():
+            for prim, times in prims.items():
+                tgt.setdefault(g, {}).setdefault(prim, {}).update(times)
+
+
+def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task_format: str
+                     ) -> tuple[list[str], dict[str, tuple[str, str]]]:
+    """Write one task file per garment for every target that did not fail.
+
+    Returns
+    -------
+    (targets written, {target: (kind, message)} for targets whose write failed)
+    """
+    from refit_pipeline.usd.layers import build_task_layer, export_atomic
+
+    done, failed = [], {}
+    for target in outputs:
+        if target in result.failed or target not in result.samples:
+            continue
+        try:
+            for g, samples in result.samples[target].items():
+                export_atomic(build_task_layer(samples, result.meta, task_format), outputs[target][g])
+        except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
+            log.debug("writing %s -> %s failed", result.unit, target, exc_info=True)
+            failed[target] = (type(exc).__name__, _describe(exc))
+            continue
+        done.append(target)
+    return done, failed
+
+
+def unit_times(garments: list[GarmentJob], frames: tuple[int, ...] | None) -> list[float | None]:
+    """The time codes a unit will be refit at (opens the garment stages)."""
+    return UnitData(garments, frames).all_times
 
 
 def _describe(exc: BaseException) -> str:

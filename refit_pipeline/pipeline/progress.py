@@ -46,6 +46,10 @@ class Progress:
         self._fractions[task_id] = max(self._fractions.get(task_id, 0.0), min(max(fraction, 0.0), 1.0))
         self._emit()
 
+    def advance(self, task_id: str, delta: float) -> None:
+        """Add ``delta`` (a fraction of one task) to ``task_id``'s progress."""
+        self.update(task_id, self._fractions.get(task_id, 0.0) + delta)
+
     def status(self, message: str) -> None:
         """A one-line status message (task started/finished/failed)."""
         if self.mode == "openjd":

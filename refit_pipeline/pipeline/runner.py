@@ -1,9 +1,9 @@
 """Execute a plan: skip up-to-date tasks, run the rest, record them, write assemblies.
 
-``--workers N`` runs refit units in a ``ProcessPoolExecutor`` (spawn context: pxr is
-not fork-safe once its thread pool is running). Workers receive file and prim paths
-and write their own task files; only the main process writes the manifest and the
-assembly layers, so every file has exactly one writer.
+``--workers N`` runs chunks of frames in a ``ProcessPoolExecutor`` (spawn context: pxr
+is not fork-safe once its thread pool is running). Workers receive file and prim paths
+and return numpy arrays; only the main process writes task files, the manifest and
+the assembly layers, so every file has exactly one writer.
 """
 
 from __future__ import annotations
@@ -17,7 +17,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from refit_pipeline.errors import InputError
-from refit_pipeline.pipeline.execute import JobResult, JobSpec, run_job
+from refit_pipeline.pipeline.execute import (
+    JobResult,
+    JobSpec,
+    merge_results,
+    run_job,
+    unit_times,
+    write_task_files,
+)
 from refit_pipeline.pipeline.plan import Plan, Task
 from refit_pipeline.pipeline.progress import Progress
 
@@ -47,35 +54,39 @@ def task_status(plan: Plan, force: bool) -> dict[str, bool]:
 
 
 def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
-    """Group pending tasks by unit; with several workers, split each unit's targets.
+    """One job per unit; with several workers, each unit's frames are split into chunks.
 
-    With ``workers`` > 1 every unit is split into up to ``workers`` chunks of targets, so
-    a large unit (a layer group) does not leave the other workers idle at the end. A
-    chunk prepares the unit's garment poses again, which costs much less than refitting
-    (preparation is per frame, refits are per frame and target).
+    Every job refits its frames to all of the unit's pending targets, so each garment
+    pose is prepared exactly once whatever the worker count. Chunks of the largest
+    units come first so that small units fill in at the end.
     """
     by_unit: dict[str, list[Task]] = {}
     for t in tasks:
         by_unit.setdefault(t.unit, []).append(t)
-    chunks_per_unit = workers if workers > 1 else 1
-    jobs = []
+    jobs: list[tuple[int, JobSpec]] = []
     for unit, ts in by_unit.items():
-        n = min(chunks_per_unit, len(ts))
-        size = math.ceil(len(ts) / n)
-        for i in range(0, len(ts), size):
-            part = ts[i:i + size]
-            jobs.append(JobSpec(
-                unit=unit,
-                garments=[plan.garments[g] for g in part[0].garments],
-                source=plan.bodies[plan.sources[unit]],
-                targets=[plan.bodies[t.target] for t in part],
-                outputs={t.target: dict(t.outputs) for t in part},
-                frames=plan.frames,
-                solver=plan.solver,
-                units_policy=plan.config.model.units,
-                task_format=plan.config.model.output.task_format,
-            ))
-    return jobs
+        garments = [plan.garments[g] for g in ts[0].garments]
+        base = dict(
+            unit=unit, garments=garments, source=plan.bodies[plan.sources[unit]],
+            targets=[plan.bodies[t.target] for t in ts], outputs={t.target: dict(t.outputs) for t in ts},
+            frames=plan.frames, solver=plan.solver, units_policy=plan.config.model.units,
+            task_format=plan.config.model.output.task_format)
+        times: list = [None]
+        if workers > 1:
+            try:
+                times = unit_times(garments, plan.frames)
+            except Exception:  # noqa: BLE001 - the job itself will report the problem
+                times = [None]
+        n = max(1, min(workers, len(times)))
+        if n == 1:
+            jobs.append((len(times) * len(ts), JobSpec(**base)))
+            continue
+        size = math.ceil(len(times) / n)
+        for i in range(0, len(times), size):
+            chunk = tuple(times[i:i + size])
+            jobs.append((len(chunk) * len(ts), JobSpec(**base, times=chunk)))
+    order = sorted(range(len(jobs)), key=lambda i: -jobs[i][0])  # stable: config order among equals
+    return [jobs[i][1] for i in order]
 
 
 def _worker_init(log_level: int, log_json: bool, threads: int) -> None:
@@ -90,7 +101,7 @@ def _worker_init(log_level: int, log_json: bool, threads: int) -> None:
 
 
 def _run_job_with_queue(spec: JobSpec, q) -> JobResult:
-    return run_job(spec, lambda task_id, frac: q.put((task_id, frac)))
+    return run_job(spec, lambda task_id, delta: q.put((task_id, delta)))
 
 
 def _threads_per_worker(workers: int) -> int:
@@ -106,7 +117,7 @@ def _thread_env(workers: int) -> dict[str, str]:
 
 def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode: str = "auto",
              log_level: int = logging.INFO, log_json: bool = False) -> RunSummary:
-    """Run every task of ``plan`` that is not up to date, then (re)write the assemblies."""
+    """Run every selected task of ``plan`` that is not up to date, then write the assemblies."""
     summary = RunSummary()
     status = task_status(plan, force)
     pending = [t for t in plan.selected if not status[t.id]]
@@ -116,16 +127,31 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     tasks_by_id = {t.id: t for t in plan.tasks}
     progress = Progress(len(pending), progress_mode)
     jobs = make_jobs(plan, pending, workers)
+    chunks_left = {}
+    for job in jobs:
+        chunks_left[job.unit] = chunks_left.get(job.unit, 0) + 1
+    merged: dict[str, JobResult] = {}
 
-    def finish(result: JobResult) -> None:
-        for target in result.done:
-            task = tasks_by_id[f"{result.unit}__{target}"]
+    def finish(result: JobResult, job: JobSpec) -> None:
+        unit = result.unit
+        if unit in merged:
+            merge_results(merged[unit], result)
+        else:
+            merged[unit] = result
+        chunks_left[unit] -= 1
+        if chunks_left[unit]:
+            return
+        result = merged.pop(unit)
+        done, write_failed = write_task_files(result, job.outputs, job.task_format)
+        result.failed.update(write_failed)
+        for target in done:
+            task = tasks_by_id[f"{unit}__{target}"]
             plan.manifest.record(task)
             summary.ran.append(task.id)
             progress.update(task.id, 1.0)
-            progress.status(f"done: {task.id} ({result.frames} frames, {result.seconds:.1f}s)")
+            progress.status(f"done: {task.id} ({result.frames} frames)")
         for target, (kind, msg) in result.failed.items():
-            task = tasks_by_id[f"{result.unit}__{target}"]
+            task = tasks_by_id[f"{unit}__{target}"]
             plan.manifest.forget(task)
             summary.failed[task.id] = (kind, msg)
             progress.update(task.id, 1.0)
@@ -135,7 +161,7 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     try:
         if workers <= 1 or len(jobs) <= 1:
             for job in jobs:
-                finish(run_job(job, progress.update))
+                finish(run_job(job, progress.advance), job)
         else:
             _run_parallel(jobs, workers, progress, finish, log_level, log_json)
     finally:
@@ -163,7 +189,7 @@ def _run_parallel(jobs, workers, progress, finish, log_level, log_json) -> None:
                         done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
                         _drain(q, progress)
                         for f in done:
-                            finish(_result_or_failure(f, futures[f]))
+                            finish(_result_or_failure(f, futures[f]), futures[f])
                     _drain(q, progress)
                 except BaseException:
                     for f in pending:
@@ -192,10 +218,10 @@ def _result_or_failure(future, job: JobSpec) -> JobResult:
 def _drain(q, progress: Progress) -> None:
     while True:
         try:
-            task_id, frac = q.get_nowait()
+            task_id, delta = q.get_nowait()
         except _queue.Empty:
             return
-        progress.update(task_id, frac)
+        progress.advance(task_id, delta)
 
 
 def write_assemblies(plan: Plan) -> list[Path]:
