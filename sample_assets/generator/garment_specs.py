@@ -470,4 +470,53 @@ def build_skirt(B, n_theta=160, row_step=0.9):
         return (1 - a) * Wd + a * W
 
     g.rig_weights = rig_weights
+    g.grid_shape = (ny, n_theta)
+    g.post_pose = drape_skirt
     return g
+
+
+def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, stretch=1.03):
+    """Drape the skirt on the posed body, row by row (a tiny position-based cloth solve).
+
+    The waistband rows follow the skinned body. Each lower row starts one rest segment below the
+    row above along its rest (hanging) direction, then alternates: keep the distance to the row
+    above, keep the row's edges from stretching beyond ``stretch`` times their rest length (cloth
+    spans the gap between the thighs instead of falling into it) and project out of the body by
+    ``clearance``. The cloth thus lies over the thighs of a seated body and falls from the knees."""
+    from geom import ClosestPoint, Inside
+
+    ny, nt = g.grid_shape
+    cp = ClosestPoint(body_pts, body_tris)
+    inside = Inside(body_pts, body_tris)
+    G = P.reshape(ny, nt, 3)
+    R = g.V.reshape(ny, nt, 3)
+    Q = G.copy()
+    for i in range(top_rows, ny):
+        dr = R[i] - R[i - 1]
+        L = np.linalg.norm(dr, axis=1, keepdims=True)
+        rest_e = np.linalg.norm(np.roll(R[i], -1, 0) - R[i], axis=1) * stretch
+        q = Q[i - 1] + dr
+        for it in range(iters):
+            # row edges: stretch limit (both ends move)
+            for _ in range(4):
+                e = np.roll(q, -1, 0) - q
+                el = np.linalg.norm(e, axis=1)
+                over = np.maximum(el - rest_e, 0.0) / np.maximum(el, 1e-9)
+                corr = 0.5 * over[:, None] * e
+                q = q + corr - np.roll(corr, 1, 0)
+            # hang from the row above
+            seg = q - Q[i - 1]
+            q = Q[i - 1] + seg / np.maximum(np.linalg.norm(seg, axis=1, keepdims=True), 1e-9) * L
+            # stay outside the body
+            c, _, _ = cp.query(q)
+            v = q - c
+            dist = np.linalg.norm(v, axis=1)
+            ins = inside(q)
+            n = v / np.maximum(dist, 1e-9)[:, None]
+            n[ins] *= -1
+            bad = ins | (dist < clearance)
+            q[bad] = c[bad] + n[bad] * clearance
+        Q[i] = q
+    k = np.array([1, 4, 6, 4, 1], float) / 16
+    Q[top_rows:] = 0.5 * Q[top_rows:] + 0.5 * sum(k[j] * np.roll(Q[top_rows:], j - 2, axis=1) for j in range(5))
+    return Q.reshape(-1, 3)

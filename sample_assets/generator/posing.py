@@ -143,6 +143,15 @@ def pose_garment(g, ch, B, smooth_iters=4, inner=None, weights_from=None):
     for k, pd in enumerate(ch.pose_data()):
         P = ch.skel.skin(g.V, jidx, jw, pd["A"], pd["t"])
         body = _body_frame(ch, pd)
+        if getattr(g, "post_pose", None) is not None and k > 0:
+            # keep the draped variant only if the body pierces it no more than the skinned one
+            Pd = g.post_pose(g, P, body[0], body[1])
+            Pd_fixed = push_out_of_body(Pd, body, g.min_clearance, A)
+            P_fixed = push_out_of_body(P, body, g.min_clearance, A)
+            cd = count_crossings(Pd_fixed, g.faces, body[0], ch.faces)
+            cs = count_crossings(P_fixed, g.faces, body[0], ch.faces)
+            g.drape_log = getattr(g, "drape_log", []) + [(k + 1, cd, cs)]
+            P = Pd if cd <= cs else P
         P = push_out_of_body(P, body, g.min_clearance, A)
         for lay, m in zip(inner, masks):
             P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 0.8), A, mask=m)
