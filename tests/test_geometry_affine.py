@@ -2,7 +2,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from refit_pipeline.geometry.affine import affine_laplacian, affine_projectors, affine_residuals
-from refit_pipeline.geometry.refit import tightness_weights
+from refit_pipeline.geometry.refitter import tightness_weights
 from refit_pipeline.geometry.solver import SPDSolver
 from refit_pipeline.geometry.stencils import build_stencils, cluster_sets, panel_boundary_sets
 

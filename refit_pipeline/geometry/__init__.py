@@ -8,12 +8,12 @@ Where things happen:
 - :mod:`.affine`    affine-invariant coordinates W_v and the Laplacian L
 - :mod:`.solver`    sparse Cholesky, factored once
 - :mod:`.frames`    body rotations, frame field, parallel transport
-- :mod:`.refit`     the loop: warp, relax, rebind (GarmentRefitter, refit)
+- :mod:`.refitter`  the loop: warp, relax, rebind (GarmentRefitter, refit)
 """
 
 from .binding import BodyProximity, SurfacePoints, closest_points
 from .mesh import Mesh, Topology, check_same_connectivity
-from .refit import GarmentRefitter, RefitOptions, RefitResult, refit, tightness_weights
+from .refitter import GarmentRefitter, RefitOptions, RefitResult, refit, tightness_weights
 
 __all__ = [
     "BodyProximity",

@@ -75,6 +75,15 @@ class RefitOptions:
     gap_scale : float
         The anchor grows as anchor × (1 + gap / (gap_scale × target bbox diagonal)):
         vertices far from the body keep their warp binding, tight ones slide freely.
+    max_jump_ratio : float
+        A rebinding whose closest point moves more than this many times as far as its
+        query point did is a jump across the body's medial axis and is refused.
+    max_turn_deg : float
+        A rebinding that turns a displacement by more than this in one round is refused.
+    anneal_after, anneal_rate : int, float
+        After ``anneal_after`` rounds the rebinding update of every vertex is capped at
+        ``anneal_rate ** (round - anneal_after)``, so small residual cycles (a hood edge
+        hesitating between two bindings) die out instead of running to the cap.
     normal_smoothing : int
         One-ring averaging rounds of the target's normals used for transport (see
         :func:`.frames.smooth_normals`); 0 uses the raw vertex normals.
@@ -100,6 +109,10 @@ class RefitOptions:
     max_twist_deg: float = 30.0
     anchor: float = 0.3
     gap_scale: float = 0.01
+    max_jump_ratio: float = 4.0
+    max_turn_deg: float = 20.0
+    anneal_after: int = 6
+    anneal_rate: float = 0.75
     normal_smoothing: int = 4
     set_weight: float = 1.0
     solver: str = "auto"
@@ -370,13 +383,17 @@ class GarmentRefitter:
         # per-vertex damping of the rebinding target: a vertex whose target reverses
         # direction between rounds (a two-state cycle over a body crease) takes half steps
         gain = np.ones(len(z))
+        last_query = anchor_points
+        jump_floor = 1e-3 * self.bbox_diagonal
+        face_before = surface.face.copy()
+        cos_max_turn = np.cos(np.radians(opts.max_turn_deg))
         # loose vertices far from the body (a skirt hem) hang on a long lever arm: a small
         # slide of their closest point swings them by centimetres, so they hold on to their
         # warp binding more firmly than tight ones
         scale = opts.gap_scale * target_body.bbox_diagonal()
         anchor_w = (opts.anchor * (1.0 + np.linalg.norm(d, axis=1) / max(scale, 1e-300)))[:, None]
         last_dz = np.zeros_like(z)
-        for _ in range(opts.max_iterations):
+        for it in range(opts.max_iterations):
             ta = time.perf_counter()
             x = self.solver.solve(m * z)
             tb = time.perf_counter()
@@ -393,12 +410,33 @@ class GarmentRefitter:
             query = (x - d + anchor_w * anchor_points) / (1.0 + anchor_w)
             new_surface = proximity.query(query)
             new_frames, new_ok = frames_at(new_surface, target_body, normals, field)
-            d, fb = transport(d, frames, ok, new_frames, new_ok, opts.max_twist_deg)
+            new_d, fb = transport(d, frames, ok, new_frames, new_ok, opts.max_twist_deg)
+            # refuse rebindings that cross a feature: a closest point that jumps much
+            # farther than its query moved (across the body's medial axis, a hood between
+            # head and shoulder), or one that turns the displacement sharply (over an ear)
+            moved = np.linalg.norm(query - last_query, axis=1)
+            jump = np.linalg.norm(new_surface.point - surface.point, axis=1)
+            cos_turn = np.sum(new_d * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300)
+            stay = (jump > opts.max_jump_ratio * moved + jump_floor) | (cos_turn < cos_max_turn)
+            # a binding flipping back to the face it had two rounds ago is a two-state
+            # cycle (a vertex midway between two body parts): it keeps its current face
+            flip = (new_surface.face == face_before) & (new_surface.face != surface.face)
+            stay |= flip
+            face_before = surface.face.copy()
+            if stay.any():
+                for name in ("triangle", "bary", "point", "face"):
+                    getattr(new_surface, name)[stay] = getattr(surface, name)[stay]
+                new_frames[stay], new_ok[stay], new_d[stay] = frames[stay], ok[stay], d[stay]
+            fb &= ~stay
+            last_query = query
+            d = new_d
             fallbacks += int(fb.sum())
-            frames, ok = new_frames, new_ok
+            frames, ok, surface = new_frames, new_ok, new_surface
             dz = new_surface.point + d - z
             reversed_ = np.sum(dz * last_dz, axis=1) < 0
             gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
+            # past `anneal_after` rounds, rebinding settles: targets move less every round
+            gain = np.minimum(gain, opts.anneal_rate ** max(0, it + 1 - opts.anneal_after))
             dz *= gain[:, None]
             z = z + dz
             last_dz = dz

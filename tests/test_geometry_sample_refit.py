@@ -1,0 +1,97 @@
+"""The engine on the real sample assets: convergence, layers, and beating the warp.
+
+These read the committed MakeHuman characters and garments (sample_assets/) through the
+USD layer's readers; the engine itself sees only numpy arrays.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
+from refit_pipeline.geometry.affine import affine_residuals
+from refit_pipeline.geometry.binding import closest_points
+from refit_pipeline.geometry.stencils import build_stencils
+
+ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
+pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists(),
+                                reason="sample assets not generated")
+
+
+def _read(path: Path, prim_path: str, frame: int, name: str) -> tuple[Mesh, np.ndarray | None]:
+    from pxr import Usd
+
+    from refit_pipeline.usd.mesh import read_topology, read_uv, read_vertex_float_primvar, world_points
+    from refit_pipeline.usd.stage import open_stage
+
+    stage = open_stage(path)
+    prim = stage.GetPrimAtPath(prim_path)
+    topo = read_topology(prim)
+    pts = world_points(prim, Usd.TimeCode(frame))
+    uv = read_uv(prim, "st")
+    weights = read_vertex_float_primvar(prim, "refit:tightness", len(pts))
+    mesh = Mesh(pts, topo.counts, topo.indices, uv=None if uv is None else uv[0],
+                uv_indices=None if uv is None else uv[1], name=name)
+    return mesh, weights
+
+
+def _body(name: str, frame: int) -> Mesh:
+    return _read(ASSETS / "characters" / f"{name}_baked.usdc", "/Character/Body", frame, name)[0]
+
+
+def _garment(name: str, frame: int):
+    return _read(ASSETS / "garments" / f"{name}.usdc", f"/Garment/{name.capitalize()}", frame, name)
+
+
+@pytest.mark.parametrize("garment, source, frame, targets", [
+    ("jeans", "adult_male", 1, ["child", "heavy_adult"]),
+    ("skirt", "adult_female", 2, ["elder", "teen_female"]),
+])
+def test_sample_refits_converge_and_beat_the_warp(garment, source, frame, targets):
+    g, w = _garment(garment, frame)
+    src = _body(source, frame)
+    refitter = GarmentRefitter(g, src, RefitOptions(), tightness=w)
+    ring = build_stencils(g, seams=False)
+    gap_src = closest_points(src, g.points).distance
+    for name in targets:
+        tgt = _body(name, frame)
+        r = refitter.refit(tgt)
+        assert r.converged, f"{garment} -> {name}: {r.iterations} iterations, steps {r.max_step[-3:]}"
+        assert np.all(np.isfinite(r.points))
+        # the relaxation removes the warp's crumpling...
+        full_res = affine_residuals(g.points, r.points, ring).mean()
+        warp_res = affine_residuals(g.points, r.warp_points, ring).mean()
+        assert full_res < 0.6 * warp_res
+        # ...while the garment stays as close to the body as it was modelled (within 1 mm mean)
+        gap = closest_points(tgt, r.points).distance
+        assert np.abs(gap - gap_src).mean() < 0.1
+
+
+def _signed_gap(body: Mesh, pts: np.ndarray):
+    cp = closest_points(body, pts)
+    n = body.triangle_normals()[cp.triangle]
+    return np.sum((pts - cp.point) * n, axis=1), cp.point
+
+
+def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
+    frame = 1
+    shirt, w_shirt = _garment("tshirt", frame)
+    hoodie, w_hoodie = _garment("hoodie", frame)
+    src = _body("adult_male", frame)
+    refitter = GarmentRefitter([shirt, hoodie], src, RefitOptions(), tightness=[w_shirt, w_hoodie])
+    from scipy.spatial import cKDTree
+
+    for name in ("child", "heavy_adult"):
+        tgt = _body(name, frame)
+        r = refitter.refit(tgt)
+        assert r.converged
+        s_pts, h_pts = r.garment_points
+        gs, ps = _signed_gap(tgt, s_pts)
+        gh, ph = _signed_gap(tgt, h_pts)
+        # compare each hoodie vertex with the shirt vertices bound near the same body point
+        dist, nearest = cKDTree(ps).query(ph)
+        over = dist < 1.0  # hoodie vertices that actually lie over the shirt (cm)
+        assert over.sum() > 1000
+        crossing = gh[over] < gs[nearest[over]]
+        assert crossing.mean() < 0.005, f"{name}: {crossing.mean():.2%} of hoodie vertices under the shirt"
