@@ -56,6 +56,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="5000,20000,50000,100000,200000")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--markdown", default=None, help="write the table as Markdown here")
+    ap.add_argument("--plot", default=None, help="write the scale curve (PNG) here")
     args = ap.parse_args(argv)
     body = body_13k()
     targets = target_bodies(body)
@@ -110,7 +112,52 @@ def main(argv=None):
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(info, fh, indent=2)
+    table = markdown_table(info)
+    print(table)
+    if args.markdown:
+        with open(args.markdown, "w") as fh:
+            fh.write(table + "\n")
+    if args.plot:
+        plot_scale(info, args.plot)
     return info
+
+
+def markdown_table(info) -> str:
+    lines = [
+        f"Measured {info['date']} on {info['machine']}; binding {info['binding_queries_per_s'] / 1e6:.2f} M "
+        "closest-point queries/s on the 13.5k-vertex body.",
+        "",
+        "| garment vertices | bind | stencils | assemble | factor | prepare total | refit per target | rounds | per round | converged |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
+    ]
+    for r in info["rows"]:
+        lines.append(
+            f"| {r['vertices']:,} | {r['bind']:.2f} s | {r['stencils']:.2f} s | {r['assemble']:.2f} s | "
+            f"{r['factor']:.2f} s | **{r['prepare_total']:.2f} s** | **{r['per_target']:.2f} s** | "
+            f"{r['iterations']:.1f} | {r['per_iteration'] * 1000:.0f} ms | {'yes' if r['converged'] else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def plot_scale(info, path) -> None:
+    import matplotlib  # noqa: PLC0415 - dev-only
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    n = np.array([r["vertices"] for r in info["rows"]], float)
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    for key, label in [("prepare_total", "prepare (once per garment pose)"), ("factor", "  of which: factor"),
+                       ("per_target", "refit per target")]:
+        ax.loglog(n, [r[key] for r in info["rows"]], "o-", label=label)
+    ax.loglog(n, n / n[0] * info["rows"][0]["prepare_total"], "k:", lw=1, label="linear")
+    ax.set_xlabel("garment vertices")
+    ax.set_ylabel("seconds")
+    ax.set_title(f"refit engine scaling ({info['machine']})", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
 
 
 if __name__ == "__main__":

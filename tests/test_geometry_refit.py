@@ -172,3 +172,41 @@ def test_tightness_weights_low_lets_the_garment_smooth_more():
     dist_tight = np.linalg.norm(tight.points - tight.warp_points, axis=1).mean()
     dist_loose = np.linalg.norm(loose.points - loose.warp_points, axis=1).mean()
     assert dist_loose > dist_tight
+
+
+def test_transport_follows_frames_and_falls_back_at_singular_spins():
+    from refit_pipeline.geometry.frames import rotation_between, transport
+
+    rng = np.random.default_rng(2)
+    n = np.array([[0.0, 0.0, 1.0]] * 2)
+    f_from = np.stack([np.eye(3)] * 2)
+    # point 0: frame twisted 10° about the normal (a smooth field): the twist is applied
+    # point 1: frame spun 120° (next to a singularity): only the normal alignment is used
+    f_to = np.stack([rotation_z(10), rotation_z(120)])
+    d = rng.normal(size=(2, 3))
+    ok = np.ones(2, bool)
+    moved, fb = transport(d, f_from, ok, f_to, ok, max_twist_deg=30)
+    np.testing.assert_allclose(moved[0], rotation_z(10) @ d[0], atol=1e-12)
+    np.testing.assert_allclose(moved[1], d[1], atol=1e-12)  # normals equal: no rotation
+    assert list(fb) == [False, True]
+    r = rotation_between(n, np.array([[1.0, 0, 0], [0, -1.0, 0]]))
+    np.testing.assert_allclose(r @ [0, 0, 1.0], [[1, 0, 0], [0, -1, 0]], atol=1e-12)
+
+
+def rotation_z(deg):
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+
+
+def test_whole_body_coverage_crosses_field_singularities_sanely():
+    # a garment covering the whole sphere meets every singularity of the frame field
+    shell = body_sphere(40, 20, radii=(1.05, 1.05, 1.05))
+    shell = Mesh(shell.points, shell.face_vertex_counts, shell.face_vertex_indices, name="shell")
+    rng = np.random.default_rng(7)
+    rot = random_rotation(rng)
+    target = BODY.with_points((BODY.points * [1.2, 0.8, 1.0]) @ rot.T)
+    r = refit(shell, BODY, target)
+    assert np.all(np.isfinite(r.points))
+    gap = closest_points(target, r.points).distance
+    assert np.abs(gap - 0.05).max() < 0.02
+    assert r.converged
