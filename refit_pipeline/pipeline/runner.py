@@ -155,7 +155,8 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             plan.manifest.forget(task)
             summary.failed[task.id] = (kind, msg)
             progress.update(task.id, 1.0)
-            progress.status(f"FAILED: {task.id}: {msg}")
+            if progress.mode == "openjd":  # elsewhere the CLI lists failures at the end
+                progress.status(f"FAILED: {task.id}: {msg}")
         plan.manifest.save()
 
     try:
