@@ -111,6 +111,11 @@ class UnitData:
                                  f"layer-group partner {first.stage} ({self.units.meters_per_unit}, "
                                  f"{self.units.up_axis})")
         all_times = sorted({t for ps in self.pieces.values() for p in ps for t in p.times})
+        animated = [p for ps in self.pieces.values() for p in ps if p.times]
+        if any(p.times != animated[0].times for p in animated[1:]):
+            # a piece without a sample at some frame holds its nearest pose there
+            log.warning("%s: garment pieces have different time samples (%s); frames use held values",
+                        first.name, "; ".join(f"{p.path}: {format_frames(p.times)}" for p in animated))
         if not all_times:
             self.times: list[float | None] = [None]  # static garment: one pose, default value
         else:
@@ -227,7 +232,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
             try:
                 res = refitter.refit(bodies[name].mesh(t))
             except InputError as exc:
-                failed[name] = (type(exc).__name__, f"frame {t}: {exc}")
+                failed[name] = (type(exc).__name__, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
                 del bodies[name], results[name]
                 continue
             parts = res.garment_points if len(pieces) > 1 else [res.points]
