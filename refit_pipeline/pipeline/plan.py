@@ -330,7 +330,8 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
 
 def _refuse_overwriting_inputs(plan: Plan) -> None:
     """An output path must never be one of the input layers (sources are never changed)."""
-    stages = {g.stage for g in plan.garments.values()} | {b.stage for b in plan.bodies.values()}
+    used = {plan.sources[t.unit] for t in plan.tasks} | {t.target for t in plan.tasks}
+    stages = {g.stage for g in plan.garments.values()} | {plan.bodies[c].stage for c in used}
     inputs = {os.path.realpath(f) for s in stages for f in _cached_layer_files(s)} | {os.path.realpath(s) for s in stages}
     outputs = [p for t in plan.tasks for p in t.outputs.values()]  # selected or not
     outputs += [str(plan.assembly_file(g)) for g in plan.garments] + [str(plan.out_dir / MANIFEST_NAME)]
