@@ -95,3 +95,33 @@ def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
         assert over.sum() > 1000
         crossing = gh[over] < gs[nearest[over]]
         assert crossing.mean() < 0.005, f"{name}: {crossing.mean():.2%} of hoodie vertices under the shirt"
+
+
+def test_jeans_cuffs_stay_folded_with_either_frame_field():
+    from scipy.sparse.csgraph import shortest_path
+    from scipy.spatial import cKDTree
+
+    from refit_pipeline.usd.mesh import subset_vertices
+    from refit_pipeline.usd.stage import open_stage
+
+    frame = 1
+    jeans, w = _garment("jeans", frame)
+    src = _body("adult_male", frame)
+    stage = open_stage(ASSETS / "garments" / "jeans.usdc")
+    subsets = subset_vertices(stage.GetPrimAtPath("/Garment/Jeans"))
+    cuff = np.unique(np.concatenate([v for k, v in subsets.items() if k.startswith("cuff")]))
+    # stacked pairs: bound within 5 mm on the body, >= 3 mm apart in height, and on
+    # different sheets of the fold (more than 6 edges apart along the garment)
+    hops = shortest_path(jeans.topology.vertex_adjacency[cuff][:, cuff], unweighted=True, directed=False)
+    g0, p0 = _signed_gap(src, jeans.points[cuff])
+    dist, nn = cKDTree(p0).query(p0, k=16)
+    pairs = [(i, j) for i in range(len(cuff)) for j, dd in zip(nn[i], dist[i])
+             if dd < 0.5 and g0[j] > g0[i] + 0.3 and hops[i, j] > 6]
+    assert len(pairs) > 200
+    inner, outer = np.array(pairs).T
+    tgt = _body("heavy_adult", frame)
+    for field in ("source", "target"):
+        r = GarmentRefitter(jeans, src, RefitOptions(frame_field=field), tightness=w).refit(tgt)
+        assert r.converged
+        g1, _ = _signed_gap(tgt, r.points[cuff])
+        assert np.all(g1[outer] > g1[inner]), f"{field}: the cuff unfolded"

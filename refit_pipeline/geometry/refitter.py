@@ -90,6 +90,10 @@ class RefitOptions:
     set_weight : float
         Weight of stencils enlarged by seam sets or clusters, relative to a one-ring
         stencil of the same vertex after scale normalisation (see ``_stencil_weights``).
+    frame_field : {"source", "target"}
+        ``"source"``: the source body's smoothest direction field carried to the target by
+        the per-vertex body rotations (computed once per source pose). ``"target"``: the
+        target's own smoothest field (one field computation per target, ~1-2 s).
     anchor : float
         Rebinding weight pulling each binding point back toward its initial-warp point
         (0 = the talk's plain closest point). Without it, a body with a near-symmetry
@@ -107,6 +111,7 @@ class RefitOptions:
     max_set_size: int = 16
     max_cluster_size: int = 8
     max_twist_deg: float = 30.0
+    frame_field: str = "source"
     anchor: float = 0.3
     gap_scale: float = 0.01
     max_jump_ratio: float = 4.0
@@ -126,6 +131,8 @@ class RefitOptions:
             raise ValueError("RefitOptions.tolerance must be > 0")
         if not self.tightness > 0:
             raise ValueError("RefitOptions.tightness must be > 0")
+        if self.frame_field not in ("source", "target"):
+            raise ValueError("RefitOptions.frame_field must be 'source' or 'target'")
         if not self.anchor >= 0:
             raise ValueError("RefitOptions.anchor must be >= 0")
 
@@ -361,10 +368,12 @@ class GarmentRefitter:
         t1 = time.perf_counter()
         proximity = BodyProximity(target_body)
         normals = smooth_normals(target_body, opts.normal_smoothing)
-        # a frame field on the target: the source body's smooth field carried over by the
-        # per-vertex body rotations (smooth, and computed once per source pose)
-        field_src = direction_field(self.source)
-        field = apply_rotations(rotations, field_src)
+        if opts.frame_field == "target":
+            field = direction_field(target_body)  # the target's own smoothest field
+        else:
+            # the source body's smooth field carried over by the per-vertex body rotations
+            # (smooth, corresponds to the source's, and computed once per source pose)
+            field = apply_rotations(rotations, direction_field(self.source))
         field -= np.sum(field * normals, axis=1)[:, None] * normals
         field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
         anchor_points = z - d
