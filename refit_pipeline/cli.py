@@ -76,14 +76,34 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
                      out_dir=out_dir)
     selected = plan.selected
     if dry_run:
+        from refit_pipeline.pipeline.execute import body_fingerprint
+
         status = task_status(plan, force)
+        prints: dict[str, str] = {}
+
+        def fingerprint(name: str) -> str:
+            if name not in prints:
+                try:
+                    prints[name] = body_fingerprint(plan.bodies[name])
+                except InputError as exc:
+                    prints[name] = f"error: {exc}"
+            return prints[name]
+
+        problems = 0
         for t in selected:
             state = "up-to-date" if status[t.id] else "run"
+            src, tgt = fingerprint(plan.sources[t.unit]), fingerprint(t.target)
+            note = ""
+            if tgt.startswith("error: ") or src.startswith("error: "):
+                state, note = "bad-input", "  " + (tgt if tgt.startswith("error: ") else src)
+            elif src != tgt:
+                state, note = "bad-input", f"  connectivity differs from {plan.sources[t.unit]} ({tgt} vs {src})"
+            problems += state == "bad-input"
             outs = ", ".join(os.path.relpath(p) for p in t.outputs.values())
-            click.echo(f"{state:10s} {t.id:30s} {outs}")
-        click.echo(f"{sum(not s for s in status.values())} to run, {sum(status.values())} up to date; "
-                   f"output {plan.out_dir}", err=True)
-        return EXIT_OK
+            click.echo(f"{state:10s} {t.id:30s} {outs}{note}")
+        click.echo(f"{sum(not s for s in status.values())} to run, {sum(status.values())} up to date, "
+                   f"{problems} with bad inputs; output {plan.out_dir}", err=True)
+        return EXIT_INPUT if problems else EXIT_OK
     summary = run_plan(plan, workers=workers, force=force, progress_mode=progress_mode,
                        log_level=ctx.obj["level"], log_json=ctx.obj["log_json"])
     for tid, (kind, msg) in summary.failed.items():

@@ -311,6 +311,18 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
     return done, failed
 
 
+def body_fingerprint(ref: BodyRef) -> str:
+    """Connectivity fingerprint of a character's body mesh (opens the stage)."""
+    from refit_pipeline.usd.garment import default_prim
+    from refit_pipeline.usd.mesh import read_topology
+    from refit_pipeline.usd.skel import resolve_body_prim
+    from refit_pipeline.usd.stage import get_prim, open_stage
+
+    stage = open_stage(ref.stage)
+    prim = resolve_body_prim(get_prim(stage, ref.prim) if ref.prim else default_prim(stage))
+    return read_topology(prim).fingerprint
+
+
 def unit_times(garments: list[GarmentJob], frames: tuple[int, ...] | None) -> list[float | None]:
     """The time codes a unit will be refit at (opens the garment stages)."""
     return UnitData(garments, frames).all_times
