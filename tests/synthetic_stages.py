@@ -112,10 +112,12 @@ def _new_stage(path: Path, *, meters_per_unit=0.01, up_axis="Y", frames=None):
     return stage
 
 
-def _set_points(mesh: UsdGeom.Mesh, per_frame: dict[float, np.ndarray] | None, rest: np.ndarray):
+def _set_points(mesh: UsdGeom.Mesh, per_frame: dict[float, np.ndarray] | None, rest: np.ndarray,
+                default: bool = False):
     attr = mesh.CreatePointsAttr()
-    if per_frame is None:
+    if per_frame is None or default:
         attr.Set(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)))
+    if per_frame is None:
         return
     for t, p in per_frame.items():
         attr.Set(Vt.Vec3fArray.FromNumpy(p.astype(np.float32)), t)
@@ -221,7 +223,7 @@ def garment_points(frame: float | None, around=12, rows=3) -> np.ndarray:
 
 def write_garment(path: Path, frames=(1, 2, 3), *, name="Tshirt", root="Garment",
                   meters_per_unit=0.01, up_axis="Y", radius=(12.0, 10.0), height=(-5.0, 5.0),
-                  tightness=True, root_translate=None) -> Path:
+                  tightness=True, root_translate=None, default=False) -> Path:
     """A tube garment at ``/<root>/<name>`` posed on the scale-1 character.
 
     ``root_translate`` adds a transform on the root Xform (points are then authored
@@ -239,7 +241,7 @@ def write_garment(path: Path, frames=(1, 2, 3), *, name="Tshirt", root="Garment"
     mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts))
     mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(indices))
     per_frame = {float(f): p + frame_offset(f) - shift for f in frames} if frames else None
-    _set_points(mesh, per_frame, p - shift)
+    _set_points(mesh, per_frame, p - shift, default)
     pv = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
                                                  UsdGeom.Tokens.faceVarying)
     pv.Set(Vt.Vec2fArray.FromNumpy(uv))

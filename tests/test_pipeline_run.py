@@ -274,3 +274,16 @@ def test_parallel_jobs_split_frames_not_targets(config_file, assets):
     assert sorted(t for j in jobs for t in j.times) == list(FRAMES)
     assert all([b.name for b in j.targets] == ["wide", "tall"] for j in jobs)
     assert len(jobs) == 2
+
+
+def test_default_value_of_an_animated_garment_is_refit_too(config_file, assets):
+    from synthetic_stages import write_garment
+
+    write_garment(assets["shirt"], FRAMES, name="Shirt", default=True)  # like the sample assets
+    assert _run(config_file, "--target", "wide") == 0
+    stage = Usd.Stage.Open(str(assets["root"] / "out/garments/shirt.usda"))
+    stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").SetVariantSelection("wide")
+    attr = stage.GetPrimAtPath("/Garment/Shirt").GetAttribute("points")
+    assert attr.GetTimeSamples() == list(FRAMES)
+    np.testing.assert_array_equal(np.asarray(attr.Get(Usd.TimeCode.Default())), np.asarray(attr.Get(1.0)))
+    assert np.abs(np.asarray(attr.Get(Usd.TimeCode.Default())) - garment_points(None)).max() > 0.3

@@ -237,7 +237,12 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 continue
             parts = res.garment_points if len(pieces) > 1 else [res.points]
             for (g, p), world in zip(owner, parts):
-                results[name][g][p.path][t] = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
+                local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
+                results[name][g][p.path][t] = local
+                if p.has_default and t == data.all_times[0]:
+                    # the asset's default value is unrefit; readers at the default time code
+                    # get the refit of the first frame instead
+                    results[name][g][p.path][None] = local
             if not res.converged and solver["mode"] == "full":
                 log.debug("%s -> %s frame %s: not converged after %d iterations", source.name, name, t,
                           res.iterations)

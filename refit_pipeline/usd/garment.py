@@ -112,6 +112,9 @@ class GarmentPiece:
             weights = weights * mult
         self.tightness = weights
         self.times = points_time_samples(prim)
+        # an animated mesh may also carry a default value (read at Usd.TimeCode.Default())
+        attr = prim.GetAttribute("points")
+        self.has_default = bool(self.times) and attr.Get(Usd.TimeCode.Default()) is not None
 
     def world_points(self, time: Usd.TimeCode) -> np.ndarray:
         """(n, 3) world points; checks the count against the connectivity."""
