@@ -16,6 +16,7 @@ from pxr import Usd
 from refit_pipeline.cli import main
 from refit_pipeline.pipeline.config import load_config
 from refit_pipeline.pipeline.plan import make_plan
+from usd_diagnostics import no_diagnostics
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_CONFIG = REPO / "configs" / "sample.yaml"
@@ -45,7 +46,8 @@ def test_sample_slice_runs_and_resolves(sample_assets, tmp_path, hashes):
     out = tmp_path / "out"
     args = ["-q", "run", str(SAMPLE_CONFIG), "--garment", "skirt", "--target", "teen_female", "--frames", "2",
             "--output", str(out), "--progress", "none"]
-    assert main(args) == 0
+    with no_diagnostics():
+        assert main(args) == 0
     assembly = out / "garments/skirt.usda"
     refit, samples = _points(assembly, "/Garment/Skirt", "teen_female", 2)
     original, all_samples = _points(assembly, "/Garment/Skirt", "adult_female", 2)
@@ -54,6 +56,22 @@ def test_sample_slice_runs_and_resolves(sample_assets, tmp_path, hashes):
     assert np.abs(refit - original).max() > 0.5  # centimetres: visibly refit
     assert main(args) == 0  # up to date
     assert (hashes(sample_assets / "garments") | hashes(sample_assets / "characters")) == before
+
+
+@pytest.mark.parametrize("character", ["teen_male", "elder"])
+def test_skinned_sample_bodies_match_their_baked_points(sample_assets, character):
+    from refit_pipeline.usd.mesh import world_points
+    from refit_pipeline.usd.skel import BodyEvaluator
+    from refit_pipeline.usd.stage import open_stage
+
+    skinned = open_stage(sample_assets / f"characters/{character}.usdc")
+    baked = open_stage(sample_assets / f"characters/{character}_baked.usdc")
+    body = BodyEvaluator(skinned.GetPrimAtPath("/Character/Body"))
+    assert body.skinned
+    for t in body.time_samples():
+        np.testing.assert_allclose(body.points(Usd.TimeCode(t)),
+                                   world_points(baked.GetPrimAtPath("/Character/Body"), Usd.TimeCode(t)),
+                                   atol=1e-3)
 
 
 @pytest.mark.slow
