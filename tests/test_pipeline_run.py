@@ -6,7 +6,6 @@ import json
 import os
 
 import numpy as np
-import pytest
 from pxr import Usd
 from scipy.spatial import cKDTree
 

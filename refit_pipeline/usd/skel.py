@@ -8,7 +8,7 @@ as UsdSkel specifies. ``UsdSkel.BakeSkinning`` is never used: it edits the stage
 from __future__ import annotations
 
 import numpy as np
-from pxr import Usd, UsdGeom, UsdSkel, Vt
+from pxr import Usd, UsdSkel, Vt
 
 from refit_pipeline.errors import InputError
 from refit_pipeline.usd.mesh import (
