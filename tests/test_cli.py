@@ -115,6 +115,14 @@ def test_inspect_lists_meshes_and_skel(assets, capsys):
     assert info["metersPerUnit"] == 0.01 and info["upAxis"] == "Y"
 
 
+def test_inspect_shows_the_assembly_variant_set(config_file, assets, capsys):
+    assert main(["-q", "run", str(config_file), "--progress", "none"]) == 0
+    assert main(["inspect", str(assets["root"] / "out/garments/shirt.usda")]) == 0
+    text = capsys.readouterr().out
+    assert "variant set /Garment{fit}: base, tall, wide (selected: base)" in text
+    assert "mesh /Garment/Shirt" in text
+
+
 def test_schema_command(capsys, tmp_path):
     assert main(["schema"]) == 0
     assert capsys.readouterr().out == json_schema_text()

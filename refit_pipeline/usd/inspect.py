@@ -18,7 +18,8 @@ def format_frames(times: list[float]) -> str:
 
 def inspect_stage(path: str) -> dict[str, Any]:
     """Stage metadata, Mesh prims (points, connectivity fingerprint, time samples, primvars,
-    subsets, skel binding), skeletons and animations.
+    subsets, skel binding), skeletons and animations, and variant sets (e.g. of an
+    assembly layer written by ``run``).
     """
     stage = open_stage(path)
     units = stage_units(stage)
@@ -32,8 +33,15 @@ def inspect_stage(path: str) -> dict[str, Any]:
         "compositionErrors": [str(e) for e in stage.GetCompositionErrors()],
         "meshes": [],
         "skeletons": [],
+        "variantSets": [],
     }
     for prim in stage.Traverse():
+        vsets = prim.GetVariantSets()
+        for name in vsets.GetNames():
+            vset = vsets.GetVariantSet(name)
+            info["variantSets"].append({"prim": str(prim.GetPath()), "name": name,
+                                        "variants": list(vset.GetVariantNames()),
+                                        "selection": vset.GetVariantSelection()})
         if prim.IsA(UsdGeom.Mesh):
             info["meshes"].append(_mesh_info(prim))
         elif prim.IsA(UsdSkel.Skeleton):
@@ -120,6 +128,9 @@ def format_inspect(info: dict[str, Any]) -> str:
             s = m["skel"]
             lines.append(f"  skel: skeleton {s['skeleton']} under {s['skelRoot']}"
                          + (f", blend shapes {', '.join(s['blendShapes'])}" if s["blendShapes"] else ""))
+    for v in info["variantSets"]:
+        lines.append(f"variant set {v['prim']}{{{v['name']}}}: {', '.join(v['variants'])} "
+                     f"(selected: {v['selection'] or 'none'})")
     for s in info["skeletons"]:
         lines.append(f"skeleton {s['path']}: {s['joints']} joints, animation {s['animation']} "
                      f"({s['animationTimeSamples']} time samples"
