@@ -27,6 +27,8 @@ garments:
     source: adult_male
     targets: all
     layer_group: upper
+    # weights from the asset's primvar; GeomSubset multipliers can adjust regions, e.g.
+    #   tightness: {primvar: "refit:tightness", subset_family: region, subsets: {collar: 1.5}}
     tightness: {primvar: "refit:tightness"}
     seams: {enabled: true, uv: st}
   hoodie:
