@@ -115,7 +115,7 @@ def main(argv=None):
                    st_idx=st_idx, subsets=g.subsets(), tightness=g.tightness(), color=g.color,
                    layer_group=g.layer_group, layer_index=g.layer_index)
         usd_write.write_garment(os.path.join(gdir, f"{gname}.usdc"), rec, POSE_TIMES)
-        ins = [round(percent_inside(P, pd["points"], ch.faces), 4) for P, pd in zip(posed, ch.pose_data())]
+        ins = [round(float(percent_inside(P, pd["points"], ch.faces)), 4) for P, pd in zip(posed, ch.pose_data())]
         report[gname] = {"inside_percent": {str(t): v for t, v in zip(POSE_TIMES, ins)}}
         manifest["garments"][gname] = {
             "file": f"garments/{gname}.usdc", "prim": f"/Garment/{prim}", "source_character": src,
@@ -162,7 +162,16 @@ def main(argv=None):
         json.dump(manifest, f, indent=2, sort_keys=True)
         f.write("\n")
     os.replace(tmp, os.path.join(ASSETS, "manifest.json"))
+    import readme
+    readme.write(manifest, os.path.join(ASSETS, "README.md"))
     log(f"[{time.time() - t0:6.1f}s] total .usdc size {sum(sizes.values()) / 1e6:.2f} MB")
+    if os.environ.get("SAMPLE_ASSETS_DUMP"):  # debugging aid: pickle the in-memory assets
+        import pickle
+        for g in built.values():
+            g.rig_weights = None
+            g.post_pose = None
+        with open(os.environ["SAMPLE_ASSETS_DUMP"], "wb") as f:
+            pickle.dump((chars, built), f)
     if not args.no_sheet:
         import contact_sheet
         contact_sheet.build(chars, built, os.path.join(REPO, "docs", "sample_assets.png"))

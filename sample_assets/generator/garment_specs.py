@@ -52,6 +52,8 @@ class Garment:
             m = pid == i
             lo, o = offs[n]
             out[m] = (uv[m] - lo) * UV_SCALE + o
+        out *= 0.98 / max(float(out.max()), 1e-9)  # fill the unit square (uniform scale: no distortion)
+        out += 0.01
         key = np.concatenate([pid[:, None], vid[:, None], np.round(out * 1e5).astype(np.int64)], 1)
         uniq, inv = np.unique(key, axis=0, return_inverse=True)
         vals = uniq[:, 2:].astype(np.float64) / 1e5
@@ -471,18 +473,20 @@ def build_skirt(B, n_theta=160, row_step=0.9):
 
     g.rig_weights = rig_weights
     g.grid_shape = (ny, n_theta)
-    g.post_pose = drape_skirt
+    g.post_pose = skirt_variants
     return g
 
 
-def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, stretch=1.03):
+def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, stretch=1.03, release=None):
     """Drape the skirt on the posed body, row by row (a tiny position-based cloth solve).
 
     The waistband rows follow the skinned body. Each lower row starts one rest segment below the
     row above along its rest (hanging) direction, then alternates: keep the distance to the row
     above, keep the row's edges from stretching beyond ``stretch`` times their rest length (cloth
     spans the gap between the thighs instead of falling into it) and project out of the body by
-    ``clearance``. The cloth thus lies over the thighs of a seated body and falls from the knees."""
+    ``clearance``. ``release`` (ny, nt) bool: only these vertices are solved, the others keep their
+    skinned positions (e.g. release below the knees only, so a seated skirt keeps lying on the
+    thighs and falls from the knees)."""
     from geom import ClosestPoint, Inside
 
     ny, nt = g.grid_shape
@@ -491,11 +495,18 @@ def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, s
     G = P.reshape(ny, nt, 3)
     R = g.V.reshape(ny, nt, 3)
     Q = G.copy()
-    for i in range(top_rows, ny):
+    if release is None:
+        release = np.ones((ny, nt), bool)
+        release[:top_rows] = False
+    for i in range(1, ny):
+        free = release[i]
+        if not free.any():
+            continue
+        fixed_q = G[i]
         dr = R[i] - R[i - 1]
         L = np.linalg.norm(dr, axis=1, keepdims=True)
         rest_e = np.linalg.norm(np.roll(R[i], -1, 0) - R[i], axis=1) * stretch
-        q = Q[i - 1] + dr
+        q = np.where(free[:, None], Q[i - 1] + dr, fixed_q)
         for it in range(iters):
             # row edges: stretch limit (both ends move)
             for _ in range(4):
@@ -516,7 +527,28 @@ def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, s
             n[ins] *= -1
             bad = ins | (dist < clearance)
             q[bad] = c[bad] + n[bad] * clearance
+            q[~free] = fixed_q[~free]
         Q[i] = q
     k = np.array([1, 4, 6, 4, 1], float) / 16
-    Q[top_rows:] = 0.5 * Q[top_rows:] + 0.5 * sum(k[j] * np.roll(Q[top_rows:], j - 2, axis=1) for j in range(5))
+    S = 0.5 * Q + 0.5 * sum(k[j] * np.roll(Q, j - 2, axis=1) for j in range(5))
+    Q = np.where(release[..., None], S, Q)
     return Q.reshape(-1, 3)
+
+
+def skirt_variants(g, P, body_pts, body_tris, pd, skel):
+    """Candidate poses of the skirt: fully draped, and draped only past the knees."""
+    ny, nt = g.grid_shape
+    out = [drape_skirt(g, P, body_pts, body_tris)]
+    G = P.reshape(ny, nt, 3)
+    rel = np.zeros((ny, nt), bool)
+    for side, sgn in (("L", 1), ("R", -1)):
+        hip = pd["t"][skel.index[f"upperleg01.{side}"]]
+        knee = pd["t"][skel.index[f"lowerleg01.{side}"]]
+        d = (knee - hip) / np.linalg.norm(knee - hip)
+        past = ((G - knee) @ d) > -12.0
+        mine = (G[..., 0] * sgn) >= 0
+        rel |= past & mine
+    # once released, the rest of the column is released too
+    rel = np.maximum.accumulate(rel, axis=0)
+    out.append(drape_skirt(g, P, body_pts, body_tris, release=rel))
+    return out

@@ -144,14 +144,14 @@ def pose_garment(g, ch, B, smooth_iters=4, inner=None, weights_from=None):
         P = ch.skel.skin(g.V, jidx, jw, pd["A"], pd["t"])
         body = _body_frame(ch, pd)
         if getattr(g, "post_pose", None) is not None and k > 0:
-            # keep the draped variant only if the body pierces it no more than the skinned one
-            Pd = g.post_pose(g, P, body[0], body[1])
-            Pd_fixed = push_out_of_body(Pd, body, g.min_clearance, A)
-            P_fixed = push_out_of_body(P, body, g.min_clearance, A)
-            cd = count_crossings(Pd_fixed, g.faces, body[0], ch.faces)
-            cs = count_crossings(P_fixed, g.faces, body[0], ch.faces)
-            g.drape_log = getattr(g, "drape_log", []) + [(k + 1, cd, cs)]
-            P = Pd if cd <= cs else P
+            # draped variants (first preferred) vs the plain skinned shape: keep the first one the
+            # body pierces least
+            cands = list(g.post_pose(g, P, body[0], body[1], pd, ch.skel)) + [P]
+            cnt = [count_crossings(push_out_of_body(c, body, g.min_clearance, A), g.faces, body[0], ch.faces)
+                   for c in cands]
+            best = int(np.argmin(cnt))
+            g.drape_log = getattr(g, "drape_log", []) + [(k + 1, cnt, best)]
+            P = cands[best]
         P = push_out_of_body(P, body, g.min_clearance, A)
         for lay, m in zip(inner, masks):
             P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 0.8), A, mask=m)
