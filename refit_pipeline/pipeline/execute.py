@@ -338,10 +338,6 @@ def _describe(exc: BaseException) -> str:
     return text if isinstance(exc, InputError) else f"{type(exc).__name__}: {text}"
 
 
-def task_file_paths(spec: JobSpec) -> list[Path]:
-    return [Path(p) for outs in spec.outputs.values() for p in outs.values()]
-
-
 def parse_stage_prim(text: str, option: str) -> tuple[str, str | None]:
     """``STAGE.usd:/Prim/Path`` -> (stage, prim path); ``STAGE.usd`` -> (stage, None)."""
     from refit_pipeline.errors import ConfigError
@@ -392,7 +388,6 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
         from refit_pipeline import errors
 
         raise getattr(errors, kind, InputError)(msg)
-    out_path = Path(out)
     layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
                               samples=results["target"]["garment"], meta=data.meta)
     export_atomic(layer, out_path)

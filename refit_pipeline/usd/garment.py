@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from pxr import Sdf, Usd
+from pxr import Usd
 
 from refit_pipeline.errors import InputError
 from refit_pipeline.usd.mesh import (
@@ -135,7 +135,3 @@ class GarmentPiece:
 
         t = self.topology
         return Mesh(points, t.counts, t.indices, uv=self.uv, uv_indices=self.uv_indices, name=self.name)
-
-
-def is_valid_prim_path(text: str) -> bool:
-    return Sdf.Path.IsValidPathString(text) and Sdf.Path(text).IsAbsolutePath()
