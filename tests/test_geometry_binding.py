@@ -63,3 +63,16 @@ def test_update_moves_the_indexed_surface():
     q = np.array([[5.0, 0, 3.0]])
     assert prox.query(q).distance[0] == pytest.approx(
         closest_points_brute_force(moved.points, moved.triangles, q).distance[0], abs=1e-9)
+
+
+def test_points_inside_a_closed_body():
+    from refit_pipeline.geometry.rays import points_inside
+
+    body = body_sphere(24, 12, radii=(1.0, 2.0, 1.0))
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-2.5, 2.5, size=(3000, 3))
+    inside = points_inside(body, q)
+    # compare with the analytic ellipsoid, away from the faceted surface
+    r = np.sqrt(q[:, 0] ** 2 + (q[:, 1] / 2) ** 2 + q[:, 2] ** 2)
+    clear = np.abs(r - 1) > 0.05
+    assert np.array_equal(inside[clear], r[clear] < 1)
