@@ -45,3 +45,25 @@ def test_no_tasks_is_complete_and_none_is_silent():
     p.update("x", 1.0)
     p.status("hi")
     assert out.getvalue() == err.getvalue() == ""
+
+
+def test_log_lines_do_not_garble_the_bar():
+    import logging
+
+    from refit_pipeline.pipeline import logs
+
+    tty = _Tty()
+    logs.setup_logging(logging.INFO)
+    handler = next(h for h in logging.getLogger("refit_pipeline").handlers if getattr(h, "_refit_pipeline", False))
+    handler.setStream(tty)
+    try:
+        p = Progress(2, "bar", stream=tty)
+        p.update("a", 0.5)
+        logging.getLogger("refit_pipeline.test").info("hello")
+        p.close()
+    finally:
+        logs.setup_logging(logging.INFO)  # back to sys.stderr
+    text = tty.getvalue()
+    # the bar is erased, the log line printed on its own line, then the bar redrawn
+    assert "\r\033[KINFO hello\n\r[" in text
+    assert logs._BarAwareHandler.bar is None

@@ -16,13 +16,32 @@ class JsonFormatter(logging.Formatter):
         return json.dumps(data)
 
 
+class _BarAwareHandler(logging.StreamHandler):
+    """Clears a live progress bar before a log line and redraws it after."""
+
+    bar = None  # the active refit_pipeline.pipeline.progress.Progress in bar mode, if any
+
+    def emit(self, record: logging.LogRecord) -> None:
+        bar = _BarAwareHandler.bar
+        if bar is not None:
+            bar.clear_line()
+        super().emit(record)
+        if bar is not None:
+            bar.redraw()
+
+
+def set_active_bar(bar) -> None:
+    """Register (or with None, unregister) the live progress bar log lines must not garble."""
+    _BarAwareHandler.bar = bar
+
+
 def setup_logging(level: int = logging.INFO, json_lines: bool = False) -> None:
     """Configure the ``refit_pipeline`` logger to write to stderr (idempotent)."""
     logger = logging.getLogger("refit_pipeline")
     for h in list(logger.handlers):
         if getattr(h, "_refit_pipeline", False):
             logger.removeHandler(h)
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _BarAwareHandler(sys.stderr)
     handler._refit_pipeline = True  # type: ignore[attr-defined]
     handler.setFormatter(JsonFormatter() if json_lines else logging.Formatter("%(levelname)s %(message)s"))
     logger.addHandler(handler)

@@ -34,6 +34,10 @@ class Progress:
         self._last_pct = -1
         self._last_plain = 0.0
         self._t0 = time.monotonic()
+        if self.mode == "bar":
+            from refit_pipeline.pipeline.logs import set_active_bar
+
+            set_active_bar(self)
 
     @property
     def percent(self) -> float:
@@ -88,7 +92,18 @@ class Progress:
     def _clear(self) -> None:
         self.stream.write("\r\033[K")
 
+    def clear_line(self) -> None:
+        """Erase the bar (before another line is printed)."""
+        self._clear()
+        self.stream.flush()
+
+    def redraw(self) -> None:
+        self._draw()
+
     def close(self) -> None:
         if self.mode == "bar":
+            from refit_pipeline.pipeline.logs import set_active_bar
+
+            set_active_bar(None)
             self.stream.write("\n")
             self.stream.flush()
