@@ -31,7 +31,8 @@ from garment_specs import build_hoodie, build_jeans, build_skirt, build_tshirt  
 from garments import BodyInfo  # noqa: E402
 from geom import quads_to_tris  # noqa: E402
 from mh_data import ANNY_VERSION, MakeHumanData, ensure_wheel  # noqa: E402
-from posing import count_crossings, layer_gap, percent_inside, pose_garment  # noqa: E402
+from posing import (_body_frame, count_crossings, layer_gap, percent_inside, pose_garment,  # noqa: E402
+                    separate_inner_layer)
 from skel import POSE_NAMES  # noqa: E402
 import usd_write  # noqa: E402
 
@@ -108,8 +109,20 @@ def main(argv=None):
             bodies[src] = BodyInfo(ch)
         B = bodies[src]
         g = builder(B)
-        posed = pose_garment(g, ch, B, inner=[built[o] for o in over], weights_from=[built[o] for o in over])
+        pose_garment(g, ch, B, inner=[built[o] for o in over], weights_from=[built[o] for o in over])
         built[gname] = g
+        log(f"[{time.time() - t0:6.1f}s] garment {gname}: built and posed, {len(g.V)} verts")
+    # layers: keep a margin under each outer layer (moves a handful of inner-layer vertices)
+    for gname, prim, src, builder, over in GARMENTS:
+        ch = chars[src]
+        for o in over:
+            inner_g = built[o]
+            inner_g.posed = [separate_inner_layer(Pi, Po, built[gname].faces, 0.6, body=_body_frame(ch, pd))
+                             for Pi, Po, pd in zip(inner_g.posed, built[gname].posed, ch.pose_data())]
+    for gname, prim, src, builder, over in GARMENTS:
+        ch = chars[src]
+        g = built[gname]
+        posed = g.posed
         st, st_idx = g.st()
         rec = dict(name=gname, prim=prim, source=src, points_per_pose=posed, faces=g.faces, st=st,
                    st_idx=st_idx, subsets=g.subsets(), tightness=g.tightness(), color=g.color,

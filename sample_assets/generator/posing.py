@@ -67,7 +67,7 @@ def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0, ma
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
         s = ((P - c) * n).sum(1)
         dist = np.linalg.norm(P - c, axis=1)
-        bad = (s < gap) & (dist < np.where(tri_b[f], 1.6, reach))
+        bad = (s < gap) & (dist < np.where(tri_b[f], 2.5, reach))
         if mask is not None:
             bad &= mask
         if not bad.any():
@@ -83,27 +83,29 @@ def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0, ma
     return P
 
 
-def pull_inside_layer(P, outer_pts, outer_faces, gap, A, body, clearance, iters=4):
-    """Move inner-layer points that come within ``gap`` of the outer layer inwards (along the outer
-    layer's normals), never closer than ``clearance`` to the body."""
-    T = quads_to_tris(outer_faces)
-    cp = ClosestPoint(outer_pts, T)
-    No = vertex_normals(outer_pts, outer_faces)
-    P = P.copy()
-    for it in range(iters):
-        c, f, b = cp.query(P)
-        n = np.einsum("nk,nkd->nd", b, No[T[f]])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
-        s = ((c - P) * n).sum(1)  # > 0: P is inside (below) the outer layer
-        bad = s < gap
-        if not bad.any():
-            break
-        P[bad] -= ((gap - s[bad]) + 0.05)[:, None] * n[bad]
-        P = push_out_of_body(P, body, clearance, A, iters=2)
+def separate_inner_layer(P_inner, P_outer, outer_faces, gap, body=None, clearance=0.2):
+    """Last touch for layers: inner-layer vertices closer than ``gap`` to the outer layer move
+    directly away from it (they lie under it: the layers do not cross), by the missing distance,
+    as long as they stay ``clearance`` outside the body."""
+    cp = ClosestPoint(P_outer, quads_to_tris(outer_faces))
+    c, _, _ = cp.query(P_inner)
+    v = P_inner - c
+    d = np.linalg.norm(v, axis=1)
+    bad = d < gap
+    P = P_inner.copy()
+    if not bad.any():
+        return P
+    P[bad] += v[bad] / np.maximum(d[bad], 1e-9)[:, None] * (gap - d[bad])[:, None]
+    if body is not None:
+        Vb, Tb, bcp, inside, Nb = body
+        cb, _, _ = bcp.query(P[bad])
+        ok = ~inside(P[bad]) & (np.linalg.norm(P[bad] - cb, axis=1) >= clearance)
+        idx = np.nonzero(bad)[0]
+        P[idx[~ok]] = P_inner[idx[~ok]]
     return P
 
 
-def pose_garment(g, ch, B, smooth_iters=4, inner=None, weights_from=None):
+def pose_garment(g, ch, B, smooth_iters=12, inner=None, weights_from=None):
     """List of posed points (one per character pose) for a garment authored on ``ch``.
 
     ``inner``: already posed garments (a list, innermost first) this one is worn over; after
@@ -154,7 +156,7 @@ def pose_garment(g, ch, B, smooth_iters=4, inner=None, weights_from=None):
             P = cands[best]
         P = push_out_of_body(P, body, g.min_clearance, A)
         for lay, m in zip(inner, masks):
-            P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 0.8), A, mask=m)
+            P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 1.0), A, mask=m)
         out.append(P)
     g.posed = out
     return out
