@@ -22,12 +22,15 @@ test-all: $(STAMP)
 	$(PY) -m pytest -q -m ''
 
 demo: $(STAMP)
-	$(VENV)/bin/refit-pipeline run configs/sample.yaml
+	$(VENV)/bin/refit-pipeline run configs/sample.yaml --workers 2
 	@echo ""
-	@echo "Refit garments written under out/sample/ (one assembly .usda per garment with a"
-	@echo "variant set 'fit': one variant per character)."
-	@echo "View: usdview out/sample/<garment>.usda, then pick a variant in the 'fit' variant set,"
-	@echo "or: $(VENV)/bin/refit-pipeline inspect out/sample/<garment>.usda"
+	@echo "Done. Outputs are in out/sample/:"
+	@echo "  out/sample/garments/<garment>.usda   assembly layer: the untouched garment plus a variant"
+	@echo "                                       set 'fit' with one variant per character"
+	@echo "  out/sample/tasks/<garment>/<target>.usdc   the refit points, one time sample per pose"
+	@echo "View: usdview out/sample/garments/tshirt.usda (pick a 'fit' variant; add the character"
+	@echo "from sample_assets/characters/ to see it worn), or:"
+	@echo "  $(VENV)/bin/refit-pipeline inspect out/sample/garments/tshirt.usda"
 
 bench: $(STAMP)
 	$(PY) bench/bench_engine.py
