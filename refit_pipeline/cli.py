@@ -195,9 +195,30 @@ def _one_line(exc: BaseException) -> str:
     return str(exc).strip() or type(exc).__name__
 
 
+def _adopt_usd_thread_limit() -> None:
+    """Honour PXR_WORK_THREAD_LIMIT without pxr's stderr banner.
+
+    Farms set the variable to fit a slot; pxr then prints a multi-line banner on stderr at
+    import, which breaks our one-line errors. Take the value out of the environment before
+    pxr loads (worker processes inherit that) and apply it through the Work API.
+    """
+    value = os.environ.pop("PXR_WORK_THREAD_LIMIT", None)
+    if value is None:
+        return
+    try:
+        limit = int(value)
+    except ValueError:
+        return
+    os.environ["REFIT_PIPELINE_USD_THREADS"] = str(limit)
+    from pxr import Work  # noqa: PLC0415 - only after the variable is gone
+
+    Work.SetConcurrencyLimit(limit)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console-script entry point; returns the process exit code (see module docstring)."""
     args = list(sys.argv[1:] if argv is None else argv)
+    _adopt_usd_thread_limit()
     debug = "--debug" in args or os.environ.get("REFIT_PIPELINE_DEBUG") == "1"
     try:
         rv = cli.main(args=args, prog_name="refit-pipeline", standalone_mode=False)

@@ -140,3 +140,13 @@ def test_log_json(config_file, capsys):
 def test_help_and_version(args, capsys):
     assert main(args) == 0
     assert capsys.readouterr().out
+
+
+def test_usd_thread_limit_from_the_farm_keeps_errors_one_line(tmp_path):
+    import os
+
+    env = dict(os.environ, PXR_WORK_THREAD_LIMIT="1")
+    proc = subprocess.run([sys.executable, "-m", "refit_pipeline", "inspect", str(tmp_path / "nothere.usda")],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 3
+    assert proc.stderr.strip() == f"input error: {tmp_path / 'nothere.usda'}: file not found"

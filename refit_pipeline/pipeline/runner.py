@@ -95,9 +95,10 @@ def _worker_init(log_level: int, log_json: bool, threads: int) -> None:
     from refit_pipeline.pipeline.logs import setup_logging
 
     setup_logging(log_level, log_json)
-    # Work.SetConcurrencyLimit rather than PXR_WORK_THREAD_LIMIT: same effect, no banner
-    if "PXR_WORK_THREAD_LIMIT" not in os.environ:
-        Work.SetConcurrencyLimit(threads)
+    # Work.SetConcurrencyLimit rather than PXR_WORK_THREAD_LIMIT: same effect, no banner;
+    # a limit the user gave (taken over by the CLI, see cli._adopt_usd_thread_limit) wins
+    user = os.environ.get("REFIT_PIPELINE_USD_THREADS") or os.environ.get("PXR_WORK_THREAD_LIMIT")
+    Work.SetConcurrencyLimit(int(user) if user and user.lstrip("-").isdigit() else threads)
 
 
 def _run_job_with_queue(spec: JobSpec, q) -> JobResult:
