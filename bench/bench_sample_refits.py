@@ -44,19 +44,9 @@ MODES = ["warp", "relax", "full"]
 
 
 def read_mesh(path: Path, prim_path: str, frame: int, name: str):
-    from pxr import Usd  # noqa: PLC0415
+    from refit_pipeline.usd.mesh import load_mesh  # noqa: PLC0415
 
-    from refit_pipeline.usd.mesh import read_topology, read_uv, read_vertex_float_primvar, world_points  # noqa: PLC0415
-    from refit_pipeline.usd.stage import open_stage  # noqa: PLC0415
-
-    stage = open_stage(path)
-    prim = stage.GetPrimAtPath(prim_path)
-    topo = read_topology(prim)
-    pts = world_points(prim, Usd.TimeCode(frame))
-    uv = read_uv(prim, "st")
-    w = read_vertex_float_primvar(prim, "refit:tightness", len(pts))
-    return Mesh(pts, topo.counts, topo.indices, uv=None if uv is None else uv[0],
-                uv_indices=None if uv is None else uv[1], name=name), w
+    return load_mesh(path, prim_path, frame)
 
 
 def body(name: str, frame: int) -> Mesh:

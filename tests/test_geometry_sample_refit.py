@@ -20,20 +20,9 @@ pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists
 
 
 def _read(path: Path, prim_path: str, frame: int, name: str) -> tuple[Mesh, np.ndarray | None]:
-    from pxr import Usd
+    from refit_pipeline.usd.mesh import load_mesh
 
-    from refit_pipeline.usd.mesh import read_topology, read_uv, read_vertex_float_primvar, world_points
-    from refit_pipeline.usd.stage import open_stage
-
-    stage = open_stage(path)
-    prim = stage.GetPrimAtPath(prim_path)
-    topo = read_topology(prim)
-    pts = world_points(prim, Usd.TimeCode(frame))
-    uv = read_uv(prim, "st")
-    weights = read_vertex_float_primvar(prim, "refit:tightness", len(pts))
-    mesh = Mesh(pts, topo.counts, topo.indices, uv=None if uv is None else uv[0],
-                uv_indices=None if uv is None else uv[1], name=name)
-    return mesh, weights
+    return load_mesh(path, prim_path, frame)
 
 
 def _body(name: str, frame: int) -> Mesh:

@@ -227,3 +227,42 @@ def subset_vertices(prim: Usd.Prim, family: str | None = None) -> dict[str, np.n
             continue  # edge subsets carry no per-vertex meaning here
         out[s.GetPrim().GetName()] = v.astype(np.int32)
     return out
+
+
+def load_mesh(path, prim_path: str, time: float | None = None, *, uv: str | None = "st",
+              tightness: str | None = "refit:tightness"):
+    """Read one Mesh prim of a stage into an engine :class:`~refit_pipeline.Mesh` (for scripts).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The stage file (opened read-only, layers locked).
+    prim_path : str
+        The Mesh prim.
+    time : float, optional
+        Time code; None reads the default value.
+    uv : str, optional
+        Texture-coordinate primvar giving the sewing panels (None: no UVs).
+    tightness : str, optional
+        Vertex float primvar of tightness weights (None: not read).
+
+    Returns
+    -------
+    mesh : Mesh
+        World-space points at ``time``.
+    weights : (n,) float or None
+        The tightness primvar, when present.
+    """
+    from refit_pipeline import Mesh
+    from refit_pipeline.usd.stage import get_prim, open_stage
+
+    stage = open_stage(path)
+    prim = get_prim(stage, prim_path)
+    as_mesh(prim)
+    topo = read_topology(prim)
+    pts = world_points(prim, Usd.TimeCode.Default() if time is None else Usd.TimeCode(time))
+    st = read_uv(prim, uv) if uv else None
+    weights = read_vertex_float_primvar(prim, tightness, len(pts)) if tightness else None
+    mesh = Mesh(pts, topo.counts, topo.indices, uv=None if st is None else st[0],
+                uv_indices=None if st is None else st[1], name=f"{path}:{prim_path}")
+    return mesh, weights
