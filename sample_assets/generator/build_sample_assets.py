@@ -32,7 +32,7 @@ from garments import BodyInfo  # noqa: E402
 from geom import quads_to_tris  # noqa: E402
 from mh_data import ANNY_VERSION, MakeHumanData, ensure_wheel  # noqa: E402
 from posing import (_body_frame, count_crossings, layer_gap, percent_inside, pose_garment,  # noqa: E402
-                    separate_inner_layer)
+                    resolve_outfit, separate_inner_layer)
 from skel import POSE_NAMES  # noqa: E402
 import usd_write  # noqa: E402
 
@@ -119,6 +119,8 @@ def main(argv=None):
             inner_g = built[o]
             inner_g.posed = [separate_inner_layer(Pi, Po, built[gname].faces, 0.6, body=_body_frame(ch, pd))
                              for Pi, Po, pd in zip(inner_g.posed, built[gname].posed, ch.pose_data())]
+    # outfit: the tops' hems stay outside the jeans waistband where the poses squeeze them together
+    resolve_outfit(built["jeans"], [built["tshirt"], built["hoodie"]], chars["adult_male"], log=log)
     for gname, prim, src, builder, over in GARMENTS:
         ch = chars[src]
         g = built[gname]

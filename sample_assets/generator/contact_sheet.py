@@ -55,7 +55,7 @@ def build(chars, garments, path):
         labels.append(lab)
     pb = [[-85, 0, -70], [85, 195, 70]]
     combos = [("tshirt", ["tshirt"]), ("hoodie over tshirt", ["tshirt", "hoodie"]), ("jeans", ["jeans"]),
-              ("skirt", ["skirt"])]
+              ("skirt", ["skirt"]), ("outfit", ["jeans", "tshirt", "hoodie"])]
     for title, names in combos:
         src = garments[names[0]].source
         ch = chars[src]

@@ -33,15 +33,20 @@ class Garment:
         uv = self.corner_uv.reshape(-1, 2).copy()
         pid = np.repeat(np.array([names.index(p) for p in self.panel]), 4)
         vid = self.faces.reshape(-1)
-        # lay panels out left to right, rows of total width <= ~1
-        offs = {}
-        x = y = 0.0
-        row_h = 0.0
+        # shelf packing, tallest panels first, rows about as wide as the layout is tall
+        ext = {}
         for i, n in enumerate(names):
             m = pid == i
             lo, hi = uv[m].min(0), uv[m].max(0)
-            w, h = (hi - lo) * UV_SCALE
-            if x + w > 1.0 and x > 0:
+            ext[n] = (lo, (hi - lo) * UV_SCALE)
+        area = sum(float(w * h) for _, (w, h) in ext.values())
+        row_w = max(max(float(e[1][0]) for e in ext.values()), 1.15 * np.sqrt(area))
+        offs = {}
+        x = y = 0.0
+        row_h = 0.0
+        for n in sorted(names, key=lambda n: (-round(float(ext[n][1][1]), 6), n)):
+            lo, (w, h) = ext[n]
+            if x + w > row_w and x > 0:
                 x, y = 0.0, y + row_h + 0.02
                 row_h = 0.0
             offs[n] = (lo, np.array([x, y]))

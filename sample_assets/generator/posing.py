@@ -197,3 +197,47 @@ def count_crossings(P1, F1, P2, F2):
         hit = (np.asarray(res["geomID"]) >= 0) & (tfar < L)
         total += int(hit.sum())
     return total
+
+
+def resolve_outfit(lower, tops, ch, gap=0.5, log=None):
+    """Keep tops (innermost first, e.g. [tshirt, hoodie]) outside a lower garment (jeans) where they
+    overlap at the waist, pose by pose; a pose is changed only if the result has fewer tops/lower
+    edge crossings, no new crossing between the tops and stays within 0.5 % inside the body."""
+    from geom import adjacency as _adj
+
+    A = {id(g): _adj(g.faces, len(g.V)) for g in tops}
+    # rest-space masks: the part of each top near the lower garment and not over an inner top
+    cpl = ClosestPoint(lower.V, quads_to_tris(lower.faces))
+    masks = []
+    for i, g in enumerate(tops):
+        c, _, _ = cpl.query(g.V)
+        m = np.linalg.norm(g.V - c, axis=1) < 6.0
+        for inner in tops[:i]:
+            ci, _, _ = ClosestPoint(inner.V, quads_to_tris(inner.faces)).query(g.V)
+            m &= np.linalg.norm(g.V - ci, axis=1) > 3.0
+        masks.append(m)
+    for k, pd in enumerate(ch.pose_data()):
+        before = [count_crossings(lower.posed[k], lower.faces, g.posed[k], g.faces) for g in tops]
+        if sum(before) == 0:
+            continue
+        body = _body_frame(ch, pd)
+        new = []
+        for i, g in enumerate(tops):
+            P = push_outside_layer(g.posed[k], lower.posed[k], lower.faces, gap, A[id(g)], mask=masks[i])
+            P = push_out_of_body(P, body, g.min_clearance, A[id(g)])
+            for inner, Pin in zip(tops[:i], new):
+                P = push_outside_layer(P, Pin, inner.faces, getattr(inner, "layer_gap", 1.0), A[id(g)])
+            new.append(P)
+        for i in range(len(tops) - 1):
+            new[i] = separate_inner_layer(new[i], new[i + 1], tops[i + 1].faces, 0.6, body=body)
+        after = [count_crossings(lower.posed[k], lower.faces, P, g.faces) for g, P in zip(tops, new)]
+        tops_cross = sum(count_crossings(new[i], tops[i].faces, new[i + 1], tops[i + 1].faces)
+                         for i in range(len(tops) - 1))
+        ins = [percent_inside(P, pd["points"], ch.faces) for P in new]
+        ok = sum(after) < sum(before) and tops_cross == 0 and max(ins) <= 0.4
+        if log:
+            log(f"  outfit t={k + 1}: crossings {before} -> {after}, tops crossing {tops_cross}, "
+                f"inside {[round(float(x), 3) for x in ins]} -> {'kept' if ok else 'rejected'}")
+        if ok:
+            for g, P in zip(tops, new):
+                g.posed[k] = P

@@ -135,9 +135,11 @@ wheel's sha256. Total size of the `.usdc` files: {size:.1f} MB.
 * Garments are posed by skinning plus penetration resolution, not cloth simulation: no gravity
   folds; the seated skirt keeps its skinned shape (lying on the thighs, hem draping a little at the
   knees) because the row drape would let the thighs through.
-* Layers are resolved within a layer group only: the tshirt/hoodie hems and the jeans waistband
-  are apart at rest and in the walk and arms-raised poses but intersect in the seated pose
-  ({outfit}), so do not render them together seated without a resolve pass.
+* Layers are guaranteed within a layer group (tshirt -> hoodie). Across groups, the tops' hems are
+  kept outside the jeans waistband where a pose squeezes them together (only where that does not
+  break the tshirt/hoodie layering): they are apart at rest, in the walk and with arms raised; in the
+  seated pose some edges still cross in the belly/thigh crease under the hems ({outfit} edge
+  crossings), which is hidden in renders but a real intersection.
 """
 
 
