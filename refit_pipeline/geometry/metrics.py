@@ -1,0 +1,108 @@
+"""Fit-quality metrics: how a refit garment differs from its source fit.
+
+All functions compare a garment's source positions with refit positions of the same
+topology (and, where needed, the source and target bodies). Per-element arrays are
+returned so callers pick their statistics (mean, p95...).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .binding import closest_points
+from .mesh import Mesh
+
+__all__ = [
+    "edge_length_distortion",
+    "area_distortion",
+    "dihedral_change",
+    "gap_change",
+    "panel_affine_deviation",
+    "triangle_dihedrals",
+]
+
+
+def edge_length_distortion(garment: Mesh, points: np.ndarray) -> np.ndarray:
+    """(e,) float: |l / l0 - 1| for every mesh edge (0 = edge spans kept)."""
+    e = garment.topology.edges
+    l0 = np.linalg.norm(garment.points[e[:, 1]] - garment.points[e[:, 0]], axis=1)
+    l1 = np.linalg.norm(points[e[:, 1]] - points[e[:, 0]], axis=1)
+    ok = l0 > 0
+    return np.abs(l1[ok] / l0[ok] - 1.0)
+
+
+def area_distortion(garment: Mesh, points: np.ndarray) -> np.ndarray:
+    """(f,) float: |A / A0 - 1| for every face with non-zero rest area."""
+    a0 = garment.face_areas()
+    a1 = garment.with_points(points).face_areas()
+    ok = a0 > 0
+    return np.abs(a1[ok] / a0[ok] - 1.0)
+
+
+def triangle_dihedrals(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Angles between the normals of fan triangles sharing an edge.
+
+    Returns
+    -------
+    pairs : (p,2) int
+        Triangle index pairs sharing an edge (manifold edges only).
+    angles : (p,) float
+        Angle between their normals, radians (0 = flat).
+    """
+    tri = mesh.triangles
+    e = np.sort(np.stack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]], axis=1).reshape(-1, 2), axis=1)
+    owner = np.repeat(np.arange(len(tri)), 3)
+    _, inv, counts = np.unique(e[:, 0] * np.int64(mesh.n_vertices) + e[:, 1], return_inverse=True,
+                               return_counts=True)
+    inv = inv.reshape(-1)
+    twice = counts[inv] == 2  # manifold interior edges
+    order = np.argsort(inv[twice], kind="stable")
+    own = owner[twice][order]
+    pairs = np.stack([own[0::2], own[1::2]], axis=1)
+    n = mesh.triangle_normals()
+    cos = np.clip(np.sum(n[pairs[:, 0]] * n[pairs[:, 1]], axis=1), -1.0, 1.0)
+    return pairs, np.arccos(cos)
+
+
+def dihedral_change(garment: Mesh, points: np.ndarray) -> np.ndarray:
+    """(p,) float: |change of dihedral angle| in degrees at every interior edge (bending)."""
+    pairs, a0 = triangle_dihedrals(garment)
+    _, a1 = triangle_dihedrals(garment.with_points(points))
+    return np.degrees(np.abs(a1 - a0))
+
+
+def gap_change(garment: Mesh, points: np.ndarray, source_body: Mesh, target_body: Mesh) -> np.ndarray:
+    """(n,) float: |distance to target body - distance to source body| per vertex (tightness kept)."""
+    g0 = closest_points(source_body, garment.points).distance
+    g1 = closest_points(target_body, points).distance
+    return np.abs(g1 - g0)
+
+
+def panel_affine_deviation(garment: Mesh, points: np.ndarray) -> np.ndarray:
+    """Per UV panel: how far the refit panel is from an affine image of the source panel.
+
+    The best affine map (least squares) from the panel's source vertices to its refit
+    vertices is fitted; the RMS residual is divided by the panel's RMS radius.
+
+    Returns
+    -------
+    (k,) float, one value per panel (empty without UVs).
+    """
+    islands = garment.uv_islands()
+    if islands is None:
+        return np.zeros(0)
+    t = garment.topology
+    out = []
+    corner_island = islands[t.corner_face]
+    for island in np.unique(islands):
+        verts = np.unique(t.face_vertex_indices[corner_island == island])
+        if verts.size < 4:
+            continue
+        x0 = garment.points[verts]
+        x1 = points[verts]
+        h = np.hstack([x0, np.ones((len(verts), 1))])
+        coef, *_ = np.linalg.lstsq(h, x1, rcond=None)
+        resid = x1 - h @ coef
+        radius = np.sqrt(np.mean(np.sum((x1 - x1.mean(0)) ** 2, axis=1)))
+        out.append(np.sqrt(np.mean(np.sum(resid ** 2, axis=1))) / max(radius, 1e-300))
+    return np.asarray(out)
