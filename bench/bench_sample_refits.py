@@ -8,7 +8,13 @@ the full method, side by side. Metrics:
 - non-affine distortion: per vertex, residual of the best affine map of the source
   one-ring onto the refit one-ring, relative to the ring size (mean and p95);
 - gap error: | distance to target body - distance to source body | (cm, mean and p95);
-- new inside %: garment vertices inside the target body that were outside the source.
+- new inside %: garment vertices inside the target body that were outside the source;
+- bending: |change of dihedral angle| (degrees, mean and p95);
+- edge and area distortion: |l/l0 - 1| and |A/A0 - 1| (mean and p95);
+- seam panels: RMS deviation of each UV panel from the best affine image of its source
+  (relative to the panel size, mean over panels);
+- layer order (t-shirt + hoodie): % of hoodie vertices over the shirt that sit below it;
+- fold-over (jeans cuffs): % of stacked inner/outer cuff vertex pairs whose order swapped.
 
 Usage::
 
@@ -27,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
+from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
 from refit_pipeline.geometry.rays import points_inside
@@ -57,11 +64,59 @@ def garment(name: str, frame: int):
     return read_mesh(ASSETS / "garments" / f"{name}.usdc", f"/Garment/{name.capitalize()}", frame, name)
 
 
+def _signed_gap(body_mesh: Mesh, pts: np.ndarray):
+    cp = closest_points(body_mesh, pts)
+    n = body_mesh.triangle_normals()[cp.triangle]
+    return np.sum((pts - cp.point) * n, axis=1), cp.point
+
+
+def layer_violation(tgt: Mesh, refitter: GarmentRefitter, points: np.ndarray) -> float:
+    """% of outer-layer vertices lying over the inner layer (within 1 cm) but below it."""
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    inner, outer = refitter.split(points)
+    gi, pi = _signed_gap(tgt, inner)
+    go, po = _signed_gap(tgt, outer)
+    dist, nn = cKDTree(pi).query(po)
+    over = dist < 1.0
+    return float((go[over] < gi[nn[over]]).mean() * 100) if over.any() else float("nan")
+
+
+def stacked_cuff_pairs(jeans: Mesh, src: Mesh):
+    """(inner, outer) vertex pairs of the cuff fold: bound within 5 mm, >= 3 mm apart in height,
+    more than 6 edges apart along the garment (different sheets)."""
+    from scipy.sparse.csgraph import shortest_path  # noqa: PLC0415
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    from refit_pipeline.usd.mesh import subset_vertices  # noqa: PLC0415
+    from refit_pipeline.usd.stage import open_stage  # noqa: PLC0415
+
+    stage = open_stage(ASSETS / "garments" / "jeans.usdc")
+    subsets = subset_vertices(stage.GetPrimAtPath("/Garment/Jeans"))
+    cuff = np.unique(np.concatenate([v for k, v in subsets.items() if k.startswith("cuff")]))
+    hops = shortest_path(jeans.topology.vertex_adjacency[cuff][:, cuff], unweighted=True, directed=False)
+    g0, p0 = _signed_gap(src, jeans.points[cuff])
+    dist, nn = cKDTree(p0).query(p0, k=16)
+    pairs = [(i, j) for i in range(len(cuff)) for j, dd in zip(nn[i], dist[i])
+             if dd < 0.5 and g0[j] > g0[i] + 0.3 and hops[i, j] > 6]
+    return cuff, np.array(pairs)
+
+
+def fold_swapped(tgt: Mesh, points: np.ndarray, cuff_pairs) -> float:
+    cuff, pairs = cuff_pairs
+    if len(pairs) == 0:
+        return float("nan")
+    g, _ = _signed_gap(tgt, points[cuff])
+    return float((g[pairs[:, 1]] <= g[pairs[:, 0]]).mean() * 100)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", default="1,2,3,4")
     ap.add_argument("--targets", default=None, help="comma list (default: every other character)")
-    ap.add_argument("--markdown", default=None)
+    ap.add_argument("--markdown", default=None, help="also write the table to this file")
+    ap.add_argument("--benchmarks", default=None, help="update the '## Refit quality' section of this file")
+    ap.add_argument("--plot", default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     frames = [int(f) for f in args.frames.split(",")]
@@ -76,6 +131,7 @@ def main(argv=None):
             ring = build_stencils(merged, seams=False)
             gap_src = closest_points(src, merged.points).distance
             inside_src = points_inside(src, merged.points)
+            cuff_pairs = stacked_cuff_pairs(merged, src) if label == "jeans" else None
             for mode in MODES:
                 t0 = time.perf_counter()
                 refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src,
@@ -90,6 +146,18 @@ def main(argv=None):
                     res = affine_residuals(merged.points, r.points, ring)
                     gap_err = np.abs(closest_points(tgt, r.points).distance - gap_src)
                     inside = points_inside(tgt, r.points)
+                    bend = metrics.dihedral_change(merged, r.points)
+                    edge = metrics.edge_length_distortion(merged, r.points)
+                    area = metrics.area_distortion(merged, r.points)
+                    panels = metrics.panel_affine_deviation(merged, r.points)
+                    extra = {
+                        "bend_mean": float(bend.mean()), "bend_p95": float(np.percentile(bend, 95)),
+                        "edge_mean": float(edge.mean()), "edge_p95": float(np.percentile(edge, 95)),
+                        "area_mean": float(area.mean()), "area_p95": float(np.percentile(area, 95)),
+                        "panel_dev": float(panels.mean()) if panels.size else float("nan"),
+                        "layer_violation_pct": layer_violation(tgt, refitter, r.points) if len(meshes) > 1 else float("nan"),
+                        "fold_swapped_pct": fold_swapped(tgt, r.points, cuff_pairs) if cuff_pairs is not None else float("nan"),
+                    }
                     rows.append({
                         "garment": label, "frame": frame, "target": target, "mode": mode,
                         "vertices": merged.n_vertices, "rounds": r.iterations, "converged": bool(r.converged),
@@ -97,6 +165,7 @@ def main(argv=None):
                         "nonaffine_mean": float(res.mean()), "nonaffine_p95": float(np.percentile(res, 95)),
                         "gap_err_mean": float(gap_err.mean()), "gap_err_p95": float(np.percentile(gap_err, 95)),
                         "new_inside_pct": float((inside & ~inside_src).mean() * 100),
+                        **extra,
                     })
                     print(f"{label:14s} f{frame} {target:12s} {mode:5s} rounds {r.iterations:2d} "
                           f"{'conv' if r.converged else 'CAP '} {secs:5.2f}s  nonaff {res.mean():.4f}/{np.percentile(res, 95):.4f}"
@@ -109,25 +178,66 @@ def main(argv=None):
         Path(args.markdown).write_text(table + "\n")
     if args.json:
         Path(args.json).write_text(json.dumps(info, indent=1))
+    if args.plot:
+        plot_quality(info, args.plot)
+    if args.benchmarks:
+        from _report import update_section  # noqa: PLC0415
+
+        update_section(Path(args.benchmarks), "Refit quality", table)
+
+
+def _stats(sel, key):
+    v = np.array([r[key] for r in sel], float)
+    v = v[np.isfinite(v)]
+    return v.mean() if v.size else float("nan")
 
 
 def summary_table(info) -> str:
     rows = info["rows"]
-    out = [f"Sample-asset refits, {info['date']}, {info['machine']} (means over poses and targets).", "",
-           "| garment | method | refits | converged | rounds (mean/max) | refit s (mean) | non-affine mean | non-affine p95 | gap err mean (cm) | gap err p95 (cm) | new inside % (mean/max) |",
-           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    out = [f"Sample-asset refits, {info['date']}, {info['machine']}: means over poses and targets "
+           f"({len(rows)} refits).", "",
+           "| garment | method | refits | converged | rounds mean/max | refit s | non-affine mean / p95 | bending ° mean / p95 | edge mean / p95 | area mean / p95 | gap err cm mean / p95 | new inside % mean / max | panel dev | layer viol. % | cuff swapped % |",
+           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for label, _, _ in GROUPS:
         for mode in MODES:
             sel = [r for r in rows if r["garment"] == label and r["mode"] == mode]
             if not sel:
                 continue
-            f = lambda k: np.array([r[k] for r in sel], float)  # noqa: E731
+            m = lambda k: _stats(sel, k)  # noqa: E731
+            mx = lambda k: max(r[k] for r in sel)  # noqa: E731
+            fmt = lambda v, p=3: "–" if not np.isfinite(v) else f"{v:.{p}f}"  # noqa: E731
             out.append(
-                f"| {label} | {mode} | {len(sel)} | {int(f('converged').sum())} | {f('rounds').mean():.1f}/{f('rounds').max():.0f} | "
-                f"{f('refit_s').mean():.2f} | {f('nonaffine_mean').mean():.4f} | {f('nonaffine_p95').mean():.4f} | "
-                f"{f('gap_err_mean').mean():.3f} | {f('gap_err_p95').mean():.3f} | "
-                f"{f('new_inside_pct').mean():.2f}/{f('new_inside_pct').max():.2f} |")
+                f"| {label} | {mode} | {len(sel)} | {sum(r['converged'] for r in sel)} | "
+                f"{m('rounds'):.1f}/{mx('rounds'):.0f} | {m('refit_s'):.2f} | "
+                f"{m('nonaffine_mean'):.4f} / {m('nonaffine_p95'):.4f} | {m('bend_mean'):.2f} / {m('bend_p95'):.2f} | "
+                f"{m('edge_mean'):.3f} / {m('edge_p95'):.3f} | {m('area_mean'):.3f} / {m('area_p95'):.3f} | "
+                f"{m('gap_err_mean'):.3f} / {m('gap_err_p95'):.3f} | {m('new_inside_pct'):.2f} / {mx('new_inside_pct'):.2f} | "
+                f"{fmt(m('panel_dev'), 4)} | {fmt(m('layer_violation_pct'), 2)} | {fmt(m('fold_swapped_pct'), 2)} |")
     return "\n".join(out)
+
+
+def plot_quality(info, path) -> None:
+    import matplotlib  # noqa: PLC0415 - dev-only
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    keys = [("nonaffine_mean", "non-affine distortion"), ("bend_mean", "bending (deg)"),
+            ("gap_err_p95", "gap error p95 (cm)"), ("new_inside_pct", "new inside (%)")]
+    labels = [g[0] for g in GROUPS]
+    fig, axes = plt.subplots(1, len(keys), figsize=(13, 3.2), dpi=110)
+    colors = {"warp": "#bbbbbb", "relax": "#7aa6d6", "full": "#d9534f"}
+    for ax, (key, title) in zip(axes, keys):
+        for k, mode in enumerate(MODES):
+            vals = [_stats([r for r in info["rows"] if r["garment"] == g and r["mode"] == mode], key) for g in labels]
+            ax.bar(np.arange(len(labels)) + (k - 1) * 0.27, vals, 0.27, label=mode, color=colors[mode])
+        ax.set_xticks(np.arange(len(labels)), labels, fontsize=8)
+        ax.set_title(title, fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"refit quality on the sample assets ({info['date']})", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
 
 
 if __name__ == "__main__":
