@@ -15,8 +15,12 @@ import argparse
 import json
 import os
 import platform
+import resource
+import subprocess
 import sys
 import time
+
+from pathlib import Path
 
 import numpy as np
 
@@ -52,13 +56,48 @@ def target_bodies(body, k=3):
     return out
 
 
+def measure(n: int) -> dict:
+    """Prepare a garment of about n vertices on the 13k body, refit it to 2 targets."""
+    body = body_13k()
+    targets = target_bodies(body)
+    g = garment_of_size(n)
+    GarmentRefitter(garment_of_size(500), body).refit(targets[0])  # imports, first BVH, field cache
+    t0 = time.perf_counter()
+    refitter = GarmentRefitter(g, body)
+    prep = time.perf_counter() - t0
+    refitter.refit(targets[0])  # warm the frame-field cache for the source pose
+    per_target, iters, conv = [], [], []
+    for tb in targets[1:]:
+        t1 = time.perf_counter()
+        r = refitter.refit(tb)
+        per_target.append(time.perf_counter() - t1)
+        iters.append(r.iterations)
+        conv.append(r.converged)
+    return {
+        "vertices": g.n_vertices,
+        "nnz": int(refitter.system.nnz),
+        **{k: round(v, 3) for k, v in refitter.timings.items()},
+        "prepare_total": round(prep, 3),
+        "per_target": round(float(np.mean(per_target)), 3),
+        "per_iteration": round(float(np.mean(per_target)) / max(np.mean(iters), 1), 4),
+        "iterations": float(np.mean(iters)),
+        "converged": bool(all(conv)),
+        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="5000,20000,50000,100000,200000")
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", default=None, help="write the table as Markdown here")
     ap.add_argument("--plot", default=None, help="write the scale curve (PNG) here")
+    ap.add_argument("--benchmarks", default=None, help="update the '## Engine speed' section of this file")
+    ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # child process: one size
     args = ap.parse_args(argv)
+    if args.one is not None:
+        print(json.dumps(measure(args.one)))
+        return None
     body = body_13k()
     targets = target_bodies(body)
     rows = []
@@ -74,34 +113,15 @@ def main(argv=None):
     print(f"body: {body.n_vertices} vertices, {body.n_faces} faces; binding {bind_rate / 1e6:.2f} M queries/s")
 
     for n in [int(s) for s in args.sizes.split(",")]:
-        g = garment_of_size(n)
-        t0 = time.perf_counter()
-        refitter = GarmentRefitter(g, body)
-        prep = time.perf_counter() - t0
-        refitter.refit(targets[0])  # warm the frame-field cache for the source pose
-        per_target, iters, conv = [], [], []
-        for tb in targets[1:]:
-            t1 = time.perf_counter()
-            r = refitter.refit(tb)
-            per_target.append(time.perf_counter() - t1)
-            iters.append(r.iterations)
-            conv.append(r.converged)
-        row = {
-            "vertices": g.n_vertices,
-            "nnz": int(refitter.system.nnz),
-            **{k: round(v, 3) for k, v in refitter.timings.items()},
-            "prepare_total": round(prep, 3),
-            "per_target": round(float(np.mean(per_target)), 3),
-            "per_iteration": round(float(np.mean(per_target)) / max(np.mean(iters), 1), 4),
-            "iterations": float(np.mean(iters)),
-            "converged": all(conv),
-        }
+        # one process per size, so the peak memory figure is that size's own
+        proc = subprocess.run([sys.executable, __file__, "--one", str(n)], capture_output=True, text=True, check=True)
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
         rows.append(row)
         print(
             f"{row['vertices']:>7} verts  bind {row['bind']:.3f}s  stencils {row['stencils']:.3f}s  "
             f"assemble {row['assemble']:.3f}s  factor {row['factor']:.3f}s  prepare {row['prepare_total']:.2f}s  "
             f"| per target {row['per_target']:.2f}s ({row['iterations']:.1f} it, {row['per_iteration'] * 1000:.0f} ms/it)"
-            f"  converged={row['converged']}"
+            f"  converged={row['converged']}  peak {row['peak_mb']:.0f} MB", flush=True
         )
     info = {
         "date": time.strftime("%Y-%m-%d"),
@@ -119,6 +139,11 @@ def main(argv=None):
             fh.write(table + "\n")
     if args.plot:
         plot_scale(info, args.plot)
+    if args.benchmarks:
+        sys.path.insert(0, os.path.dirname(__file__))
+        from _report import update_section  # noqa: PLC0415
+
+        update_section(Path(args.benchmarks), "Engine speed", table + "\n\n![engine scaling](bench_engine_scale.png)")
     return info
 
 
@@ -127,14 +152,15 @@ def markdown_table(info) -> str:
         f"Measured {info['date']} on {info['machine']}; binding {info['binding_queries_per_s'] / 1e6:.2f} M "
         "closest-point queries/s on the 13.5k-vertex body.",
         "",
-        "| garment vertices | bind | stencils | assemble | factor | prepare total | refit per target | rounds | per round | converged |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
+        "| garment vertices | bind | stencils | assemble | factor | prepare total | refit per target | rounds | per round | converged | peak memory |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: | ---: |",
     ]
     for r in info["rows"]:
         lines.append(
             f"| {r['vertices']:,} | {r['bind']:.2f} s | {r['stencils']:.2f} s | {r['assemble']:.2f} s | "
             f"{r['factor']:.2f} s | **{r['prepare_total']:.2f} s** | **{r['per_target']:.2f} s** | "
-            f"{r['iterations']:.1f} | {r['per_iteration'] * 1000:.0f} ms | {'yes' if r['converged'] else 'no'} |"
+            f"{r['iterations']:.1f} | {r['per_iteration'] * 1000:.0f} ms | {'yes' if r['converged'] else 'no'} | "
+            f"{r.get('peak_mb', float('nan')):.0f} MB |"
         )
     return "\n".join(lines)
 
