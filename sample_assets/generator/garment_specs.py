@@ -113,7 +113,7 @@ def _upper_common(B, kind):
     if kind == "tshirt":
         y_hem = hip[1] + 0.5
         s_end = 0.45 * up_len
-        base, hem_add, sl_add = 1.3, 0.6, 0.4
+        base, hem_add, sl_add = 1.3, 0.6, 0.6
     else:
         y_hem = hip[1] - 7.0
         s_end = arm_len - 4.5
@@ -169,6 +169,7 @@ def _upper_common(B, kind):
     bb = [[-xr, y_hem - 4, -32], [xr, top, zr]]
     G = LevelSetGarment(B, cats, ease, clips, bb, h=1.0)
     G.relax()
+    G.cloth_smooth(iters=25)
     V, Q = G.V, G.Q
     cat = G.cat
     gv = G.g_all(V, cat)
@@ -266,6 +267,7 @@ def build_jeans(B, cuff_height=4.5, fold_radius=0.45):
     bb = [[-40, y_b - 3, -30], [40, y_w0 + 6, 30]]
     G = LevelSetGarment(B, ["torso", "leg"], ease, [("waist", g_waist), ("bottom", g_bottom)], bb, h=1.0)
     G.relax()
+    G.cloth_smooth(iters=15)
     V, Q = G.V.copy(), G.Q.copy()
     gv = G.g_all(V, G.cat)
     F0 = len(Q)

@@ -182,6 +182,30 @@ class LevelSetGarment:
         self.bmask = bmask
         return self
 
+    def cloth_smooth(self, iters=25, min_frac=0.6, lam=0.5):
+        """Let the cloth bridge the body's small concavities (spine groove, abs, collarbones): plain
+        Laplacian smoothing of the interior, never closer to the body than ``min_frac`` of the ease
+        and never inside it. Boundaries stay where they were snapped."""
+        V = self.V.copy()
+        n = len(V)
+        A = adjacency(self.Q, n)
+        deg = np.asarray(A.sum(1)).ravel()
+        inner = ~self.bmask
+        for _ in range(iters):
+            lap = (A @ V) / deg[:, None] - V
+            V[inner] += lam * lap[inner]
+            c, _, _ = self.cp.query(V)
+            dvec = V - c
+            d = np.linalg.norm(dvec, axis=1)
+            dmin = min_frac * self.ease_fn(V)
+            ins = self.body.inside(V)
+            nrm = dvec / np.maximum(d, 1e-9)[:, None]
+            nrm[ins] *= -1
+            bad = (d < dmin) | ins
+            V[bad] = c[bad] + nrm[bad] * dmin[bad, None]
+        self.V = V
+        return self
+
     def _snap_boundary(self, V, loops, cat):
         eps = 0.05
         for L in loops:

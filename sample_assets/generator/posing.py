@@ -67,7 +67,10 @@ def push_outside_layer(P, inner_pts, inner_faces, gap, A, iters=8, reach=5.0, ma
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
         s = ((P - c) * n).sum(1)
         dist = np.linalg.norm(P - c, axis=1)
-        bad = (s < gap) & (dist < np.where(tri_b[f], 2.5, reach))
+        # over the inner layer's interior: signed offset along its normal; at its hems (boundary
+        # triangles) only points that are really close, or under it, count
+        tb = tri_b[f]
+        bad = np.where(tb, (dist < gap) | ((s < 0) & (dist < 1.6)), (s < gap) & (dist < reach))
         if mask is not None:
             bad &= mask
         if not bad.any():
@@ -156,7 +159,7 @@ def pose_garment(g, ch, B, smooth_iters=12, inner=None, weights_from=None):
             P = cands[best]
         P = push_out_of_body(P, body, g.min_clearance, A)
         for lay, m in zip(inner, masks):
-            P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 1.0), A, mask=m)
+            P = push_outside_layer(P, lay.posed[k], lay.faces, getattr(lay, "layer_gap", 0.8), A, mask=m)
         out.append(P)
     g.posed = out
     return out
