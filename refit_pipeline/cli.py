@@ -7,6 +7,7 @@ Exit codes (docs/CLI.md):
 - 2 usage or config error
 - 3 bad input asset (missing file or prim, bad topology, connectivity mismatch, units refused)
 - 4 internal error (a bug: run with ``--debug`` for the traceback)
+- 5 ``assemble``: some tasks are not done yet
 - 130 interrupted
 
 Errors are printed as one line per problem on stderr, without a traceback unless
@@ -23,16 +24,18 @@ import traceback
 
 import click
 
-from refit_pipeline.errors import ConfigError, InputError
+from refit_pipeline.errors import ConfigError, InputError, RefitError
 
 EXIT_OK = 0
 EXIT_VALIDATION = 1
 EXIT_USAGE = 2
 EXIT_INPUT = 3
 EXIT_INTERNAL = 4
+EXIT_INCOMPLETE = 5
 EXIT_INTERRUPTED = 130
 
 PROGRESS_CHOICES = ["auto", "bar", "plain", "openjd", "none"]
+EXECUTORS = ["local", "dask"]
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -64,17 +67,41 @@ def cli(ctx: click.Context, verbose: int, quiet: bool, log_json: bool, debug: bo
 @click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
 @click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto",
               show_default=True, help="Progress display; 'openjd' prints openjd_progress lines on stdout.")
+@click.option("--task", "task_ids", multiple=True, metavar="ID",
+              help="Only this farm task, UNIT@FRAMES as listed by `plan` (repeatable); writes no assembly.")
+@click.option("--shard", metavar="K/N", help="Only farm tasks K, K+N, ... of `plan`'s list; writes no assembly.")
+@click.option("--chunk-size", type=click.IntRange(1), default=None, metavar="N",
+              help="Frames per farm task for --task/--shard ids (default 10).")
+@click.option("--executor", type=click.Choice(EXECUTORS), default="local", show_default=True,
+              help="local: this machine (--workers processes); dask: a dask.distributed cluster.")
+@click.option("--scheduler", metavar="tcp://HOST:PORT", help="dask scheduler address (--executor dask).")
+@click.option("--threads", type=click.IntRange(1, 1024), default=None, metavar="N",
+              help="Threads one task may use (USD, BLAS, OpenMP), to fit a farm slot.")
 @click.pass_context
-def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir, progress_mode) -> int:
+def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir, progress_mode, task_ids, shard,
+        chunk_size, executor, scheduler, threads) -> int:
     """Refit every garment to every target in every pose, as described by CONFIG."""
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
     from refit_pipeline.pipeline.runner import run_plan, task_status
 
+    if executor == "dask" and not scheduler:
+        raise ConfigError("--executor dask needs --scheduler tcp://HOST:PORT")
+    if scheduler and executor != "dask":
+        raise ConfigError("--scheduler is only used with --executor dask")
+    if threads:
+        from refit_pipeline.pipeline.threads import limit_threads
+
+        limit_threads(threads)
     cfg = load_config(config)
     plan = make_plan(cfg, garments=list(garments) or None, targets=list(targets) or None, frames=frames,
                      out_dir=out_dir)
     selected = plan.selected
+    if task_ids or shard:
+        return _run_farm(ctx, plan, task_ids, shard, chunk_size, force=force, dry_run=dry_run, workers=workers,
+                         progress_mode=progress_mode, executor=executor, scheduler=scheduler, threads=threads)
+    if chunk_size is not None:
+        raise ConfigError("--chunk-size is only used with --task or --shard")
     if dry_run:
         from refit_pipeline.pipeline.execute import body_fingerprint
 
@@ -105,13 +132,143 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
                    f"{problems} with bad inputs; output {plan.out_dir}", err=True)
         return EXIT_INPUT if problems else EXIT_OK
     summary = run_plan(plan, workers=workers, force=force, progress_mode=progress_mode,
-                       log_level=ctx.obj["level"], log_json=ctx.obj["log_json"])
+                       log_level=ctx.obj["level"], log_json=ctx.obj["log_json"], executor=executor,
+                       scheduler=scheduler, threads=threads)
     for tid, (kind, msg) in summary.failed.items():
         click.echo(f"error: task {tid}: {msg}", err=True)
     logging.getLogger("refit_pipeline").info(
         "%d ran, %d up to date, %d failed; %d assembly layers in %s", len(summary.ran), len(summary.skipped),
         len(summary.failed), len(summary.assemblies), plan.out_dir / "garments")
     return summary.exit_code
+
+
+def _run_farm(ctx, plan, task_ids, shard, chunk_size, *, force, dry_run, workers, progress_mode, executor,
+              scheduler, threads) -> int:
+    """`run --task` / `run --shard`: farm tasks only (chunk files and records, no assembly)."""
+    from refit_pipeline.pipeline import farm
+
+    size = chunk_size or farm.DEFAULT_CHUNK_SIZE
+    if task_ids and shard:
+        raise ConfigError("--task and --shard cannot be combined")
+    if shard:
+        k, n = farm.parse_shard(shard)
+        tasks = farm.shard(farm.farm_tasks(plan, size), k, n)
+    else:
+        tasks = farm.resolve_tasks(plan, list(task_ids), size)
+    if dry_run:
+        _print_farm_tasks(plan, tasks, force)
+        return EXIT_OK
+    summary = farm.run_farm_tasks(plan, tasks, force=force, progress_mode=progress_mode, workers=workers,
+                                  executor=executor, scheduler=scheduler, threads=threads,
+                                  log_level=ctx.obj["level"], log_json=ctx.obj["log_json"])
+    for tid, (kind, msg) in summary.failed.items():
+        click.echo(f"error: task {tid}: {msg}", err=True)
+    logging.getLogger("refit_pipeline").info(
+        "%d ran, %d up to date, %d failed; run `assemble` when every task is done", len(summary.ran),
+        len(summary.skipped), len(summary.failed))
+    return summary.exit_code
+
+
+def _farm_task_rows(plan, tasks, force: bool) -> list[dict]:
+    from refit_pipeline.pipeline import farm
+
+    rows = []
+    for ft in tasks:
+        done = {t: (not force) and farm.chunk_done(plan, ft.unit, t, ft.times, ft.base[t], ft.label)
+                for t in ft.targets}
+        rows.append({
+            "id": ft.id, "unit": ft.unit, "garments": ft.garments, "targets": ft.targets,
+            "frames": ft.frames_expr, "state": "up-to-date" if all(done.values()) else "run",
+            "outputs": sorted(os.path.relpath(p) for t in ft.targets for p in farm.chunk_outputs(plan, ft, t).values()),
+        })
+    return rows
+
+
+def _print_farm_tasks(plan, tasks, force: bool) -> None:
+    for row in _farm_task_rows(plan, tasks, force):
+        click.echo(f"{row['state']:10s} {row['id']:24s} frames {row['frames']:12s} targets {','.join(row['targets'])}")
+
+
+@cli.command("plan")
+@click.argument("config", type=click.Path(dir_okay=False))
+@click.option("--garment", "garments", multiple=True, metavar="G", help="Only this garment or layer group.")
+@click.option("--target", "targets", multiple=True, metavar="T", help="Only this target character.")
+@click.option("--frames", metavar="EXPR", help="Frames (overrides the config).")
+@click.option("--chunk-size", type=click.IntRange(1), default=None, metavar="N",
+              help="Frames per farm task (default 10).")
+@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+def plan_cmd(config, garments, targets, frames, chunk_size, out_dir, as_json) -> int:
+    """List the farm tasks of CONFIG (unit x targets x frame chunk) with stable ids.
+
+    Run one with `run CONFIG --task ID` (or a share with `--shard K/N`), then
+    `assemble CONFIG` once all are done.
+    """
+    from refit_pipeline.pipeline import farm
+    from refit_pipeline.pipeline.config import load_config
+    from refit_pipeline.pipeline.plan import make_plan
+
+    plan = make_plan(load_config(config), garments=list(garments) or None, targets=list(targets) or None,
+                     frames=frames, out_dir=out_dir)
+    size = chunk_size or farm.DEFAULT_CHUNK_SIZE
+    rows = _farm_task_rows(plan, farm.farm_tasks(plan, size), False)
+    if as_json:
+        click.echo(json.dumps({"config": str(plan.config.path), "output": str(plan.out_dir), "chunk_size": size,
+                               "tasks": rows}, indent=2))
+    else:
+        for row in rows:
+            click.echo(f"{row['state']:10s} {row['id']:24s} frames {row['frames']:12s} targets {','.join(row['targets'])}")
+        click.echo(f"{len(rows)} tasks ({sum(r['state'] == 'run' for r in rows)} to run); output {plan.out_dir}",
+                   err=True)
+    return EXIT_OK
+
+
+@cli.command("assemble")
+@click.argument("config", type=click.Path(dir_okay=False))
+@click.option("--frames", metavar="EXPR", help="Frames (as given to the tasks; overrides the config).")
+@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
+def assemble_cmd(config, frames, out_dir) -> int:
+    """Write the assembly layers of CONFIG from finished tasks (joining frame chunks with value clips).
+
+    Exit code 5 when some tasks are not done yet (their variants are left out).
+    """
+    from refit_pipeline.pipeline import farm
+    from refit_pipeline.pipeline.config import load_config
+    from refit_pipeline.pipeline.plan import make_plan
+
+    plan = make_plan(load_config(config), frames=frames, out_dir=out_dir)
+    summary = farm.assemble(plan)
+    for tid, what in summary.missing.items():
+        click.echo(f"error: task {tid} not done: {what}", err=True)
+    logging.getLogger("refit_pipeline").info("%d assembly layers in %s (%d targets joined from frame chunks)",
+                                            len(summary.assemblies), plan.out_dir / "garments",
+                                            len(summary.chunked))
+    return EXIT_INCOMPLETE if summary.missing else EXIT_OK
+
+
+@cli.command("export-job")
+@click.argument("config", type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["openjd"]), default="openjd", show_default=True)
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Job template file (.yaml/.json).")
+@click.option("--chunk-size", type=click.IntRange(1), default=None, metavar="N", help="Frames per task (default 10).")
+@click.option("--threads", type=click.IntRange(1, 1024), default=None, metavar="N",
+              help="Threads per task (passed to every `run`).")
+@click.option("--command", "command", default="refit-pipeline", show_default=True,
+              help="How the farm host starts the CLI.")
+def export_job(config, fmt, output, chunk_size, threads, command) -> int:
+    """Write a farm job template for CONFIG (Open Job Description, for AWS Deadline Cloud)."""
+    from refit_pipeline.pipeline import farm
+    from refit_pipeline.pipeline.config import load_config
+    from refit_pipeline.pipeline.jobs import openjd_template, write_template
+    from refit_pipeline.pipeline.plan import make_plan
+
+    plan = make_plan(load_config(config))
+    size = chunk_size or farm.DEFAULT_CHUNK_SIZE
+    template = openjd_template(plan, farm.farm_tasks(plan, size), chunk_size=size, threads=threads,
+                               command=command)
+    write_template(template, output)
+    logging.getLogger("refit_pipeline").info("wrote %s (%d steps)", output, len(template["steps"]))
+    return EXIT_OK
 
 
 @cli.command()
@@ -244,6 +401,11 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         click.echo(f"input error: {_one_line(exc)}", err=True)
         return EXIT_INPUT
+    except RefitError as exc:  # e.g. ExecutorError: the dask scheduler does not answer
+        if debug:
+            traceback.print_exc()
+        click.echo(f"error: {_one_line(exc)}", err=True)
+        return EXIT_INTERNAL
     except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
         if debug:
             traceback.print_exc()

@@ -41,6 +41,7 @@ class JobSpec:
     units_policy: str = "convert"
     task_format: str = "usdc"
     times: tuple[float | None, ...] | None = None  # this chunk's time codes; None = every selected frame
+    n_times: int | None = None  # number of the unit's selected time codes (progress share of a chunk)
 
 
 @dataclass

@@ -15,6 +15,7 @@ import queue as _queue
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from refit_pipeline.errors import InputError
 from refit_pipeline.pipeline.execute import (
@@ -84,7 +85,7 @@ def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
         size = math.ceil(len(times) / n)
         for i in range(0, len(times), size):
             chunk = tuple(times[i:i + size])
-            jobs.append((len(chunk) * len(ts), JobSpec(**base, times=chunk)))
+            jobs.append((len(chunk) * len(ts), JobSpec(**base, times=chunk, n_times=len(times))))
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i][0])  # stable: config order among equals
     return [jobs[i][1] for i in order]
 
@@ -109,17 +110,35 @@ def _threads_per_worker(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(workers, 1))
 
 
-def _thread_env(workers: int) -> dict[str, str]:
-    """Thread limits so N workers share the slot's cores instead of oversubscribing them."""
-    per = str(_threads_per_worker(workers))
+def _thread_env(workers: int, threads: int | None = None) -> dict[str, str]:
+    """Thread limits so N workers share the slot's cores instead of oversubscribing them.
+
+    An explicit ``threads`` (``--threads``) wins over variables already set.
+    """
+    per = str(threads or _threads_per_worker(workers))
     names = ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"]
-    return {n: per for n in names if n not in os.environ}
+    return {n: per for n in names if threads or n not in os.environ}
 
 
 def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode: str = "auto",
-             log_level: int = logging.INFO, log_json: bool = False) -> RunSummary:
-    """Run every selected task of ``plan`` that is not up to date, then write the assemblies."""
+             log_level: int = logging.INFO, log_json: bool = False, executor: str = "local",
+             scheduler: str | None = None, threads: int | None = None) -> RunSummary:
+    """Run every selected task of ``plan`` that is not up to date, then write the assemblies.
+
+    Parameters
+    ----------
+    workers : local worker processes (``executor="local"``).
+    executor : ``"local"`` (this machine, a process pool when ``workers > 1``) or ``"dask"``
+        (jobs are submitted to the dask.distributed scheduler at ``scheduler``).
+    threads : threads one job may use (USD Work, BLAS); default cores / workers.
+    """
     summary = RunSummary()
+    client = None
+    if executor == "dask":
+        from refit_pipeline.pipeline.executors.dask import connect, worker_slots
+
+        client = connect(scheduler)
+        workers = worker_slots(client)  # frame chunks per unit: one per dask worker thread
     status = task_status(plan, force)
     pending = [t for t in plan.selected if not status[t.id]]
     summary.skipped = [t.id for t in plan.selected if status[t.id]]
@@ -161,29 +180,48 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
         plan.manifest.save()
 
     try:
-        if workers <= 1 or len(jobs) <= 1:
-            for job in jobs:
-                finish(run_job(job, progress.advance), job)
-        else:
-            _run_parallel(jobs, workers, progress, finish, log_level, log_json)
+        execute_jobs(jobs, finish, progress, workers=workers, client=client, threads=threads,
+                     log_level=log_level, log_json=log_json)
     finally:
         progress.close()
+        if client is not None:
+            client.close()
     summary.assemblies = [str(p) for p in write_assemblies(plan)]
     return summary
 
 
-def _run_parallel(jobs, workers, progress, finish, log_level, log_json) -> None:
+def execute_jobs(jobs: list[JobSpec], finish: Callable[[JobResult, JobSpec], None], progress: Progress, *,
+                 workers: int = 1, client=None, threads: int | None = None, log_level: int = logging.INFO,
+                 log_json: bool = False) -> None:
+    """Run ``jobs`` and call ``finish(result, job)`` in this process as each one completes.
+
+    In this process (one worker or one job), in a local spawn process pool, or on a
+    dask.distributed cluster (``client``). Only ``finish`` writes files, so every file
+    has one writer whatever the executor.
+    """
+    if client is not None:
+        from refit_pipeline.pipeline.executors.dask import run_on_cluster
+
+        run_on_cluster(client, jobs, finish, progress, threads)
+    elif workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            finish(run_job(job, progress.advance), job)
+    else:
+        _run_parallel(jobs, workers, progress, finish, log_level, log_json, threads)
+
+
+def _run_parallel(jobs, workers, progress, finish, log_level, log_json, threads=None) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
-    env = _thread_env(workers)
+    env = _thread_env(workers, threads)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)  # spawned children inherit the environment at start
     try:
         with ctx.Manager() as manager:
             q = manager.Queue()
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(log_level, log_json, _threads_per_worker(workers))) as pool:
+                                     initargs=(log_level, log_json, threads or _threads_per_worker(workers))) as pool:
                 futures = {pool.submit(_run_job_with_queue, job, q): job for job in jobs}
                 pending = set(futures)
                 try:
@@ -226,11 +264,18 @@ def _drain(q, progress: Progress) -> None:
         progress.advance(task_id, delta)
 
 
-def write_assemblies(plan: Plan) -> list[Path]:
+def write_assemblies(plan: Plan, *, done: set[str] | None = None, task_file=None, decorate=None) -> list[Path]:
     """One assembly layer per garment of the plan; variants for every up-to-date task.
 
     The source character's variant is the untouched original and is the default
     selection. Written only when the bytes change.
+
+    Parameters
+    ----------
+    done : ids of the tasks that get a variant (default: those the manifest records as up to date).
+    task_file : ``(garment, target) -> Path`` the variant references (default ``plan.task_file``).
+    decorate : ``(layer, out, garment, root, variant_set)`` called before writing, e.g. to add
+        value clips (``assemble``).
     """
     from refit_pipeline.usd.garment import garment_mesh_prims
     from refit_pipeline.usd.layers import LayerMetadata, Variant, build_assembly_layer
@@ -239,8 +284,11 @@ def write_assemblies(plan: Plan) -> list[Path]:
     cfg = plan.config
     out_cfg = cfg.model.output
     written = []
-    plan.manifest.save()  # merge entries other processes recorded meanwhile
-    done_tasks = {(t.unit, t.target): t for t in plan.tasks if plan.manifest.is_up_to_date(t)}
+    if done is None:
+        plan.manifest.save()  # merge entries other processes recorded meanwhile
+    done_tasks = {(t.unit, t.target): t for t in plan.tasks
+                  if (t.id in done if done is not None else plan.manifest.is_up_to_date(t))}
+    task_file = task_file or plan.task_file
     unit_of = {g: t.unit for t in plan.tasks for g in t.garments}
     for unit, members in cfg.units():
         if unit not in plan.sources:
@@ -258,11 +306,13 @@ def write_assemblies(plan: Plan) -> list[Path]:
             variants = [Variant(source, None)]
             for target in cfg.targets_of(g):
                 if (unit_of.get(g, unit), target) in done_tasks:
-                    variants.append(Variant(target, plan.task_file(g, target)))
+                    variants.append(Variant(target, task_file(g, target)))
             out = plan.assembly_file(g)
             layer = build_assembly_layer(out, root_path=root, garment_file=Path(gj.stage),
                                          variant_set=out_cfg.variant_set, variants=variants,
                                          default_variant=source, meta=meta, arc=out_cfg.arc)
+            if decorate is not None:
+                decorate(layer, out, g, root, out_cfg.variant_set)
             export_if_changed(layer, out)
             written.append(out)
     return written

@@ -1,0 +1,139 @@
+"""Farm job templates: ``export-job CONFIG --format openjd -o job.yaml``.
+
+An Open Job Description (``jobtemplate-2023-09``) template, as AWS Deadline Cloud and
+``openjd run`` execute it:
+
+- one step per refit unit (a garment or a layer group, with all its targets), whose
+  ``Frame`` task parameter is a ``CHUNK[INT]`` over the unit's frames (the
+  ``TASK_CHUNKING`` extension): each task is ``run CONFIG --task UNIT@<chunk>``;
+- a final ``Assemble`` step that depends on every refit step: ``assemble CONFIG``.
+
+Paths are job parameters (``Config``, ``Output``) so a farm can path-map them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+from pathlib import Path
+from typing import Any
+
+from refit_pipeline.errors import ConfigError
+from refit_pipeline.pipeline.plan import Plan
+
+SPEC_VERSION = "jobtemplate-2023-09"
+
+
+def _step_name(unit: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", f"Refit_{unit}")[:64]
+
+
+def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None = None,
+                    command: str = "refit-pipeline") -> dict[str, Any]:
+    """The job template as a dict (validated with ``openjd.model`` when it is installed).
+
+    Parameters
+    ----------
+    tasks : the plan's farm tasks (:func:`refit_pipeline.pipeline.farm.farm_tasks`); their
+        units and frames define the steps.
+    chunk_size : frames per task (``chunks.defaultTaskCount``).
+    command : how a farm host starts the CLI, e.g. ``refit-pipeline`` or
+        ``/opt/venv/bin/python -m refit_pipeline``.
+
+    Raises
+    ------
+    ConfigError
+        A unit with non-integer time codes (a farm frame parameter holds integers).
+    """
+    argv = shlex.split(command)
+    if not argv:
+        raise ConfigError("--command: empty")
+    exe, pre = argv[0], argv[1:]
+    common = ["--output", "{{Param.Output}}", "--progress", "openjd"]
+    if threads:
+        common += ["--threads", str(threads)]
+    units: dict[str, list] = {}
+    for ft in tasks:
+        units.setdefault(ft.unit, []).append(ft)
+    steps = []
+    for unit, fts in units.items():
+        times = [t for ft in fts for t in ft.times]
+        step: dict[str, Any] = {"name": _step_name(unit)}
+        if times == [None]:  # static garment: one task
+            task_arg = f"{unit}@static"
+        else:
+            if not all(float(t).is_integer() for t in times):
+                raise ConfigError(f"export-job: unit {unit!r} has non-integer time codes; a farm frame "
+                                  "parameter holds integers (select integer frames with `frames`)")
+            from refit_pipeline.pipeline.frames import format_frames
+
+            step["parameterSpace"] = {"taskParameterDefinitions": [{
+                "name": "Frame", "type": "CHUNK[INT]", "range": format_frames(times),
+                "chunks": {"defaultTaskCount": chunk_size, "rangeConstraint": "NONCONTIGUOUS"}}]}
+            task_arg = f"{unit}@{{{{Task.Param.Frame}}}}"
+        step["script"] = {"actions": {"onRun": {
+            "command": exe, "args": [*pre, "run", "{{Param.Config}}", "--task", task_arg, *common]}}}
+        steps.append(step)
+    steps.append({
+        "name": "Assemble",
+        "dependencies": [{"dependsOn": s["name"]} for s in steps],
+        "script": {"actions": {"onRun": {
+            "command": exe, "args": [*pre, "assemble", "{{Param.Config}}", "--output", "{{Param.Output}}"]}}},
+    })
+    if plan.frames is not None:  # the tasks' key includes the frame selection: keep it
+        expr = ",".join(str(f) for f in plan.frames)
+        for s in steps:
+            args = s["script"]["actions"]["onRun"]["args"]
+            args[len(pre) + 2:len(pre) + 2] = ["--frames", expr]
+    template = {
+        "specificationVersion": SPEC_VERSION,
+        "extensions": ["TASK_CHUNKING"],
+        "name": f"Garment refit {plan.config.path.stem}",
+        "parameterDefinitions": [
+            {"name": "Config", "type": "PATH", "objectType": "FILE", "dataFlow": "IN",
+             "default": str(plan.config.path), "description": "refit_pipeline config (YAML)"},
+            {"name": "Output", "type": "PATH", "objectType": "DIRECTORY", "dataFlow": "OUT",
+             "default": str(plan.out_dir), "description": "output directory"},
+        ],
+        "steps": steps,
+    }
+    validate_openjd(template)
+    return template
+
+
+def validate_openjd(template: dict[str, Any]) -> None:
+    """Check the template with ``openjd.model`` (skipped when it is not installed).
+
+    Raises
+    ------
+    ConfigError
+        The template does not validate (a bug, or a config that cannot be expressed).
+    """
+    try:
+        from openjd.model import DecodeValidationError, decode_job_template
+    except ImportError:
+        return
+    try:
+        decode_job_template(template=template, supported_extensions=["TASK_CHUNKING"])
+    except DecodeValidationError as exc:
+        raise ConfigError("export-job: invalid Open Job Description template: "
+                          + " ".join(str(exc).split())) from None
+
+
+def write_template(template: dict[str, Any], path: str | os.PathLike) -> None:
+    """Atomically write the template as YAML (or JSON for a ``.json`` path)."""
+    import yaml
+
+    path = Path(path)
+    text = (json.dumps(template, indent=2) + "\n" if path.suffix == ".json"
+            else yaml.safe_dump(template, sort_keys=False, width=120))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
