@@ -332,6 +332,30 @@ def inspect(stage, as_json) -> int:
 
 
 @cli.command()
+@click.argument("path", metavar="CONFIG_OR_STAGE", type=click.Path(exists=True, dir_okay=False))
+@click.option("--outputs/--no-outputs", default=None,
+              help="Also check the refit outputs (default: when the output directory exists).")
+@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
+@click.option("--frames", metavar="EXPR", help="Frames to check, e.g. '1-10,20' (overrides the config).")
+@click.option("--role", type=click.Choice(["stage", "garment", "body"]), default="stage", show_default=True,
+              help="For a STAGE: check every Mesh, a garment, or a body (stricter).")
+@click.option("--prim", metavar="PATH", help="For a STAGE with --role garment/body: the prim to check.")
+@click.option("--junit", "junit_file", type=click.Path(dir_okay=False), help="Write a JUnit XML report.")
+@click.option("--json", "json_file", type=click.Path(dir_okay=False), help="Write a JSON report.")
+@click.option("--strict", is_flag=True, help="Warnings fail too.")
+@click.option("--jobs", type=click.IntRange(1, 256), default=min(2, os.cpu_count() or 1), show_default=True,
+              help="Assets validated in parallel (one worker process each).")
+@click.option("--timeout", type=click.FloatRange(min=1), default=600, show_default=True,
+              help="Seconds one asset may take before it is reported as a failure.")
+def validate(path, outputs, out_dir, frames, role, prim, junit_file, json_file, strict, jobs, timeout) -> int:
+    """Check a config's assets and refit outputs, or one USD stage (docs/VALIDATE.md)."""
+    from refit_pipeline.validate.cli import validate_command
+
+    return validate_command(path, outputs=outputs, out_dir=out_dir, frames=frames, role=role, prim=prim,
+                            junit_file=junit_file, json_file=json_file, strict=strict, jobs=jobs, timeout=timeout)
+
+
+@cli.command()
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write to a file instead of stdout.")
 def schema(output) -> int:
     """Print the config's JSON Schema (for editor completion of the YAML)."""

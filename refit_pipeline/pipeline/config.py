@@ -62,6 +62,23 @@ class SeamSpec(_Strict):
     uv: str = Field("st", description="Texture-coordinate primvar name (faceVarying or vertex).")
 
 
+class QualitySpec(_Strict):
+    """Refit quality gates checked by ``refit-pipeline validate`` (per garment x target x frame)."""
+
+    edge_distortion_p95: float = Field(
+        0.6, gt=0, description="Largest allowed 95th percentile of the edge-length change |r / median(r) - 1| "
+                                "(r = refit / modelled edge length; a uniform scale is not distortion).")
+    inside_percent: float = Field(
+        1.0, ge=0, le=100, description="Largest allowed percentage of garment vertices inside the target body "
+                                       "(Embree ray test).")
+    tightness_deviation_p95: float = Field(
+        1.0, gt=0, description="Largest allowed 95th percentile of the change of each vertex's distance to the "
+                               "body (refit on the target vs modelled on the source), in the garment's scene units.")
+    max_body_distance: float | None = Field(
+        None, gt=0, description="Input check: garment vertices farther than this from the source body (scene "
+                                "units) are reported. Default: 20 % of the source body's bounding-box diagonal.")
+
+
 class GarmentSpec(_Strict):
     """A garment: its stage, mesh prim(s), the character it was modelled on, and refit settings."""
 
@@ -78,6 +95,7 @@ class GarmentSpec(_Strict):
         None, description="Garments with the same layer_group are refit together as layers (e.g. a "
                           "shirt under a jacket); they must share source and targets. Order in the "
                           "file is inner to outer.")
+    quality: QualitySpec = Field(default_factory=QualitySpec)
 
     @field_validator("tightness", mode="before")
     @classmethod

@@ -1,0 +1,229 @@
+"""Pure numpy checks on mesh arrays (USD layout); no pxr here.
+
+Every function takes plain arrays and returns plain arrays or numbers, so the USD
+validators and the refit quality gates share them and tests can call them directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "topology_problems",
+    "nonfinite_points",
+    "face_areas",
+    "degenerate_faces",
+    "edge_face_counts",
+    "nonmanifold_edges",
+    "unique_edges",
+    "edge_distortion",
+    "primvar_expected_size",
+    "percentile",
+]
+
+
+def topology_problems(counts: np.ndarray, indices: np.ndarray, num_points: int) -> list[str]:
+    """Reasons the connectivity is malformed (empty list = valid).
+
+    Parameters
+    ----------
+    counts : (f,) int
+        faceVertexCounts.
+    indices : (k,) int
+        faceVertexIndices.
+    num_points : int
+        Number of points.
+
+    Returns
+    -------
+    list of str, one line per problem.
+    """
+    counts = np.asarray(counts, dtype=np.int64).ravel()
+    indices = np.asarray(indices, dtype=np.int64).ravel()
+    out = []
+    if counts.size == 0:
+        out.append("no faces (faceVertexCounts is empty)")
+    if (counts < 3).any():
+        out.append(f"{int((counts < 3).sum())} faces have fewer than 3 vertices (first: face {int(np.argmax(counts < 3))})")
+    if counts.sum() != indices.size:
+        out.append(f"faceVertexCounts sum to {int(counts.sum())} but faceVertexIndices has {indices.size} entries")
+    bad = (indices < 0) | (indices >= num_points)
+    if bad.any():
+        out.append(f"{int(bad.sum())} faceVertexIndices are out of range [0, {num_points}) "
+                   f"(first: {int(indices[np.argmax(bad)])})")
+    return out
+
+
+def nonfinite_points(points: np.ndarray) -> np.ndarray:
+    """Indices of points with a NaN or infinite coordinate.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+
+    Returns
+    -------
+    (m,) int64
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return np.flatnonzero(~np.isfinite(p).all(axis=1))
+
+
+def _face_starts(counts: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+
+def face_areas(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """Polygon areas (fan-triangulated vector area), valid topology assumed.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    counts : (f,) int
+    indices : (k,) int
+
+    Returns
+    -------
+    (f,) float64
+    """
+    p = np.asarray(points, dtype=np.float64)
+    counts = np.asarray(counts, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64)
+    starts = _face_starts(counts)
+    face = np.repeat(np.arange(counts.size), counts)
+    corner = np.arange(indices.size) - starts[face]
+    # fan triangles (v0, v_i, v_i+1) for i = 1 .. count - 2
+    tri = corner[(corner >= 1) & (corner < counts[face] - 1)]
+    tri_face = face[(corner >= 1) & (corner < counts[face] - 1)]
+    first = indices[starts[tri_face]]
+    pos = starts[tri_face] + tri
+    a, b, c = p[first], p[indices[pos]], p[indices[pos + 1]]
+    vec = 0.5 * np.cross(b - a, c - a)
+    area = np.zeros((counts.size, 3))
+    np.add.at(area, tri_face, vec)
+    return np.linalg.norm(area, axis=1)
+
+
+def degenerate_faces(points: np.ndarray, counts: np.ndarray, indices: np.ndarray,
+                     rel_area: float = 1e-6) -> np.ndarray:
+    """Faces that repeat a vertex or whose area is (nearly) zero.
+
+    A face is degenerate when it uses a vertex twice, or its area is below
+    ``rel_area`` times the median face area (absolute zero when all are zero).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    counts : (f,) int
+    indices : (k,) int
+    rel_area : float
+        Threshold relative to the median face area.
+
+    Returns
+    -------
+    (m,) int64 face indices.
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64)
+    areas = face_areas(points, counts, indices)
+    med = float(np.median(areas)) if areas.size else 0.0
+    small = areas <= rel_area * med if med > 0 else areas <= 0
+    face = np.repeat(np.arange(counts.size), counts)
+    # repeated vertex inside one face: sort (face, vertex) pairs and look for equal neighbours
+    key = face * (int(indices.max(initial=0)) + 1) + indices
+    s = np.sort(key)
+    dup_faces = np.unique(s[1:][s[1:] == s[:-1]] // (int(indices.max(initial=0)) + 1))
+    bad = small.copy()
+    bad[dup_faces] = True
+    return np.flatnonzero(bad)
+
+
+def _edges_per_corner(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    counts = np.asarray(counts, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64)
+    starts = _face_starts(counts)
+    face = np.repeat(np.arange(counts.size), counts)
+    corner = np.arange(indices.size)
+    nxt = np.where(corner - starts[face] == counts[face] - 1, starts[face], corner + 1)
+    return np.stack([indices, indices[nxt]], axis=1)
+
+
+def edge_face_counts(counts: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undirected edges and how many face sides use each.
+
+    Returns
+    -------
+    edges : (e, 2) int64, sorted vertex pairs
+    uses : (e,) int64
+    """
+    e = np.sort(_edges_per_corner(counts, indices), axis=1)
+    edges, uses = np.unique(e, axis=0, return_counts=True)
+    return edges, uses
+
+
+def nonmanifold_edges(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """Edges shared by more than two faces, or used twice in the same direction.
+
+    The second case (two faces with opposite winding across an edge) also breaks a
+    manifold, orientable surface.
+
+    Returns
+    -------
+    (m, 2) int64 vertex pairs.
+    """
+    directed = _edges_per_corner(counts, indices)
+    edges, uses = edge_face_counts(counts, indices)
+    d_unique, d_uses = np.unique(directed, axis=0, return_counts=True)
+    flipped = np.sort(d_unique[d_uses > 1], axis=1)
+    bad = edges[uses > 2]
+    if flipped.size:
+        bad = np.unique(np.concatenate([bad, flipped]), axis=0)
+    return bad
+
+
+def unique_edges(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """(e, 2) int64 undirected edges of a polygon mesh."""
+    return edge_face_counts(counts, indices)[0]
+
+
+def edge_distortion(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Per-edge length change relative to the garment's overall scale change.
+
+    ``|r_e / median(r) - 1|`` with ``r_e = |edge_e(points)| / |edge_e(rest)|``: a refit
+    to a smaller character scales the garment as a whole, which is not distortion;
+    stretching one region against the rest is.
+
+    Parameters
+    ----------
+    rest : (n, 3) float
+        The garment as modelled (on the source body, same frame).
+    points : (n, 3) float
+        The refit garment.
+    edges : (e, 2) int
+
+    Returns
+    -------
+    (e,) float64; zero-length rest edges are left out.
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    l0 = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    l1 = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
+    keep = l0 > 0
+    r = l1[keep] / l0[keep]
+    if r.size == 0:
+        return r
+    med = float(np.median(r))
+    return np.abs(r / med - 1.0) if med > 0 else np.full(r.size, np.inf)
+
+
+def primvar_expected_size(interpolation: str, num_points: int, num_faces: int, num_corners: int) -> int | None:
+    """Number of elements a primvar of this interpolation needs on a mesh (None: unknown)."""
+    return {"constant": 1, "uniform": num_faces, "vertex": num_points, "varying": num_points,
+            "faceVarying": num_corners}.get(interpolation)
+
+
+def percentile(values: np.ndarray, q: float) -> float:
+    """``np.percentile`` that gives 0 for an empty array."""
+    values = np.asarray(values, dtype=np.float64)
+    return float(np.percentile(values, q)) if values.size else 0.0

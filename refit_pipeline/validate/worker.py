@@ -1,0 +1,492 @@
+"""Validate one asset in this process and write the results as JSON.
+
+Run as ``python -m refit_pipeline.validate.worker JOB.json OUT.json`` by the runner, one
+process per asset: a malformed file that crashes the USD parser kills this process
+only, and the runner reports the crash as a failure. Jobs are plain JSON (paths, prim
+paths, frames, gates); results are lists of :class:`~.report.CheckResult` dicts plus a
+few facts (units, connectivity fingerprints, frames) the runner compares across assets.
+
+Job kinds: ``stage`` (built-in + project validators on one stage), ``fit`` (a garment's
+distance to its source body), ``output`` (a refit garment on every target: variants,
+frames, finiteness and quality gates).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import traceback
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from refit_pipeline.validate.report import FAIL, PASS, WARN, CheckResult
+
+# checks the worker runs itself (not single-stage validators)
+OPEN = "refitPipeline:OpenStage"
+PRIMS = "refitPipeline:Prims"
+BODY_DISTANCE = "refitPipeline:DistanceToBody"
+VARIANT = "refitPipeline:OutputVariant"
+OUTPUT_FRAME = "refitPipeline:OutputFrame"
+EDGE_DISTORTION = "refitPipeline:EdgeDistortion"
+INSIDE_BODY = "refitPipeline:InsideBody"
+TIGHTNESS = "refitPipeline:TightnessDeviation"
+
+
+def _fmt_time(t: float | None) -> str:
+    return "default" if t is None else f"{t:g}"
+
+
+def _tc(t: float | None):
+    from pxr import Usd
+
+    return Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())[:400]
+
+
+class _Ctx:
+    """Collects results for one job."""
+
+    def __init__(self, subject: str, asset: str):
+        self.subject, self.asset = subject, asset
+        self.results: list[CheckResult] = []
+
+    def add(self, check: str, status: str, prim: str = "", frame: str = "", message: str = "",
+            value: float | None = None, limit: float | None = None, asset: str | None = None) -> None:
+        self.results.append(CheckResult(check, status, self.subject, asset or self.asset, prim, frame,
+                                        message, None if value is None else float(value),
+                                        None if limit is None else float(limit)))
+
+
+def open_stage(path: str, ctx: _Ctx, session_layer=None):
+    """Open a stage read-only (every layer locked); USD diagnostics become results.
+
+    Returns None (and records a failure) when the stage cannot be opened.
+    """
+    from pxr import Sdf, Tf, Usd
+
+    from refit_pipeline.usd.stage import lock_layers
+
+    if not Path(path).is_file():
+        ctx.add(OPEN, FAIL, message=f"file not found: {path}", asset=path)
+        return None
+    with Tf.DiagnosticTrap() as trap:
+        try:
+            if session_layer is None:
+                stage = Usd.Stage.Open(path, Usd.Stage.LoadAll)
+            else:
+                root = Sdf.Layer.FindOrOpen(path)
+                stage = Usd.Stage.Open(root, session_layer, Usd.Stage.LoadAll) if root else None
+        except Tf.ErrorException as exc:
+            trap.Clear()
+            ctx.add(OPEN, FAIL, message=f"cannot open USD stage: {_one_line(exc)}", asset=path)
+            return None
+        diags = [("warning", d.commentary) for d in trap.GetWarnings()]
+        diags += [("error", d.commentary) for d in trap.GetErrors()]
+        trap.Clear()
+    if stage is None:
+        ctx.add(OPEN, FAIL, message="cannot open USD stage", asset=path)
+        return None
+    lock_layers(stage)
+    if diags:
+        for kind, text in diags:
+            ctx.add(OPEN, WARN if kind == "warning" else FAIL, message=f"USD {kind}: {_one_line(text)}",
+                    asset=path)
+    else:
+        ctx.add(OPEN, PASS, message="opened", asset=path)
+    return stage
+
+
+# -- stage ------------------------------------------------------------------------------------
+
+def _target_meshes(stage, job: dict, ctx: _Ctx) -> list:
+    """The Mesh prims the job is about: garment prims, the body prim, or every Mesh."""
+    from pxr import Usd, UsdGeom
+
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.usd.garment import default_prim, garment_mesh_prims
+    from refit_pipeline.usd.skel import resolve_body_prim
+    from refit_pipeline.usd.stage import get_prim
+
+    role = job.get("role", "stage")
+    try:
+        if role == "garment":
+            _, meshes = garment_mesh_prims(stage, job.get("prims"))
+        elif role == "body":
+            prim = get_prim(stage, job["prim"]) if job.get("prim") else default_prim(stage)
+            meshes = [resolve_body_prim(prim)]
+        else:
+            meshes = [p for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdGeom.Mesh)]
+    except InputError as exc:
+        ctx.add(PRIMS, FAIL, message=_one_line(exc))
+        return []
+    ctx.add(PRIMS, PASS, message=f"{len(meshes)} meshes")
+    return meshes
+
+
+def _error_results(errors, ctx: _Ctx, frame: str, escalate: set[str], soften: set[str] = frozenset()
+                   ) -> dict[tuple[str, str], int]:
+    """Record validation errors; returns {(validator, prim): count}.
+
+    Warnings of validators in ``escalate`` fail; errors of those in ``soften`` only warn.
+    """
+    from pxr import UsdValidation
+
+    seen: dict[tuple[str, str], int] = {}
+    for e in errors:
+        name = e.GetValidator().GetMetadata().name if e.GetValidator() else e.GetIdentifier()
+        kind = e.GetType()
+        status = FAIL if kind == UsdValidation.ValidationErrorType.Error else (
+            WARN if kind == UsdValidation.ValidationErrorType.Warn else PASS)
+        if status == WARN and name in escalate:
+            status = FAIL
+        elif status == FAIL and name in soften:
+            status = WARN
+        prims = [str(s.GetPrim().GetPath()) for s in e.GetSites() if s.IsValid() and s.IsPrim()]
+        prim = prims[0] if prims else ""
+        text = e.GetMessage() if name.endswith(":" + e.GetName()) else f"{e.GetName()}: {e.GetMessage()}"
+        ctx.add(name, status, prim=prim, frame=frame, message=_one_line(text))
+        seen[(name, prim)] = seen.get((name, prim), 0) + 1
+    return seen
+
+
+def stage_job(job: dict) -> tuple[list[CheckResult], dict]:
+    """Built-in and project validators on one stage, per frame for the time-dependent ones."""
+    from pxr import Usd, UsdValidation
+
+    from refit_pipeline.usd.mesh import points_time_samples, read_topology
+    from refit_pipeline.usd.stage import stage_units
+    from refit_pipeline.validate import usd_validators as uv
+
+    path = job["path"]
+    ctx = _Ctx(job["subject"], path)
+    info: dict = {"ok": False}
+    stage = open_stage(path, ctx)
+    if stage is None:
+        return ctx.results, info
+    units = stage_units(stage)
+    info.update(meters_per_unit=units.meters_per_unit, up_axis=units.up_axis,
+                time_codes_per_second=stage.GetTimeCodesPerSecond())
+    # pxr's own validators, once per stage
+    for v in uv.builtin_validators():
+        name = v.GetMetadata().name
+        try:
+            errors = v.Validate(stage) if not v.GetMetadata().GetSchemaTypes() else \
+                UsdValidation.ValidationContext([v]).Validate(stage)
+        except Exception as exc:  # noqa: BLE001 - one broken built-in must not hide the rest
+            ctx.add(name, FAIL, message=f"validator raised: {_one_line(exc)}")
+            continue
+        if not _error_results(errors, ctx, "", set()):
+            ctx.add(name, PASS)
+    meshes = _target_meshes(stage, job, ctx)
+    if not meshes:
+        return ctx.results, info
+    role = job.get("role", "stage")
+    # a body is the surface everything binds to: what is a warning on a garment fails here
+    escalate = {uv.NONMANIFOLD, uv.DEGENERATE} if role == "body" else set()
+    soften = set(job.get("soften", ()))
+    mesh_paths = [str(m.GetPath()) for m in meshes]
+
+    static = UsdValidation.ValidationContext(uv.project_validators(time_dependent=False))
+    found = _error_results(static.Validate(meshes), ctx, "", escalate, soften)
+    for name in [n for n, (_, timed) in uv.VALIDATORS.items() if not timed]:
+        for p in mesh_paths:
+            if (name, p) not in found:
+                ctx.add(name, PASS, prim=p)
+
+    if role == "body":
+        from refit_pipeline.usd.skel import BodyEvaluator
+
+        try:
+            existing = list(BodyEvaluator(meshes[0]).time_samples())
+        except Exception:  # noqa: BLE001 - a broken skel binding: the skel validators report it
+            existing = points_time_samples(meshes[0])
+    else:
+        existing = sorted({t for m in meshes for t in points_time_samples(m)})
+    if job.get("frames") is not None:
+        frames: list[float | None] = [float(f) for f in job["frames"]]
+    else:
+        frames = list(existing) or [None]
+    timed = UsdValidation.ValidationContext(uv.project_validators(time_dependent=True))
+    timed_names = [n for n, (_, t) in uv.VALIDATORS.items() if t]
+    for t in frames:
+        frame = _fmt_time(t)
+        if t is None:
+            rng = UsdValidation.ValidationTimeRange(Usd.TimeCode.Default())
+            found = _error_results(timed.Validate(meshes, rng), ctx, frame, escalate, soften)
+        else:
+            found = _error_results(timed.Validate(meshes, [Usd.TimeCode(t)]), ctx, frame, escalate, soften)
+        for name in timed_names:
+            for p in mesh_paths:
+                if (name, p) not in found:
+                    ctx.add(name, PASS, prim=p, frame=frame)
+
+    info["meshes"] = {}
+    for m in meshes:
+        try:
+            topo = read_topology(m)
+            info["meshes"][str(m.GetPath())] = {"fingerprint": topo.fingerprint, "points": topo.num_points}
+        except Exception as exc:  # noqa: BLE001 - MeshTopology already reported it
+            info["meshes"][str(m.GetPath())] = {"fingerprint": None, "error": _one_line(exc)}
+    # the frames that exist among those checked: what bodies and outputs are checked at
+    have = set(existing)
+    info["frames"] = [t for t in frames if t is not None and (t in have)]
+    info["ok"] = not any(r.status == FAIL for r in ctx.results)
+    return ctx.results, info
+
+
+# -- fit: garment vertices far from the source body -----------------------------------------------
+
+def _body(ref: dict, units, tcps: float, ctx: _Ctx):
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.pipeline.execute import open_body
+    from refit_pipeline.pipeline.plan import BodyRef
+
+    try:
+        return open_body(BodyRef(ref["name"], ref["stage"], ref.get("prim")), units, tcps, "convert")
+    except InputError as exc:
+        ctx.add(OPEN, FAIL, message=_one_line(exc), asset=ref["stage"])
+        return None
+
+
+def _garment(job: dict, ctx: _Ctx, session_layer=None):
+    """(stage, root path, mesh prims, units) of the garment, or None."""
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.usd.garment import garment_mesh_prims
+    from refit_pipeline.usd.stage import stage_units
+
+    stage = open_stage(job["garment"]["stage"], ctx)
+    if stage is None:
+        return None
+    try:
+        root, meshes = garment_mesh_prims(stage, job["garment"].get("prims"))
+    except InputError as exc:
+        ctx.add(PRIMS, FAIL, message=_one_line(exc))
+        return None
+    return stage, root, meshes, stage_units(stage)
+
+
+def _world(prim, t):
+    from refit_pipeline.usd.mesh import world_points
+
+    return world_points(prim, _tc(t))
+
+
+def fit_job(job: dict) -> tuple[list[CheckResult], dict]:
+    """Garment vertices farther than ``max_distance`` from the source body, per mesh × frame."""
+    ctx = _Ctx(job["subject"], job["garment"]["stage"])
+    g = _garment(job, ctx)
+    if g is None:
+        return ctx.results, {}
+    stage, _, meshes, units = g
+    body = _body(job["source"], units, stage.GetTimeCodesPerSecond(), ctx)
+    if body is None:
+        return ctx.results, {}
+    from refit_pipeline.geometry.binding import BodyProximity
+
+    prox = None
+    limit = job.get("max_distance")
+    for t in job["frames"] or [None]:
+        frame = _fmt_time(t)
+        try:
+            bmesh = body.mesh(t)
+        except Exception as exc:  # noqa: BLE001 - a body that cannot be evaluated is a finding
+            ctx.add(BODY_DISTANCE, FAIL, frame=frame, message=f"source body: {_one_line(exc)}",
+                    asset=job["source"]["stage"])
+            continue
+        if prox is None:
+            prox = BodyProximity(bmesh)
+        else:
+            prox.update(bmesh)
+        gate = limit if limit is not None else 0.2 * bmesh.bbox_diagonal()
+        for m in meshes:
+            p = str(m.GetPath())
+            try:
+                pts = _world(m, t)
+            except Exception as exc:  # noqa: BLE001
+                ctx.add(BODY_DISTANCE, FAIL, prim=p, frame=frame, message=_one_line(exc))
+                continue
+            d = prox.query(pts).distance
+            far = int((d > gate).sum())
+            status = FAIL if far else PASS
+            msg = (f"{far} of {len(d)} vertices are more than {gate:.3g} from the source body "
+                   f"(farthest {d.max():.3g})" if far else f"farthest vertex {d.max():.3g} from the body")
+            ctx.add(BODY_DISTANCE, status, prim=p, frame=frame, message=msg, value=d.max(), limit=gate)
+    return ctx.results, {}
+
+
+# -- outputs: refit garment on every target ------------------------------------------------------
+
+def _selection_layer(root: str, variant_set: str, variant: str):
+    """An anonymous session layer selecting ``variant`` on ``root`` (nothing on disk changes)."""
+    from pxr import Sdf
+
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    spec = Sdf.CreatePrimInLayer(layer, root)
+    spec.specifier = Sdf.SpecifierOver
+    spec.variantSelections[variant_set] = variant
+    return layer
+
+
+def output_job(job: dict) -> tuple[list[CheckResult], dict]:
+    """Every target's variant and frames present and finite, and the quality gates, per frame."""
+    from refit_pipeline.geometry.binding import BodyProximity
+    from refit_pipeline.geometry.rays import points_inside
+    from refit_pipeline.usd.mesh import read_topology
+    from refit_pipeline.validate import checks
+
+    assembly = job["assembly"]
+    gates = job["gates"]
+    src_ctx = _Ctx(job["subject"] + ".source", job["garment"]["stage"])
+    g = _garment(job, src_ctx)
+    if g is None:
+        return src_ctx.results, {}
+    stage, root, meshes, units = g
+    tcps = stage.GetTimeCodesPerSecond()
+    source = _body(job["source"], units, tcps, src_ctx)
+    if source is None:
+        return src_ctx.results, {}
+    topo = {str(m.GetPath()): read_topology(m) for m in meshes}
+    frames = job["frames"] or [None]
+    # the source fit per frame: garment points, their distance to the source body, edges
+    rest: dict = {}
+    gap: dict = {}
+    prox = None
+    for t in frames:
+        pts = np.concatenate([_world(m, t) for m in meshes])
+        bmesh = source.mesh(t)
+        if prox is None:
+            prox = BodyProximity(bmesh)
+        else:
+            prox.update(bmesh)
+        rest[t], gap[t] = pts, prox.query(pts).distance
+    offsets = np.cumsum([0] + [topo[str(m.GetPath())].num_points for m in meshes])
+    edges = np.concatenate([checks.unique_edges(topo[str(m.GetPath())].counts, topo[str(m.GetPath())].indices) + off
+                            for m, off in zip(meshes, offsets[:-1])])
+    results = list(src_ctx.results)
+    tprox = None
+    for target in job["targets"]:
+        name = target["name"]
+        ctx = _Ctx(f"{job['subject']}.{name}", assembly)
+        results_target = ctx.results
+        a_stage = open_stage(assembly, ctx, _selection_layer(root, job["variant_set"], name))
+        if a_stage is None:
+            results.extend(results_target)
+            continue
+        vset = a_stage.GetPrimAtPath(root).GetVariantSets().GetVariantSet(job["variant_set"]) \
+            if a_stage.GetPrimAtPath(root) else None
+        if not vset or name not in vset.GetVariantNames():
+            ctx.add(VARIANT, FAIL, prim=root, message=f"no variant {name!r} in variant set {job['variant_set']!r} "
+                                                      f"(task file {job['task_files'].get(name, '?')})")
+            results.extend(results_target)
+            continue
+        ctx.add(VARIANT, PASS, prim=root, message=f"variant {job['variant_set']}={name}")
+        body = _body(target, units, tcps, ctx)
+        for t in frames:
+            frame = _fmt_time(t)
+            parts, ok = [], True
+            for m in meshes:
+                p = str(m.GetPath())
+                prim = a_stage.GetPrimAtPath(p)
+                attr = prim.GetAttribute("points") if prim else None
+                if t is not None and attr is not None and not any(np.isclose(attr.GetTimeSamples(), t)):
+                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame, message="no refit time sample at this frame")
+                    ok = False
+                    continue
+                try:
+                    pts = _world(prim, t) if prim else None
+                except Exception as exc:  # noqa: BLE001 - non-finite or missing points
+                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame, message=_one_line(exc))
+                    ok = False
+                    continue
+                if pts is None or len(pts) != topo[p].num_points:
+                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame,
+                            message=f"{0 if pts is None else len(pts)} points, the garment has {topo[p].num_points}")
+                    ok = False
+                    continue
+                if np.allclose(pts, rest[t][offsets[meshes.index(m)]:offsets[meshes.index(m) + 1]]):
+                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame,
+                            message="points equal the unrefit garment (the variant shows no refit)")
+                    ok = False
+                    continue
+                ctx.add(OUTPUT_FRAME, PASS, prim=p, frame=frame)
+                parts.append(pts)
+            if not ok or body is None:
+                continue
+            refit = np.concatenate(parts)
+            dist = checks.edge_distortion(rest[t], refit, edges)
+            p95 = checks.percentile(dist, 95)
+            lim = gates["edge_distortion_p95"]
+            ctx.add(EDGE_DISTORTION, FAIL if p95 > lim else PASS, prim=root, frame=frame,
+                    message=f"p95 edge-length distortion {p95:.4f} (limit {lim:g})", value=p95, limit=lim)
+            tmesh = body.mesh(t)
+            inside = points_inside(tmesh, refit)
+            pct = 100.0 * float(inside.mean())
+            lim = gates["inside_percent"]
+            ctx.add(INSIDE_BODY, FAIL if pct > lim else PASS, prim=root, frame=frame,
+                    message=f"{pct:.3f} % of garment vertices inside the target body (limit {lim:g} %)",
+                    value=pct, limit=lim)
+            if tprox is None:
+                tprox = BodyProximity(tmesh)
+            else:
+                tprox.update(tmesh)
+            dev = np.abs(tprox.query(refit).distance - gap[t])
+            p95 = checks.percentile(dev, 95)
+            lim = gates["tightness_deviation_p95"]
+            ctx.add(TIGHTNESS, FAIL if p95 > lim else PASS, prim=root, frame=frame,
+                    message=f"p95 change of the distance to the body {p95:.4g} (limit {lim:g})", value=p95, limit=lim)
+        results.extend(results_target)
+    return results, {}
+
+
+JOBS = {"stage": stage_job, "fit": fit_job, "output": output_job}
+
+
+def run(job: dict) -> dict:
+    """Run one job; returns ``{"results": [...], "info": {...}}`` (plain JSON)."""
+    from refit_pipeline.validate.usd_validators import register
+
+    register()
+    results, info = JOBS[job["kind"]](job)
+    return {"results": [asdict(r) for r in results], "info": info}
+
+
+def _apply_thread_limit() -> None:
+    threads = os.environ.get("REFIT_PIPELINE_USD_THREADS")
+    if threads:
+        from pxr import Work
+
+        Work.SetConcurrencyLimit(int(threads))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 2:
+        print("usage: python -m refit_pipeline.validate.worker JOB.json OUT.json", file=sys.stderr)
+        return 2
+    job = json.loads(Path(args[0]).read_text())
+    fault = os.environ.get("REFIT_PIPELINE_VALIDATE_FAULT")
+    if fault and fault in json.dumps(job):
+        # test hook: a real crash of this process, as a malformed file can cause in the parser
+        import faulthandler
+
+        faulthandler.disable()
+        faulthandler._sigsegv()
+    _apply_thread_limit()
+    try:
+        out = run(job)
+    except Exception as exc:  # noqa: BLE001 - reported as one failure by the runner
+        out = {"error": f"{type(exc).__name__}: {_one_line(exc)}", "traceback": traceback.format_exc()}
+    tmp = Path(args[1] + ".tmp")
+    tmp.write_text(json.dumps(out))
+    os.replace(tmp, args[1])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
