@@ -265,7 +265,7 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
     plan = make_plan(load_config(config))
     size = chunk_size or farm.DEFAULT_CHUNK_SIZE
     template = openjd_template(plan, farm.farm_tasks(plan, size), chunk_size=size, threads=threads,
-                               command=command)
+                               command=command, template_dir=os.path.dirname(os.path.abspath(output)))
     write_template(template, output)
     logging.getLogger("refit_pipeline").info("wrote %s (%d steps)", output, len(template["steps"]))
     return EXIT_OK

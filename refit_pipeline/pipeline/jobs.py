@@ -8,7 +8,8 @@ An Open Job Description (``jobtemplate-2023-09``) template, as AWS Deadline Clou
   ``TASK_CHUNKING`` extension): each task is ``run CONFIG --task UNIT@<chunk>``;
 - a final ``Assemble`` step that depends on every refit step: ``assemble CONFIG``.
 
-Paths are job parameters (``Config``, ``Output``) so a farm can path-map them.
+Paths are job parameters (``Config``, ``Output``) so a farm can path-map them; they get
+defaults only when they lie under the template's directory (an OpenJD rule).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def _step_name(unit: str) -> str:
 
 
 def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None = None,
-                    command: str = "refit-pipeline") -> dict[str, Any]:
+                    command: str = "refit-pipeline", template_dir: str | os.PathLike = ".") -> dict[str, Any]:
     """The job template as a dict (validated with ``openjd.model`` when it is installed).
 
     Parameters
@@ -41,6 +42,8 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
     chunk_size : frames per task (``chunks.defaultTaskCount``).
     command : how a farm host starts the CLI, e.g. ``refit-pipeline`` or
         ``/opt/venv/bin/python -m refit_pipeline``.
+    template_dir : where the template will be written; OpenJD joins the default paths of
+        PATH parameters to it, so they are written relative to it.
 
     Raises
     ------
@@ -92,15 +95,24 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
         "extensions": ["TASK_CHUNKING"],
         "name": f"Garment refit {plan.config.path.stem}",
         "parameterDefinitions": [
-            {"name": "Config", "type": "PATH", "objectType": "FILE", "dataFlow": "IN",
-             "default": str(plan.config.path), "description": "refit_pipeline config (YAML)"},
-            {"name": "Output", "type": "PATH", "objectType": "DIRECTORY", "dataFlow": "OUT",
-             "default": str(plan.out_dir), "description": "output directory"},
+            _path_param("Config", "FILE", "IN", plan.config.path, template_dir, "refit_pipeline config (YAML)"),
+            _path_param("Output", "DIRECTORY", "OUT", plan.out_dir, template_dir, "output directory"),
         ],
         "steps": steps,
     }
     validate_openjd(template)
     return template
+
+
+def _path_param(name: str, kind: str, flow: str, path: Path, template_dir, description: str) -> dict[str, Any]:
+    """A PATH job parameter; its default only when ``path`` lies under the template's directory
+    (OpenJD joins defaults to that directory and refuses ``..``); else it must be passed (``-p``)."""
+    param: dict[str, Any] = {"name": name, "type": "PATH", "objectType": kind, "dataFlow": flow,
+                             "description": description}
+    rel = Path(os.path.relpath(Path(path).resolve(), Path(template_dir).resolve())).as_posix()
+    if rel != ".." and not rel.startswith("../"):
+        param["default"] = rel
+    return param
 
 
 def validate_openjd(template: dict[str, Any]) -> None:

@@ -10,7 +10,10 @@ the same package installed and the same paths visible (a shared file system).
 from __future__ import annotations
 
 import logging
+import os
+import shutil
 import uuid
+from contextlib import contextmanager
 
 from refit_pipeline.errors import RefitError
 
@@ -74,7 +77,7 @@ def run_on_cluster(client, jobs, finish, progress, threads: int | None) -> None:
     futures = {client.submit(remote_job, job, threads, pure=False, key=f"refit-{job.unit}-{i}-{uuid.uuid4().hex[:8]}"): job
                for i, job in enumerate(jobs)}
     try:
-        for fut in as_completed(list(futures)):
+        for fut in as_completed(list(futures), loop=client.loop):
             job = futures[fut]
             result = _result_or_failure(fut, job)
             for t in job.targets:  # workers send no partial progress; a job counts when it returns
@@ -88,3 +91,63 @@ def run_on_cluster(client, jobs, finish, progress, threads: int | None) -> None:
 def _job_share(job) -> float:
     """Fraction of its task (unit x target) one job is: its frames of the unit's frames."""
     return 1.0 if job.times is None else len(job.times) / max(job.n_times or len(job.times), 1)
+
+
+@contextmanager
+def loopback_cluster(n_workers: int = 2, threads_per_worker: int = 1, timeout: float = 60.0):
+    """A real dask.distributed scheduler and ``n_workers`` worker processes on 127.0.0.1.
+
+    For tests, benchmarks and trying ``--executor dask`` on one machine; a studio
+    cluster is started by its own tooling (``dask scheduler`` / ``dask worker``).
+
+    Yields
+    ------
+    str : the scheduler address, ``tcp://127.0.0.1:PORT``.
+    """
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    tmp = tempfile.mkdtemp(prefix="refit-dask-")
+    sched_file = os.path.join(tmp, "scheduler.json")
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads_per_worker), OPENBLAS_NUM_THREADS=str(threads_per_worker),
+               MKL_NUM_THREADS=str(threads_per_worker))
+    procs: list[subprocess.Popen] = []
+    logs = open(os.path.join(tmp, "cluster.log"), "wb")
+    try:
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
+             "--no-dashboard", "--scheduler-file", sched_file], stdout=logs, stderr=logs, env=env))
+        deadline = time.monotonic() + timeout
+        address = None
+        while address is None:
+            if procs[0].poll() is not None or time.monotonic() > deadline:
+                raise ExecutorError(f"dask scheduler did not start (log: {logs.name})")
+            try:
+                with open(sched_file) as fh:
+                    address = json.load(fh)["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.1)
+        for i in range(n_workers):
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", str(threads_per_worker),
+                 "--no-nanny", "--no-dashboard", "--name", f"refit-worker-{i}", "--local-directory", tmp],
+                stdout=logs, stderr=logs, env=env))
+        from distributed import Client
+
+        with Client(address, timeout="30s", set_as_default=False) as client:
+            client.wait_for_workers(n_workers, timeout=max(1.0, deadline - time.monotonic()))
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        logs.close()
+        shutil.rmtree(tmp, ignore_errors=True)
