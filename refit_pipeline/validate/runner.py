@@ -83,15 +83,28 @@ def _failure(job: dict, message: str) -> dict:
     return {"results": [r.__dict__], "info": {"ok": False, "crashed": True}}
 
 
+def run_in_process(job: dict) -> dict:
+    """Run one job in this process (no crash isolation: for trusted assets and tests)."""
+    from refit_pipeline.validate.worker import run
+
+    try:
+        return json.loads(json.dumps(run(job)))  # the same plain data a worker returns
+    except Exception as exc:  # noqa: BLE001 - same contract as a worker: one failure
+        return _failure(job, f"internal error: {type(exc).__name__}: {exc}")
+
+
 class _Pool:
-    def __init__(self, jobs: int, timeout: float):
+    def __init__(self, jobs: int, timeout: float, isolate: bool = True):
         self.jobs = max(1, jobs)
         self.timeout = timeout
+        self.isolate = isolate
         self.threads = max(1, (os.cpu_count() or 1) // self.jobs)
 
     def map(self, jobs: list[dict]) -> list[dict]:
         if not jobs:
             return []
+        if not self.isolate:
+            return [run_in_process(j) for j in jobs]
         with ThreadPoolExecutor(self.jobs) as ex:
             return list(ex.map(lambda j: run_worker(j, self.timeout, self.threads), jobs))
 
@@ -104,7 +117,8 @@ def _collect(report: Report, outs: list[dict]) -> None:
 
 
 def validate_stage(path: str, *, frames: tuple[int, ...] | None = None, role: str = "stage",
-                   prim: str | None = None, jobs: int = 1, timeout: float = 600.0, strict: bool = False) -> Report:
+                   prim: str | None = None, jobs: int = 1, timeout: float = 600.0, strict: bool = False,
+                   isolate: bool = True) -> Report:
     """Validate one stage: pxr's validators plus the project's, per mesh (× frame).
 
     Parameters
@@ -112,6 +126,7 @@ def validate_stage(path: str, *, frames: tuple[int, ...] | None = None, role: st
     frames : frames whose time samples must exist (None: every authored sample).
     role : "stage" (every Mesh), "garment" (``prim`` and the meshes under it) or "body"
         (the one Mesh at or under ``prim``; non-manifold and degenerate faces fail).
+    isolate : open the asset in a worker process (False: in this process, for trusted assets).
     """
     t0 = time.perf_counter()
     report = Report(_rel(path), strict=strict)
@@ -121,7 +136,7 @@ def validate_stage(path: str, *, frames: tuple[int, ...] | None = None, role: st
         job["prims"] = [prim] if prim else None
     elif role == "body":
         job["prim"] = prim
-    _collect(report, _Pool(jobs, timeout).map([job]))
+    _collect(report, _Pool(jobs, timeout, isolate).map([job]))
     report.seconds = time.perf_counter() - t0
     return report
 
@@ -132,7 +147,7 @@ def _outputs_exist(out_dir: Path) -> bool:
 
 def validate_config(path: str, *, outputs: bool | None = None, out_dir: str | None = None,
                     frames: str | None = None, jobs: int = 1, timeout: float = 600.0,
-                    strict: bool = False) -> Report:
+                    strict: bool = False, isolate: bool = True) -> Report:
     """Validate a config's inputs and (``outputs`` True, or None and they exist) its refit outputs.
 
     Raises
@@ -152,7 +167,7 @@ def validate_config(path: str, *, outputs: bool | None = None, out_dir: str | No
     except ConfigError as exc:
         raise ConfigError(f"--{exc}" if frames is not None else f"{cfg.path}: {exc}") from None
     report = Report(_rel(path), strict=strict)
-    pool = _Pool(jobs, timeout)
+    pool = _Pool(jobs, timeout, isolate)
     chars = {n: {"name": n, "stage": str(cfg.resolve(c.stage)), "prim": c.prim} for n, c in model.characters.items()}
 
     # 1. garments

@@ -172,16 +172,20 @@ def stage_job(job: dict) -> tuple[list[CheckResult], dict]:
     units = stage_units(stage)
     info.update(meters_per_unit=units.meters_per_unit, up_axis=units.up_axis,
                 time_codes_per_second=stage.GetTimeCodesPerSecond())
-    # pxr's own validators, once per stage
+    # pxr's own validators, once per stage; their USD diagnostics (e.g. the asset
+    # localizer repeating an unresolved reference) restate what the errors say
+    from pxr import Tf
+
     for v in uv.builtin_validators():
         name = v.GetMetadata().name
-        try:
-            errors = v.Validate(stage) if not v.GetMetadata().GetSchemaTypes() else \
-                UsdValidation.ValidationContext([v]).Validate(stage)
-        except Exception as exc:  # noqa: BLE001 - one broken built-in must not hide the rest
-            ctx.add(name, FAIL, message=f"validator raised: {_one_line(exc)}")
-            continue
-        if not _error_results(errors, ctx, "", set()):
+        with Tf.DiagnosticTrap() as trap:
+            try:
+                errors = UsdValidation.ValidationContext([v]).Validate(stage)
+            except Exception as exc:  # noqa: BLE001 - one broken built-in must not hide the rest
+                errors = None
+                ctx.add(name, FAIL, message=f"validator raised: {_one_line(exc)}")
+            trap.Clear()
+        if errors is not None and not _error_results(errors, ctx, "", set()):
             ctx.add(name, PASS)
     meshes = _target_meshes(stage, job, ctx)
     if not meshes:
