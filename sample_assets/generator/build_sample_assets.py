@@ -33,7 +33,7 @@ from geom import quads_to_tris  # noqa: E402
 from mh_data import ANNY_VERSION, MakeHumanData, ensure_wheel  # noqa: E402
 from posing import (_body_frame, count_crossings, layer_gap, percent_inside, pose_garment,  # noqa: E402
                     resolve_outfit, separate_inner_layer)
-from skel import POSE_NAMES  # noqa: E402
+from skel import POSE_DESCRIPTIONS, POSE_NAMES  # noqa: E402
 import usd_write  # noqa: E402
 
 POSE_TIMES = {i + 1: n for i, n in enumerate(POSE_NAMES)}
@@ -77,6 +77,7 @@ def main(argv=None):
                 "units": {"metersPerUnit": 0.01, "upAxis": "Y"},
                 "timeCodes": {"start": 1, "end": len(POSE_TIMES), "timeCodesPerSecond": 24},
                 "poses": {str(t): n for t, n in POSE_TIMES.items()},
+                "pose_descriptions": {n: POSE_DESCRIPTIONS[n] for n in POSE_NAMES},
                 "characters": {}, "garments": {}, "layers": {}}
     cdir = os.path.join(ASSETS, "characters")
     for name in CHARACTER_NAMES:

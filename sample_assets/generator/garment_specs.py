@@ -233,6 +233,7 @@ def _upper_common(B, kind):
     g.layer_index = 0 if kind == "tshirt" else 1
     g.color = (0.92, 0.92, 0.88) if kind == "tshirt" else (0.75, 0.22, 0.2)
     g.min_clearance = 0.4 if kind == "tshirt" else 1.2
+    g.max_stretch = 2.5
     return g
 
 
@@ -363,6 +364,7 @@ def build_jeans(B, cuff_height=4.5, fold_radius=0.45):
     g.layer_group, g.layer_index = "lower", 0
     g.layer_gap = 0.4  # tops worn over the waistband keep at least this much outside
     g.min_clearance = 0.3
+    g.max_stretch = 2.5
     g.n_fold_faces = len(newQ)
     return g
 

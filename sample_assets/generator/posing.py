@@ -18,6 +18,31 @@ def _body_frame(ch, pd):
     return V, T, ClosestPoint(V, T), Inside(V, T), vertex_normals(V, ch.faces)
 
 
+def limit_stretch(P, rest, faces, max_ratio=2.0, iters=20):
+    """Jacobi position-based pass: edges longer than ``max_ratio`` x their rest length are pulled
+    back towards it (both ends move), spreading LBS over-stretch (armpit webs) over the cloth."""
+    k = faces.shape[1]
+    e = np.unique(np.sort(np.concatenate([faces[:, [i, (i + 1) % k]] for i in range(k)]), 1), axis=0)
+    L0 = np.linalg.norm(rest[e[:, 0]] - rest[e[:, 1]], axis=1) * max_ratio
+    P = P.copy()
+    for _ in range(iters):
+        d = P[e[:, 1]] - P[e[:, 0]]
+        L = np.linalg.norm(d, axis=1)
+        over = L > L0
+        if not over.any():
+            break
+        corr = np.zeros_like(P)
+        cnt = np.zeros(len(P))
+        c = (0.5 * (L[over] - L0[over]) / L[over])[:, None] * d[over]
+        np.add.at(corr, e[over, 0], c)
+        np.add.at(corr, e[over, 1], -c)
+        np.add.at(cnt, e[over, 0], 1)
+        np.add.at(cnt, e[over, 1], 1)
+        m = cnt > 0
+        P[m] += corr[m] / cnt[m, None]
+    return P
+
+
 def push_out_of_body(P, body, clearance, A, iters=10):
     """Move garment points that are inside the body, or closer than ``clearance``, out along the
     body normal; smooth the correction into the neighbourhood so no spikes appear."""
@@ -148,6 +173,8 @@ def pose_garment(g, ch, B, smooth_iters=12, inner=None, weights_from=None):
     for k, pd in enumerate(ch.pose_data()):
         P = ch.skel.skin(g.V, jidx, jw, pd["A"], pd["t"])
         body = _body_frame(ch, pd)
+        if k > 0 and getattr(g, "max_stretch", None):
+            P = limit_stretch(P, g.V, g.faces, g.max_stretch)
         if getattr(g, "post_pose", None) is not None and k > 0:
             # draped variants (first preferred) vs the plain skinned shape: keep the first one the
             # body pierces least

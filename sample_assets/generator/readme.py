@@ -47,8 +47,8 @@ Users and tests need nothing but the committed files.
   +X, feet on y = 0 (the root is lifted/lowered per pose so the lowest point stays on the floor).
 * Time codes 1..{P} (`startTimeCode = 1`, `endTimeCode = {P}`, 24 tcps), one pose per time code:
 
-| time code | pose |
-| --- | --- |
+| time code | pose | description |
+| --- | --- | --- |
 {poses}
 
 ## Characters (`characters/`)
@@ -108,8 +108,10 @@ joint weights, smoothed over the garment); the hoodie takes its weights from the
 two are close so the layers deform alike; the skirt uses a classic skirt rig (waist follows the body,
 the lower skirt is carried by the thighs, split smoothly left/right) and is then draped row by row
 (position-based, inextensible rows, out of the body) when that lets the body through less.
-After linear blend skinning, vertices inside or too close to the posed body are pushed out along
-its normal (spread over the neighbourhood), and the hoodie is pushed outside the tshirt.
+After linear blend skinning, over-stretched edges are relaxed towards 2.5x their rest length,
+vertices inside or too close to the posed body are pushed out along its normal (spread over the
+neighbourhood), the hoodie is pushed outside the tshirt, and the few tshirt vertices still within
+0.6 cm of the hoodie step back from it.
 
 Measured on the committed files (inside = fast winding number of the posed body; the tests use an
 independent embreex ray-parity count):
@@ -133,8 +135,12 @@ wheel's sha256. Total size of the `.usdc` files: {size:.1f} MB.
 * Poses are single frames authored by joint rotations, not motion capture; the walk frame follows
   the contact/passing pose of a walk cycle.
 * Garments are posed by skinning plus penetration resolution, not cloth simulation: no gravity
-  folds; the seated skirt keeps its skinned shape (lying on the thighs, hem draping a little at the
-  knees) because the row drape would let the thighs through.
+  folds or wrinkles. The skirt is draped row by row in the walk and arms-raised frames; seated it
+  keeps its skinned shape (lying on the thighs, only the part past the knees draped) because a full
+  drape would let the thighs through. Where LBS stretches the body (armpits with the arms raised,
+  groin when seated) the garments stretch with it: after a stretch-limiting pass, edges reach up to
+  ~5x their rest length in the armpits with arms raised and up to ~9x in the seated groin crease
+  (the body's own edges reach 4.8x and 6.4x there).
 * Layers are guaranteed within a layer group (tshirt -> hoodie). Across groups, the tops' hems are
   kept outside the jeans waistband where a pose squeezes them together (only where that does not
   break the tshirt/hoodie layering): they are apart at rest, in the walk and with arms raised; in the
@@ -145,7 +151,7 @@ wheel's sha256. Total size of the `.usdc` files: {size:.1f} MB.
 
 def write(manifest, path):
     P = manifest["timeCodes"]["end"]
-    poses = "\n".join(f"| {t} | {n} |" for t, n in manifest["poses"].items())
+    poses = "\n".join(f"| {t} | {n} | {manifest['pose_descriptions'][n]} |" for t, n in manifest["poses"].items())
     chars = []
     for n, c in manifest["characters"].items():
         m = c["makehuman_macros"]

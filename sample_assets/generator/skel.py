@@ -10,6 +10,15 @@ from __future__ import annotations
 import numpy as np
 
 POSE_NAMES = ["rest_apose", "walk", "arms_raised", "seated"]
+POSE_DESCRIPTIONS = {
+    "rest_apose": "MakeHuman base mesh rest pose (A-pose, arms ~49 degrees below horizontal); the bind pose",
+    "walk": "walk cycle contact/passing frame: left hip flexed 28, right hip extended 14 with knee bent 32, "
+            "counter arm swing, slight torso twist",
+    "arms_raised": "both arms raised sideways ~80 degrees (clavicles 12, shoulders 70) to above shoulder height, "
+                   "elbows slightly bent",
+    "seated": "perched on a stool (no chair geometry): hips flexed ~78, knees ~78, torso leaning back a little, "
+              "hands forward over the thighs",
+}
 
 
 def axis_angle(axis, deg):
