@@ -90,6 +90,12 @@ class RefitOptions:
     set_weight : float
         Weight of stencils enlarged by seam sets or clusters, relative to a one-ring
         stencil of the same vertex after scale normalisation (see ``_stencil_weights``).
+    resolve_intersections : bool
+        Run the intersection post-pass (:mod:`.collisions`) after the loop: vertices
+        inside the target body (that were outside the source) move out smoothly, outer
+        layers stay above inner ones.
+    clearance : float, optional
+        Clearance of that post-pass (default 0.15 % of the target's bbox diagonal).
     frame_field : {"source", "target"}
         ``"source"``: the source body's smoothest direction field carried to the target by
         the per-vertex body rotations (computed once per source pose). ``"target"``: the
@@ -112,6 +118,8 @@ class RefitOptions:
     max_cluster_size: int = 8
     max_twist_deg: float = 30.0
     frame_field: str = "source"
+    resolve_intersections: bool = False
+    clearance: float | None = None
     anchor: float = 0.3
     gap_scale: float = 0.01
     max_jump_ratio: float = 4.0
@@ -168,6 +176,8 @@ class RefitResult:
         Seconds spent per stage.
     transport_fallbacks : int
         Displacement transports that fell back to the smallest normal rotation.
+    intersections : IntersectionReport or None
+        What the intersection post-pass did, when it ran.
     """
 
     points: np.ndarray
@@ -178,6 +188,7 @@ class RefitResult:
     warp_points: np.ndarray
     timings: dict = field(default_factory=dict)
     transport_fallbacks: int = 0
+    intersections: object = None
 
 
 def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0) -> np.ndarray:
@@ -321,6 +332,14 @@ class GarmentRefitter:
         w[ok] = (r_ring[ok] / r_all[ok]) ** 2 * self.options.set_weight
         return w
 
+    def inside_source(self) -> np.ndarray:
+        """(n,) bool: garment vertices inside the source body (tucked in), cached."""
+        if getattr(self, "_inside_source", None) is None:
+            from .rays import points_inside  # noqa: PLC0415
+
+            self._inside_source = points_inside(self.source, self.garment.points)
+        return self._inside_source
+
     # ------------------------------------------------------------------------------
     def split(self, points: np.ndarray) -> list[np.ndarray]:
         """Split concatenated points back into one array per input garment."""
@@ -452,10 +471,18 @@ class GarmentRefitter:
             t_rebind += time.perf_counter() - tb
         timings["solve"] = t_solve
         timings["rebind"] = t_rebind
+        report = None
+        if opts.resolve_intersections:
+            from .collisions import resolve_intersections  # noqa: PLC0415
+
+            tc = time.perf_counter()
+            x, report = resolve_intersections(self, x, target_body, clearance=opts.clearance)
+            timings["intersections"] = time.perf_counter() - tc
         timings["total"] = time.perf_counter() - t0
         if not np.all(np.isfinite(x)):  # pragma: no cover - would be a solver bug
             raise FloatingPointError("refit produced non-finite points")
-        return RefitResult(x, self.split(x), len(steps), converged, steps, warp_points, timings, fallbacks)
+        return RefitResult(x, self.split(x), len(steps), converged, steps, warp_points, timings, fallbacks,
+                           report)
 
 
 def refit(garment: Mesh | Sequence[Mesh], source_body: Mesh, target_body: Mesh,
