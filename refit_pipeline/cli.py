@@ -179,7 +179,8 @@ def _farm_task_rows(plan, tasks, force: bool) -> list[dict]:
         rows.append({
             "id": ft.id, "unit": ft.unit, "garments": ft.garments, "targets": ft.targets,
             "frames": ft.frames_expr, "state": "up-to-date" if all(done.values()) else "run",
-            "outputs": sorted(os.path.relpath(p) for t in ft.targets for p in farm.chunk_outputs(plan, ft, t).values()),
+            "outputs": sorted(os.path.relpath(p, plan.out_dir) for t in ft.targets
+                              for p in farm.chunk_outputs(plan, ft, t).values()),
         })
     return rows
 
