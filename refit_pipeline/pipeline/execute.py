@@ -42,6 +42,8 @@ class JobSpec:
     task_format: str = "usdc"
     times: tuple[float | None, ...] | None = None  # this chunk's time codes; None = every selected frame
     n_times: int | None = None  # number of the unit's selected time codes (progress share of a chunk)
+    task_suffix: str = ""  # progress ids are <unit>__<target><suffix> (farm chunks: "@<frames>")
+    progress_scale: float = 1.0  # progress deltas are multiplied by this (a farm chunk is a whole task)
 
 
 @dataclass
@@ -264,7 +266,8 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
     result = JobResult(spec.unit)
     try:
         data = UnitData(spec.garments, spec.frames, spec.times)
-        cb = (lambda target, delta: progress(f"{spec.unit}__{target}", delta)) if progress else None
+        cb = (lambda target, delta: progress(f"{spec.unit}__{target}{spec.task_suffix}",
+                                             delta * spec.progress_scale)) if progress else None
         result.samples, failed = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):

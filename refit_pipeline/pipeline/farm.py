@@ -274,7 +274,8 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             unit=ft.unit, garments=[plan.garments[g] for g in base.garments], source=plan.bodies[plan.sources[ft.unit]],
             targets=[plan.bodies[t] for t in pending], outputs={t: chunk_outputs(plan, ft, t) for t in pending},
             frames=plan.frames, solver=plan.solver, units_policy=plan.config.model.units,
-            task_format=plan.config.model.output.task_format, times=ft.times, n_times=ft.n_times)))
+            task_format=plan.config.model.output.task_format, times=ft.times, n_times=ft.n_times,
+            task_suffix=f"@{ft.label}", progress_scale=ft.n_times / len(ft.times))))
     progress = Progress(sum(len(j.targets) for _, j in jobs), progress_mode)
     by_job = {id(job): ft for ft, job in jobs}
 
@@ -286,13 +287,13 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             write_record(plan, ft, target)
             tid = ids[(ft.unit, ft.label, target)]
             summary.ran.append(tid)
-            progress.update(f"{ft.unit}__{target}", 1.0)
+            progress.update(tid, 1.0)
             progress.status(f"done: {tid} ({result.frames} frames)")
         for target, (kind, msg) in result.failed.items():
             _remove_record(plan, ft, target)
             tid = ids[(ft.unit, ft.label, target)]
             summary.failed[tid] = (kind, msg)
-            progress.update(f"{ft.unit}__{target}", 1.0)
+            progress.update(tid, 1.0)
             if progress.mode == "openjd":
                 progress.status(f"FAILED: {tid}: {msg}")
 

@@ -81,7 +81,7 @@ def run_on_cluster(client, jobs, finish, progress, threads: int | None) -> None:
             job = futures[fut]
             result = _result_or_failure(fut, job)
             for t in job.targets:  # workers send no partial progress; a job counts when it returns
-                progress.advance(f"{job.unit}__{t.name}", _job_share(job))
+                progress.advance(f"{job.unit}__{t.name}{job.task_suffix}", _job_share(job))
             finish(result, job)
     except BaseException:
         client.cancel(list(futures))
@@ -90,7 +90,8 @@ def run_on_cluster(client, jobs, finish, progress, threads: int | None) -> None:
 
 def _job_share(job) -> float:
     """Fraction of its task (unit x target) one job is: its frames of the unit's frames."""
-    return 1.0 if job.times is None else len(job.times) / max(job.n_times or len(job.times), 1)
+    share = 1.0 if job.times is None else len(job.times) / max(job.n_times or len(job.times), 1)
+    return share * job.progress_scale
 
 
 @contextmanager
