@@ -43,6 +43,9 @@ garments:
     prim: /Garment/Jeans
     source: adult_male
     tightness: {primvar: "refit:tightness"}
+    # gates for `refit-pipeline validate` (defaults: docs/CONFIG.md#quality); seated
+    # (frame 4) refits put up to ~1.8 % of the jeans' vertices inside the target's thighs
+    quality: {inside_percent: 2.0}
   skirt:
     stage: ../sample_assets/garments/skirt.usdc
     prim: /Garment/Skirt
