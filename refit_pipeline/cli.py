@@ -287,8 +287,10 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
 @click.option("--units", "units_policy", type=click.Choice(["convert", "error"]), default="convert", show_default=True,
               help="Convert bodies to the garment's metersPerUnit/upAxis, or refuse when they differ.")
 @click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto", show_default=True)
+@click.option("--resolve-intersections/--no-resolve-intersections", default=None,
+              help="Intersection post-pass (default: as a config's solver.resolve_intersections default).")
 def refit(source, target, garment, output, frames, tightness, tightness_primvar, seams, mode, units_policy,
-          progress_mode) -> int:
+          progress_mode, resolve_intersections) -> int:
     """One-off refit of GARMENT from SOURCE to TARGET, no config needed.
 
     OUTPUT references the garment asset at its own prim path and carries the refit
@@ -312,7 +314,9 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          target=parse_stage_prim(target, "--target"), out=output, frames=frame_sel,
                          tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
                          seams="auto" if seams else False,
-                         solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4},
+                         solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4,
+                                 "resolve_intersections": _post_default() if resolve_intersections is None
+                                 else resolve_intersections},
                          units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))
     finally:
         progress.close()
@@ -375,6 +379,12 @@ def schema(output) -> int:
 
 def _one_line(exc: BaseException) -> str:
     return str(exc).strip() or type(exc).__name__
+
+
+def _post_default() -> bool:
+    from refit_pipeline.pipeline.config import RESOLVE_INTERSECTIONS_DEFAULT
+
+    return RESOLVE_INTERSECTIONS_DEFAULT
 
 
 def _adopt_usd_thread_limit() -> None:

@@ -472,7 +472,7 @@ class GarmentRefitter:
         timings["solve"] = t_solve
         timings["rebind"] = t_rebind
         report = None
-        if opts.resolve_intersections:
+        if opts.resolve_intersections and self.solver is not None:
             from .collisions import resolve_intersections  # noqa: PLC0415
 
             tc = time.perf_counter()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Optional
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -118,6 +118,10 @@ class GarmentSpec(_Strict):
         return [self.prim] if isinstance(self.prim, str) else list(self.prim)
 
 
+#: whether the intersection post-pass runs unless a config says otherwise (see docs/BENCHMARKS.md)
+RESOLVE_INTERSECTIONS_DEFAULT = False
+
+
 class SolverSpec(_Strict):
     """Options passed to the refit engine (RefitOptions)."""
 
@@ -127,6 +131,13 @@ class SolverSpec(_Strict):
     max_iterations: int = Field(25, ge=1, le=1000)
     tolerance: float = Field(1e-4, gt=0, lt=1, description="Stop when the largest point change is below "
                                                            "this fraction of the garment's bbox diagonal.")
+    resolve_intersections: bool = Field(
+        RESOLVE_INTERSECTIONS_DEFAULT, description="Post-pass: move garment vertices that ended inside the target "
+        "body (and outer layers that sank below inner ones) out, smoothly. Vertices already inside the source "
+        "body (tucked in) stay.")
+    clearance: Optional[float] = Field(
+        None, gt=0, description="Clearance of that post-pass in scene units (default 0.15% of the target "
+        "body's bounding-box diagonal, about 3 mm on a 1.8 m character).")
 
 
 class OutputSpec(_Strict):

@@ -197,7 +197,9 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
 
     opts = RefitOptions(mode=solver["mode"], seams=any(p.uv is not None for p in data.flat_pieces()),
                         clusters=solver["clusters"], max_iterations=solver["max_iterations"],
-                        tolerance=solver["tolerance"])
+                        tolerance=solver["tolerance"],
+                        resolve_intersections=solver.get("resolve_intersections", False),
+                        clearance=solver.get("clearance"))
     src = open_body(source, data.units, data.tcps, policy)
     bodies: dict[str, _Body] = {}
     failed: dict[str, tuple[str, str]] = {}
