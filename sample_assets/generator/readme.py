@@ -31,7 +31,8 @@ Users and tests need nothing but the committed files.
 ## Provenance and licence
 
 * Source: MakeHuman / MPFB2 assets shipped in `anny-{anny}-py3-none-any.whl` (sha256
-  `{sha}`), folder `anny/data/mpfb2/`. Licence: **CC0 1.0** (`anny/data/mpfb2/LICENSE.md`); the
+  `{sha}`), folder `anny/data/mpfb2/`. Licence: **CC0 1.0** (`anny/data/mpfb2/LICENSE.md`, copied verbatim to
+  `LICENSES/MakeHuman-CC0-1.0.md`); the
   generated bodies, skeletons and weights are derived from these CC0 assets. The anny code itself
   (Apache-2.0, NAVER Corp.) is not used or redistributed.
 * Files used:
