@@ -16,6 +16,8 @@ the full method, side by side. Metrics:
 - layer order (t-shirt + hoodie): % of hoodie vertices over the shirt that sit below it;
 - fold-over (jeans cuffs): % of stacked inner/outer cuff vertex pairs whose order swapped.
 
+"full+post" is the full method followed by the intersection post-pass (geometry/collisions.py).
+
 Usage::
 
     python bench/bench_sample_refits.py [--frames 1,4] [--targets child,heavy_adult] [--markdown docs/x.md]
@@ -47,7 +49,7 @@ GROUPS = [  # (label, garments, source)
     ("jeans", ["jeans"], "adult_male"),
     ("skirt", ["skirt"], "adult_female"),
 ]
-MODES = ["warp", "relax", "full"]
+MODES = ["warp", "relax", "full", "full+post"]
 
 
 def read_mesh(path: Path, prim_path: str, frame: int, name: str):
@@ -134,8 +136,9 @@ def main(argv=None):
             cuff_pairs = stacked_cuff_pairs(merged, src) if label == "jeans" else None
             for mode in MODES:
                 t0 = time.perf_counter()
+                opts = RefitOptions(mode="full", resolve_intersections=True) if mode == "full+post" else RefitOptions(mode=mode)
                 refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src,
-                                           RefitOptions(mode=mode), tightness=weights if len(meshes) > 1 else weights[0])
+                                           opts, tightness=weights if len(meshes) > 1 else weights[0])
                 prep = time.perf_counter() - t0
                 refitter.refit(src)  # warm the frame-field cache of this source pose
                 for target in targets:
@@ -226,11 +229,11 @@ def plot_quality(info, path) -> None:
             ("gap_err_p95", "gap error p95 (cm)"), ("new_inside_pct", "new inside (%)")]
     labels = [g[0] for g in GROUPS]
     fig, axes = plt.subplots(1, len(keys), figsize=(13, 3.2), dpi=110)
-    colors = {"warp": "#bbbbbb", "relax": "#7aa6d6", "full": "#d9534f"}
+    colors = {"warp": "#bbbbbb", "relax": "#7aa6d6", "full": "#d9534f", "full+post": "#5cb85c"}
     for ax, (key, title) in zip(axes, keys):
         for k, mode in enumerate(MODES):
             vals = [_stats([r for r in info["rows"] if r["garment"] == g and r["mode"] == mode], key) for g in labels]
-            ax.bar(np.arange(len(labels)) + (k - 1) * 0.27, vals, 0.27, label=mode, color=colors[mode])
+            ax.bar(np.arange(len(labels)) + (k - 1.5) * 0.2, vals, 0.2, label=mode, color=colors[mode])
         ax.set_xticks(np.arange(len(labels)), labels, fontsize=8)
         ax.set_title(title, fontsize=9)
         ax.grid(axis="y", alpha=0.3)
