@@ -199,14 +199,24 @@ def primvar_sizes(prim: Usd.Prim, time_range) -> list:
     return out
 
 
+_TIMES_CACHE: dict[tuple[str, str], list[float]] = {}
+
+
 def _animated_times(prim: Usd.Prim) -> list[float]:
-    """Time samples that pose the mesh: its points and transforms, or its skeleton animation."""
+    """Time samples that pose the mesh: its points and transforms, or its skeleton animation.
+
+    Cached per (root layer, prim) because the validator runs once per frame and
+    populating a UsdSkel cache is the expensive part.
+    """
     from refit_pipeline.usd.skel import BodyEvaluator
 
-    try:
-        return BodyEvaluator(prim).time_samples()
-    except Exception:  # noqa: BLE001 - a broken skel binding: fall back to the points
-        return UsdGeom.Mesh(prim).GetPointsAttr().GetTimeSamples()
+    key = (prim.GetStage().GetRootLayer().identifier, str(prim.GetPath()))
+    if key not in _TIMES_CACHE:
+        try:
+            _TIMES_CACHE[key] = BodyEvaluator(prim).time_samples()
+        except Exception:  # noqa: BLE001 - a broken skel binding: fall back to the points
+            _TIMES_CACHE[key] = list(UsdGeom.Mesh(prim).GetPointsAttr().GetTimeSamples())
+    return _TIMES_CACHE[key]
 
 
 def time_samples(prim: Usd.Prim, time_range) -> list:

@@ -149,7 +149,11 @@ def _error_results(errors, ctx: _Ctx, frame: str, escalate: set[str], soften: se
             status = WARN
         prims = [str(s.GetPrim().GetPath()) for s in e.GetSites() if s.IsValid() and s.IsPrim()]
         prim = prims[0] if prims else ""
-        text = e.GetMessage() if name.endswith(":" + e.GetName()) else f"{e.GetName()}: {e.GetMessage()}"
+        text = e.GetMessage()
+        if frame and text.startswith(f"frame {frame}: "):
+            text = text[len(f"frame {frame}: "):]  # the frame is a field of the result
+        if not name.endswith(":" + e.GetName()):
+            text = f"{e.GetName()}: {text}"
         ctx.add(name, status, prim=prim, frame=frame, message=_one_line(text))
         seen[(name, prim)] = seen.get((name, prim), 0) + 1
     return seen
@@ -166,6 +170,7 @@ def stage_job(job: dict) -> tuple[list[CheckResult], dict]:
     path = job["path"]
     ctx = _Ctx(job["subject"], path)
     info: dict = {"ok": False}
+    uv._TIMES_CACHE.clear()  # one stage per job; a file may have changed since the last one
     stage = open_stage(path, ctx)
     if stage is None:
         return ctx.results, info
