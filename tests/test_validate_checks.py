@@ -237,3 +237,11 @@ def test_worker_crash_is_a_reported_failure(tmp_path, monkeypatch):
     assert problems(report) == {("refitPipeline:Worker", "fail", "")}
     assert "crashed (SIGSEGV)" in report.merged()[0].message
     assert report.exit_code == 1
+
+
+def test_worker_that_hangs_is_killed_and_reported(tmp_path, monkeypatch):
+    path = write_garment(tmp_path / "hangs_parser.usda")
+    monkeypatch.setenv("REFIT_PIPELINE_VALIDATE_FAULT", "hang:hangs_parser")
+    report = validate_stage(str(path), timeout=2)
+    assert problems(report) == {("refitPipeline:Worker", "fail", "")}
+    assert "timed out after 2 s" in report.merged()[0].message

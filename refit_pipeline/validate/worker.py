@@ -479,9 +479,15 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m refit_pipeline.validate.worker JOB.json OUT.json", file=sys.stderr)
         return 2
     job = json.loads(Path(args[0]).read_text())
-    fault = os.environ.get("REFIT_PIPELINE_VALIDATE_FAULT")
-    if fault and fault in json.dumps(job):
-        # test hook: a real crash of this process, as a malformed file can cause in the parser
+    # test hook: REFIT_PIPELINE_VALIDATE_FAULT=[hang:]TEXT makes a worker whose job mentions
+    # TEXT really crash (SIGSEGV, as a malformed file can in the parser) or hang
+    fault = os.environ.get("REFIT_PIPELINE_VALIDATE_FAULT", "")
+    mode, _, text = fault.rpartition(":") if fault.startswith("hang:") else ("segv", "", fault)
+    if text and text in json.dumps(job):
+        if mode == "hang":
+            import time
+
+            time.sleep(3600)
         import faulthandler
 
         faulthandler.disable()
