@@ -220,6 +220,15 @@ def test_missing_reference_is_reported(tmp_path):
                      ("usdUtilsValidators:MissingReferenceValidator", "fail", "")}
 
 
+def test_missing_or_meshless_prim_fires_prims(tmp_path):
+    path = write_garment(tmp_path / "g.usda")
+    assert problems(check(path, role="body", prim="/Nope")) == {("refitPipeline:Prims", "fail", "")}
+    edit(path, lambda stage: UsdGeom.Xform.Define(stage, "/Garment/Empty"))
+    report = check(path, role="garment", prim="/Garment/Empty")
+    assert problems(report) == {("refitPipeline:Prims", "fail", "")}
+    assert any("no Mesh at or under this prim" in r.message for r in report.results)
+
+
 # -- worker processes ------------------------------------------------------------------------------
 
 def test_unparsable_file_is_a_reported_failure(tmp_path):

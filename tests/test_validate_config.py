@@ -140,14 +140,15 @@ def test_garment_pushed_into_the_body_fires_inside_and_tightness(project):
                      ("outputs.jacket.tall", "refitPipeline:TightnessDeviation", "fail", "3")}
 
 
-def test_quality_gates_come_from_the_config(project):
+@pytest.mark.parametrize("gate, check", [("edge_distortion_p95", "refitPipeline:EdgeDistortion"),
+                                         ("tightness_deviation_p95", "refitPipeline:TightnessDeviation")])
+def test_quality_gates_come_from_the_config(project, gate, check):
     text = SYNTHETIC_CONFIG.replace("    layer_group: upper\n    tightness:",
-                                    "    layer_group: upper\n    quality: {edge_distortion_p95: 1.0e-6}\n    tightness:")
+                                    f"    layer_group: upper\n    quality: {{{gate}: 1.0e-6}}\n    tightness:")
     set_config(project, text)
     report = validate(project)
     found = problems(report)
-    assert found == {("outputs.shirt." + t, "refitPipeline:EdgeDistortion", "fail", f)
-                     for t in ("wide", "tall") for f in ("1", "2", "3")}
+    assert found == {("outputs.shirt." + t, check, "fail", f) for t in ("wide", "tall") for f in ("1", "2", "3")}
     r = next(r for r in report.merged() if r.status == "fail")
     assert r.limit == 1e-6 and r.value > r.limit
 
