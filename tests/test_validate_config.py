@@ -205,3 +205,20 @@ def test_cli_on_a_config_with_worker_processes(project, capsys):
     assert main(["validate", str(project / "config.yaml"), "--junit", str(junit), "--jobs", "2"]) == 0
     assert "ok:" in capsys.readouterr().out
     assert ET.parse(junit).getroot().get("failures") == "0"
+
+
+def test_broken_source_garment_is_reported_without_internal_errors(project):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(project / "garments/shirt.usdc"))  # the test's copy
+    attr = UsdGeom.Mesh(stage.GetPrimAtPath("/Garment/Shirt")).GetPointsAttr()
+    pts = np.asarray(attr.Get(2.0)).copy()
+    pts[0] = np.nan
+    attr.Set(Vt.Vec3fArray.FromNumpy(pts), 2.0)
+    stage.GetRootLayer().Save()
+    report = validate(project)
+    found = {(s, c) for s, c, _, _ in problems(report)}
+    assert ("inputs.garment.shirt", "refitPipeline:PointsFinite") in found
+    assert ("outputs.shirt.source", "refitPipeline:Prims") in found
+    assert "refitPipeline:Worker" not in {c for _, c in found}  # no internal error
+    assert report.exit_code == 1

@@ -344,6 +344,7 @@ def _selection_layer(root: str, variant_set: str, variant: str):
 
 def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     """Every target's variant and frames present and finite, and the quality gates, per frame."""
+    from refit_pipeline.errors import InputError
     from refit_pipeline.geometry.binding import BodyProximity
     from refit_pipeline.geometry.rays import points_inside
     from refit_pipeline.usd.mesh import read_topology
@@ -360,20 +361,24 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     source = _body(job["source"], units, tcps, src_ctx)
     if source is None:
         return src_ctx.results, {}
-    topo = {str(m.GetPath()): read_topology(m) for m in meshes}
     frames = job["frames"] or [None]
     # the source fit per frame: garment points, their distance to the source body, edges
     rest: dict = {}
     gap: dict = {}
     prox = None
-    for t in frames:
-        pts = np.concatenate([_world(m, t) for m in meshes])
-        bmesh = source.mesh(t)
-        if prox is None:
-            prox = BodyProximity(bmesh)
-        else:
-            prox.update(bmesh)
-        rest[t], gap[t] = pts, prox.query(pts).distance
+    try:
+        topo = {str(m.GetPath()): read_topology(m) for m in meshes}
+        for t in frames:
+            pts = np.concatenate([_world(m, t) for m in meshes])
+            bmesh = source.mesh(t)
+            if prox is None:
+                prox = BodyProximity(bmesh)
+            else:
+                prox.update(bmesh)
+            rest[t], gap[t] = pts, prox.query(pts).distance
+    except InputError as exc:  # the input checks name the problem; outputs cannot be compared
+        src_ctx.add(PRIMS, FAIL, message=f"cannot read the modelled garment on its source body: {_one_line(exc)}")
+        return src_ctx.results, {}
     offsets = np.cumsum([0] + [topo[str(m.GetPath())].num_points for m in meshes])
     edges = np.concatenate([checks.unique_edges(topo[str(m.GetPath())].counts, topo[str(m.GetPath())].indices) + off
                             for m, off in zip(meshes, offsets[:-1])])
