@@ -186,7 +186,16 @@ def main(argv=None):
     if args.benchmarks:
         from _report import update_section  # noqa: PLC0415
 
-        update_section(Path(args.benchmarks), "Refit quality", table)
+        legend = ("Metrics (bench/bench_sample_refits.py): non-affine = residual of the best affine map of each "
+                  "source one-ring onto its refit one-ring, relative to the ring size; bending = change of "
+                  "dihedral angles; edge/area = |l/l0 - 1|, |A/A0 - 1| (these include the body's own change of "
+                  "size); gap err = |distance to target body - distance to source body|; new inside = garment "
+                  "vertices inside the target body that were outside the source body (Embree ray parity); "
+                  "panel dev = RMS deviation of each UV panel from an affine image of its source; layer viol. = "
+                  "hoodie vertices over the t-shirt that sit below it; cuff swapped = stacked inner/outer jeans "
+                  "cuff pairs whose order flipped. full+post = the full method plus the intersection post-pass.")
+        update_section(Path(args.benchmarks), "Refit quality",
+                       table + "\n\n" + legend + "\n\n![refit quality](bench_quality.png)")
 
 
 def _stats(sel, key):

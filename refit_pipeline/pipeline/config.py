@@ -119,7 +119,7 @@ class GarmentSpec(_Strict):
 
 
 #: whether the intersection post-pass runs unless a config says otherwise (see docs/BENCHMARKS.md)
-RESOLVE_INTERSECTIONS_DEFAULT = False
+RESOLVE_INTERSECTIONS_DEFAULT = True
 
 
 class SolverSpec(_Strict):
