@@ -368,10 +368,9 @@ def schema(output) -> int:
 
     text = json_schema_text()
     if output:
-        tmp = f"{output}.{os.getpid()}.tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, output)
+        from refit_pipeline.files import write_text_atomic
+
+        write_text_atomic(output, text)
     else:
         click.echo(text, nl=False)
     return EXIT_OK

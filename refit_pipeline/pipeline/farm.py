@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from refit_pipeline.errors import ConfigError
+from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
 from refit_pipeline.pipeline.frames import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, sha256_of
@@ -231,14 +232,7 @@ def write_record(plan: Plan, ft: FarmTask, target: str) -> None:
     text = json.dumps(data, indent=2, sort_keys=True) + "\n"
     if path.is_file() and path.read_text() == text:
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)
 
 
 def _remove_record(plan: Plan, ft: FarmTask, target: str) -> None:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from refit_pipeline.errors import ConfigError
+from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.plan import Plan
 
 SPEC_VERSION = "jobtemplate-2023-09"
@@ -141,11 +142,4 @@ def write_template(template: dict[str, Any], path: str | os.PathLike) -> None:
     path = Path(path)
     text = (json.dumps(template, indent=2) + "\n" if path.suffix == ".json"
             else yaml.safe_dump(template, sort_keys=False, width=120))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from refit_pipeline.errors import ConfigError
+from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.config import LoadedConfig
 from refit_pipeline.pipeline.frames import parse_frames
 
@@ -228,13 +229,7 @@ class Manifest:
             text = self.text()
             if self.path.is_file() and self.path.read_text() == text:
                 return
-            tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
-            try:
-                tmp.write_text(text)
-                os.replace(tmp, self.path)
-            except BaseException:
-                tmp.unlink(missing_ok=True)
-                raise
+            write_text_atomic(self.path, text)
 
 
 @contextmanager

@@ -13,7 +13,8 @@ import json
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
+
+from refit_pipeline.files import write_text_atomic
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
 _RANK = {PASS: 0, WARN: 1, FAIL: 2}
@@ -156,10 +157,10 @@ class Report:
 
     def write_junit(self, path: str | os.PathLike) -> None:
         tree = self.junit_tree()
-        _atomic_write(path, ET.tostring(tree.getroot(), encoding="unicode", xml_declaration=True) + "\n")
+        write_text_atomic(path, ET.tostring(tree.getroot(), encoding="unicode", xml_declaration=True) + "\n")
 
     def write_json(self, path: str | os.PathLike) -> None:
-        _atomic_write(path, json.dumps(self.to_json(), indent=2) + "\n")
+        write_text_atomic(path, json.dumps(self.to_json(), indent=2) + "\n")
 
 
 def _detail(r: CheckResult) -> str:
@@ -171,15 +172,3 @@ def _detail(r: CheckResult) -> str:
     if r.value is not None:
         parts.append(f"value: {r.value:.6g}" + (f" (limit {r.limit:.6g})" if r.limit is not None else ""))
     return "\n".join(parts)
-
-
-def _atomic_write(path: str | os.PathLike, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
