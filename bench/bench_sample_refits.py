@@ -66,49 +66,34 @@ def garment(name: str, frame: int):
     return read_mesh(ASSETS / "garments" / f"{name}.usdc", f"/Garment/{name.capitalize()}", frame, name)
 
 
-def _signed_gap(body_mesh: Mesh, pts: np.ndarray):
-    cp = closest_points(body_mesh, pts)
-    n = body_mesh.triangle_normals()[cp.triangle]
-    return np.sum((pts - cp.point) * n, axis=1), cp.point
-
-
 def layer_violation(tgt: Mesh, refitter: GarmentRefitter, points: np.ndarray) -> float:
     """% of outer-layer vertices lying over the inner layer (within 1 cm) but below it."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     inner, outer = refitter.split(points)
-    gi, pi = _signed_gap(tgt, inner)
-    go, po = _signed_gap(tgt, outer)
+    gi, pi = metrics.signed_gaps(tgt, inner)
+    go, po = metrics.signed_gaps(tgt, outer)
     dist, nn = cKDTree(pi).query(po)
     over = dist < 1.0
     return float((go[over] < gi[nn[over]]).mean() * 100) if over.any() else float("nan")
 
 
 def stacked_cuff_pairs(jeans: Mesh, src: Mesh):
-    """(inner, outer) vertex pairs of the cuff fold: bound within 5 mm, >= 3 mm apart in height,
-    more than 6 edges apart along the garment (different sheets)."""
-    from scipy.sparse.csgraph import shortest_path  # noqa: PLC0415
-    from scipy.spatial import cKDTree  # noqa: PLC0415
-
+    """The jeans cuffs' vertices and their (inner, outer) stacked pairs (see metrics.stacked_pairs)."""
     from refit_pipeline.usd.mesh import subset_vertices  # noqa: PLC0415
     from refit_pipeline.usd.stage import open_stage  # noqa: PLC0415
 
     stage = open_stage(ASSETS / "garments" / "jeans.usdc")
     subsets = subset_vertices(stage.GetPrimAtPath("/Garment/Jeans"))
     cuff = np.unique(np.concatenate([v for k, v in subsets.items() if k.startswith("cuff")]))
-    hops = shortest_path(jeans.topology.vertex_adjacency[cuff][:, cuff], unweighted=True, directed=False)
-    g0, p0 = _signed_gap(src, jeans.points[cuff])
-    dist, nn = cKDTree(p0).query(p0, k=16)
-    pairs = [(i, j) for i in range(len(cuff)) for j, dd in zip(nn[i], dist[i])
-             if dd < 0.5 and g0[j] > g0[i] + 0.3 and hops[i, j] > 6]
-    return cuff, np.array(pairs)
+    return cuff, metrics.stacked_pairs(jeans, src, cuff, radius=0.5, min_height=0.3, min_hops=6)
 
 
 def fold_swapped(tgt: Mesh, points: np.ndarray, cuff_pairs) -> float:
     cuff, pairs = cuff_pairs
     if len(pairs) == 0:
         return float("nan")
-    g, _ = _signed_gap(tgt, points[cuff])
+    g, _ = metrics.signed_gaps(tgt, points[cuff])
     return float((g[pairs[:, 1]] <= g[pairs[:, 0]]).mean() * 100)
 
 

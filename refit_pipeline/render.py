@@ -37,21 +37,12 @@ def triangulate(face_vertex_counts: Sequence[int], face_vertex_indices: Sequence
     numpy.ndarray of int64, shape (T, 3)
         Triangles ``(v0, vk, vk+1)`` for each face, in face order.
     """
-    counts = np.asarray(face_vertex_counts, dtype=np.int64)
+    from refit_pipeline.geometry.mesh import Topology  # noqa: PLC0415 - pure numpy, no pxr
+
     idx = np.asarray(face_vertex_indices, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    tris = []
-    for k in range(1, int(counts.max(initial=3)) - 1):
-        sel = counts > k + 1
-        s = starts[sel]
-        tris.append(np.stack([idx[s], idx[s + k], idx[s + k + 1]], axis=1))
-    if not tris:
+    if idx.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
-    # order by face so the output is deterministic and face-major
-    face_of = np.concatenate([np.nonzero(counts > k + 1)[0] for k in range(1, int(counts.max(initial=3)) - 1)])
-    corner = np.concatenate([np.full(int((counts > k + 1).sum()), k) for k in range(1, int(counts.max(initial=3)) - 1)])
-    order = np.lexsort((corner, face_of))
-    return np.concatenate(tris)[order]
+    return Topology(face_vertex_counts, idx, int(idx.max()) + 1).triangles
 
 
 def _basis(view):
@@ -108,7 +99,6 @@ def render_meshes(meshes, view="front", width=400, height=800, background=(255, 
     normals do not turn black. The camera frames the bounding box with equal scale on
     both axes.
     """
-    from embreex import rtcore as rtc
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
 

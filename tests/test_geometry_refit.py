@@ -4,6 +4,7 @@ import pytest
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions, refit
 from refit_pipeline.errors import ConnectivityMismatchError, InputError
 from refit_pipeline.geometry.binding import closest_points
+from refit_pipeline.geometry.metrics import signed_gaps
 
 from geometry_fixtures import band_garment, body_sphere, fold_over_garment, random_rotation
 
@@ -70,9 +71,7 @@ def test_gap_kept_on_an_inflated_stretched_body():
 
 
 def _signed_gap(body, pts):
-    cp = closest_points(body, pts)
-    n = body.triangle_normals()[cp.triangle]
-    return np.einsum("ma,ma->m", pts - cp.point, n)
+    return signed_gaps(body, pts)[0]
 
 
 def test_outer_layer_stays_outside_inner_layer():
@@ -84,9 +83,8 @@ def test_outer_layer_stays_outside_inner_layer():
     shirt, jacket = r.garment_points
     assert shirt.shape == inner.points.shape and jacket.shape == outer.points.shape
     # every jacket vertex sits farther from the body than the shirt vertices under it
-    gi, go = _signed_gap(target, shirt), _signed_gap(target, jacket)
-    cp_in = closest_points(target, shirt).point
-    cp_out = closest_points(target, jacket).point
+    gi, cp_in = signed_gaps(target, shirt)
+    go, cp_out = signed_gaps(target, jacket)
     nearest = np.argmin(np.linalg.norm(cp_out[:, None] - cp_in[None], axis=2), axis=1)
     assert np.all(go > gi[nearest] + 0.01)
 

@@ -12,6 +12,7 @@ import pytest
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
+from refit_pipeline.geometry.metrics import signed_gaps, stacked_pairs
 from refit_pipeline.geometry.stencils import build_stencils
 
 ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
@@ -57,12 +58,6 @@ def test_sample_refits_converge_and_beat_the_warp(garment, source, frame, target
         assert np.abs(gap - gap_src).mean() < 0.1
 
 
-def _signed_gap(body: Mesh, pts: np.ndarray):
-    cp = closest_points(body, pts)
-    n = body.triangle_normals()[cp.triangle]
-    return np.sum((pts - cp.point) * n, axis=1), cp.point
-
-
 def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
     frame = 1
     shirt, w_shirt = _garment("tshirt", frame)
@@ -76,8 +71,8 @@ def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
         r = refitter.refit(tgt)
         assert r.converged
         s_pts, h_pts = r.garment_points
-        gs, ps = _signed_gap(tgt, s_pts)
-        gh, ph = _signed_gap(tgt, h_pts)
+        gs, ps = signed_gaps(tgt, s_pts)
+        gh, ph = signed_gaps(tgt, h_pts)
         # compare each hoodie vertex with the shirt vertices bound near the same body point
         dist, nearest = cKDTree(ps).query(ph)
         over = dist < 1.0  # hoodie vertices that actually lie over the shirt (cm)
@@ -87,9 +82,6 @@ def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
 
 
 def test_jeans_cuffs_stay_folded_with_either_frame_field():
-    from scipy.sparse.csgraph import shortest_path
-    from scipy.spatial import cKDTree
-
     from refit_pipeline.usd.mesh import subset_vertices
     from refit_pipeline.usd.stage import open_stage
 
@@ -101,16 +93,12 @@ def test_jeans_cuffs_stay_folded_with_either_frame_field():
     cuff = np.unique(np.concatenate([v for k, v in subsets.items() if k.startswith("cuff")]))
     # stacked pairs: bound within 5 mm on the body, >= 3 mm apart in height, and on
     # different sheets of the fold (more than 6 edges apart along the garment)
-    hops = shortest_path(jeans.topology.vertex_adjacency[cuff][:, cuff], unweighted=True, directed=False)
-    g0, p0 = _signed_gap(src, jeans.points[cuff])
-    dist, nn = cKDTree(p0).query(p0, k=16)
-    pairs = [(i, j) for i in range(len(cuff)) for j, dd in zip(nn[i], dist[i])
-             if dd < 0.5 and g0[j] > g0[i] + 0.3 and hops[i, j] > 6]
+    pairs = stacked_pairs(jeans, src, cuff, radius=0.5, min_height=0.3, min_hops=6)
     assert len(pairs) > 200
-    inner, outer = np.array(pairs).T
+    inner, outer = pairs.T
     tgt = _body("heavy_adult", frame)
     for field in ("source", "target"):
         r = GarmentRefitter(jeans, src, RefitOptions(frame_field=field), tightness=w).refit(tgt)
         assert r.converged
-        g1, _ = _signed_gap(tgt, r.points[cuff])
+        g1, _ = signed_gaps(tgt, r.points[cuff])
         assert np.all(g1[outer] > g1[inner]), f"{field}: the cuff unfolded"

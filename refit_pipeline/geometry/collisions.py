@@ -86,7 +86,8 @@ def _layer_offenders(refitter, points, proximity, normals_tri, clearance):
 
 def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, clearance: float | None = None,
                           rounds: int = 6, boost: float = 1000.0,
-                          max_push_ratio: float = 5.0) -> tuple[np.ndarray, IntersectionReport]:
+                          max_push_ratio: float = 5.0,
+                          proximity: BodyProximity | None = None) -> tuple[np.ndarray, IntersectionReport]:
     """Push refit garment vertices out of the target body (and outer layers above inner ones).
 
     Parameters
@@ -105,6 +106,8 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         Weight multiplier of pushed vertices relative to their tightness.
     max_push_ratio : float
         Longest push, in clearances, for a vertex caught where body parts interpenetrate.
+    proximity : BodyProximity, optional
+        Closest-point index of ``target_body`` if the caller has one (the refit does).
 
     Returns
     -------
@@ -118,7 +121,7 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
     max_push = max_push_ratio * clearance
     x = np.array(points, dtype=np.float64)
     inside_src = refitter.inside_source()
-    proximity = BodyProximity(target_body)
+    proximity = proximity or BodyProximity(target_body)
     rays = BodyRays(target_body)
     tri_normals = target_body.triangle_normals()
     lap = refitter.laplacian

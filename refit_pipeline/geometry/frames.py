@@ -30,6 +30,7 @@ __all__ = [
     "quaternions_to_rotations",
     "direction_field",
     "frames_at",
+    "interpolate_normals",
     "rotation_between",
     "smooth_normals",
     "transport",
@@ -198,6 +199,21 @@ def direction_field(body: Mesh) -> np.ndarray:
     return field
 
 
+def interpolate_normals(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray) -> np.ndarray:
+    """(m,3) float unit normals at surface points: barycentric blend of vertex normals.
+
+    Parameters
+    ----------
+    surface : SurfacePoints
+    mesh : Mesh
+    normals : (n_body,3) float
+        Vertex normals of ``mesh``.
+    """
+    tri = mesh.triangles[surface.triangle]
+    nrm = np.sum(normals[tri] * surface.bary[:, :, None], axis=1)
+    return nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+
+
 def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np.ndarray):
     """Orthonormal frames [t, b, n] at surface points.
 
@@ -219,8 +235,7 @@ def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np
     """
     tri = mesh.triangles[surface.triangle]
     b = surface.bary
-    nrm = np.sum(normals[tri] * b[:, :, None], axis=1)
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    nrm = interpolate_normals(surface, mesh, normals)
     tan = np.sum(field[tri] * b[:, :, None], axis=1)
     tan -= np.sum(tan * nrm, axis=1)[:, None] * nrm
     length = np.linalg.norm(tan, axis=1)

@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import ConnectivityMismatchError, TopologyError
 
-__all__ = ["Mesh", "Topology", "check_same_connectivity"]
+__all__ = ["Mesh", "Topology", "check_same_connectivity", "polygon_vector_areas"]
 
 
 class Topology:
@@ -247,12 +247,8 @@ class Mesh:
         return float(np.linalg.norm(self.points.max(0) - self.points.min(0)))
 
     def face_vector_areas(self) -> np.ndarray:
-        """(f,3) float: area-weighted normal of each polygon (half the sum of corner crosses)."""
-        t = self.topology
-        p = self.points[t.face_vertex_indices]
-        q = self.points[t.face_vertex_indices[t.corner_next]]
-        cross = np.cross(p, q)
-        return 0.5 * np.add.reduceat(cross, t.face_offsets, axis=0)
+        """(f,3) float: area-weighted normal of each polygon (see :func:`polygon_vector_areas`)."""
+        return polygon_vector_areas(self.points, self.topology)
 
     def face_areas(self) -> np.ndarray:
         """(f,) float polygon areas."""
@@ -301,6 +297,18 @@ class Mesh:
         ff = (m.T @ m).tocsr()
         _, labels = connected_components(ff, directed=False)
         return labels
+
+
+def polygon_vector_areas(points: np.ndarray, topology: Topology) -> np.ndarray:
+    """(f,3) float: area-weighted normal of each polygon, half the sum of its corner crosses.
+
+    Works on any points (non-finite ones give non-finite areas), so checkers can use it
+    before a :class:`Mesh` would accept the data.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    a = p[topology.face_vertex_indices]
+    b = p[topology.face_vertex_indices[topology.corner_next]]
+    return 0.5 * np.add.reduceat(np.cross(a, b), topology.face_offsets, axis=0)
 
 
 def check_same_connectivity(source: Mesh, target: Mesh, what: str = "target body") -> None:

@@ -19,6 +19,8 @@ __all__ = [
     "gap_change",
     "panel_affine_deviation",
     "triangle_dihedrals",
+    "signed_gaps",
+    "stacked_pairs",
 ]
 
 
@@ -59,16 +61,71 @@ def triangle_dihedrals(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     order = np.argsort(inv[twice], kind="stable")
     own = owner[twice][order]
     pairs = np.stack([own[0::2], own[1::2]], axis=1)
+    return pairs, _pair_angles(mesh, pairs)
+
+
+def _pair_angles(mesh: Mesh, pairs: np.ndarray) -> np.ndarray:
     n = mesh.triangle_normals()
-    cos = np.clip(np.sum(n[pairs[:, 0]] * n[pairs[:, 1]], axis=1), -1.0, 1.0)
-    return pairs, np.arccos(cos)
+    return np.arccos(np.clip(np.sum(n[pairs[:, 0]] * n[pairs[:, 1]], axis=1), -1.0, 1.0))
 
 
 def dihedral_change(garment: Mesh, points: np.ndarray) -> np.ndarray:
     """(p,) float: |change of dihedral angle| in degrees at every interior edge (bending)."""
     pairs, a0 = triangle_dihedrals(garment)
-    _, a1 = triangle_dihedrals(garment.with_points(points))
+    a1 = _pair_angles(garment.with_points(points), pairs)
     return np.degrees(np.abs(a1 - a0))
+
+
+def signed_gaps(body: Mesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Height of points above the body along the normal of their closest body triangle.
+
+    Returns
+    -------
+    heights : (n,) float
+        Positive outside (for an outward-facing body).
+    closest : (n,3) float
+        The closest body points.
+    """
+    cp = closest_points(body, points)
+    n = body.triangle_normals()[cp.triangle]
+    return np.sum((np.asarray(points) - cp.point) * n, axis=1), cp.point
+
+
+def stacked_pairs(garment: Mesh, body: Mesh, vertices: np.ndarray, *, radius: float, min_height: float,
+                  min_hops: int = 6, k: int = 16) -> np.ndarray:
+    """Pairs of garment vertices stacked over the same spot of the body on different sheets.
+
+    Used to check that a fold-over (a rolled cuff) or a layer stays stacked in order.
+
+    Parameters
+    ----------
+    garment : Mesh
+    body : Mesh
+        The body the garment is fitted on.
+    vertices : (m,) int
+        The garment vertices to consider (e.g. a cuff region).
+    radius : float
+        Largest distance between the two vertices' closest body points.
+    min_height : float
+        Smallest height difference above the body.
+    min_hops : int
+        Smallest edge distance along the garment, so both lie on different sheets.
+
+    Returns
+    -------
+    (p,2) int
+        (lower, upper) pairs, as indices into ``vertices``.
+    """
+    from scipy.sparse.csgraph import shortest_path  # noqa: PLC0415
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    vertices = np.asarray(vertices)
+    hops = shortest_path(garment.topology.vertex_adjacency[vertices][:, vertices], unweighted=True, directed=False)
+    h, p = signed_gaps(body, garment.points[vertices])
+    dist, nn = cKDTree(p).query(p, k=min(k, len(vertices)))
+    pairs = [(i, j) for i in range(len(vertices)) for j, dd in zip(nn[i], dist[i])
+             if dd < radius and h[j] > h[i] + min_height and hops[i, j] > min_hops]
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
 
 def gap_change(garment: Mesh, points: np.ndarray, source_body: Mesh, target_body: Mesh) -> np.ndarray:

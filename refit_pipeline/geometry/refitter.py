@@ -33,6 +33,7 @@ from .frames import (
     blend_rotations,
     direction_field,
     frames_at,
+    interpolate_normals,
     smooth_normals,
     transport,
     vertex_rotations,
@@ -284,10 +285,8 @@ class GarmentRefitter:
         faces = None
         if self.options.use_clusters:
             faces = self.binding.face
-            body_normals = source_body.vertex_normals()
-            src_frames, _ = frames_at(self.binding, source_body, body_normals,
-                                      np.zeros_like(body_normals))
-            heights = np.sum(self.displacement * src_frames[:, :, 2], axis=1)
+            n = interpolate_normals(self.binding, source_body, source_body.vertex_normals())
+            heights = np.sum(self.displacement * n, axis=1)
         self.stencils: Stencils = build_stencils(
             self.garment,
             seams=self.options.use_seams,
@@ -476,7 +475,8 @@ class GarmentRefitter:
             from .collisions import resolve_intersections  # noqa: PLC0415
 
             tc = time.perf_counter()
-            x, report = resolve_intersections(self, x, target_body, clearance=opts.clearance)
+            x, report = resolve_intersections(self, x, target_body, clearance=opts.clearance,
+                                              proximity=proximity)
             timings["intersections"] = time.perf_counter() - tc
         timings["total"] = time.perf_counter() - t0
         if not np.all(np.isfinite(x)):  # pragma: no cover - would be a solver bug

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from refit_pipeline.geometry.mesh import Topology, polygon_vector_areas
+
 __all__ = [
     "topology_problems",
     "nonfinite_points",
@@ -74,7 +76,7 @@ def _face_starts(counts: np.ndarray) -> np.ndarray:
 
 
 def face_areas(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
-    """Polygon areas (fan-triangulated vector area), valid topology assumed.
+    """Polygon areas (the geometry core's vector areas), valid topology assumed.
 
     Parameters
     ----------
@@ -86,22 +88,8 @@ def face_areas(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> n
     -------
     (f,) float64
     """
-    p = np.asarray(points, dtype=np.float64)
-    counts = np.asarray(counts, dtype=np.int64)
-    indices = np.asarray(indices, dtype=np.int64)
-    starts = _face_starts(counts)
-    face = np.repeat(np.arange(counts.size), counts)
-    corner = np.arange(indices.size) - starts[face]
-    # fan triangles (v0, v_i, v_i+1) for i = 1 .. count - 2
-    tri = corner[(corner >= 1) & (corner < counts[face] - 1)]
-    tri_face = face[(corner >= 1) & (corner < counts[face] - 1)]
-    first = indices[starts[tri_face]]
-    pos = starts[tri_face] + tri
-    a, b, c = p[first], p[indices[pos]], p[indices[pos + 1]]
-    vec = 0.5 * np.cross(b - a, c - a)
-    area = np.zeros((counts.size, 3))
-    np.add.at(area, tri_face, vec)
-    return np.linalg.norm(area, axis=1)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return np.linalg.norm(polygon_vector_areas(p, Topology(counts, indices, len(p))), axis=1)
 
 
 def degenerate_faces(points: np.ndarray, counts: np.ndarray, indices: np.ndarray,
@@ -182,8 +170,9 @@ def nonmanifold_edges(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
 
 
 def unique_edges(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
-    """(e, 2) int64 undirected edges of a polygon mesh."""
-    return edge_face_counts(counts, indices)[0]
+    """(e, 2) int64 undirected edges of a polygon mesh (valid topology assumed)."""
+    indices = np.asarray(indices, dtype=np.int64)
+    return Topology(counts, indices, int(indices.max(initial=-1)) + 1).edges
 
 
 def edge_distortion(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
