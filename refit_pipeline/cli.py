@@ -272,6 +272,38 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
     return EXIT_OK
 
 
+@cli.command("report")
+@click.argument("config", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False),
+              help="Report folder (index.html, report.json, img/); an earlier report there is replaced.")
+@click.option("--garment", "garments", multiple=True, metavar="G", help="Only this garment or layer group.")
+@click.option("--target", "targets", multiple=True, metavar="T", help="Only this target character.")
+@click.option("--frames", metavar="EXPR", help="Frames (overrides the config).")
+@click.option("--refits", "refits_dir", type=click.Path(file_okay=False),
+              help="Where the run wrote (default: the config's output.directory).")
+@click.option("--heat", type=click.Choice(["gap", "distortion"]), default="distortion", show_default=True,
+              help="Heat map on the grid tiles: change of the distance to the body, or edge distortion.")
+@click.option("--worst", type=click.IntRange(0), default=6, show_default=True, help="Worst refits shown large at the top.")
+@click.option("--tile-width", type=click.IntRange(32, 2000), default=140, show_default=True,
+              help="Pixels per view on the grid tiles (height is twice that).")
+def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, worst, tile_width) -> int:
+    """Render every refit of CONFIG's outputs and write an offline HTML report.
+
+    Per garment: a grid of targets x frames (source fit, refit and heat map side by side,
+    metric badges against the garment's quality gates, links to the USD files), worst
+    targets first, and the worst refits overall at the top.
+    """
+    from refit_pipeline.report import build_report
+
+    summary = build_report(config, report_dir, garments=list(garments) or None, targets=list(targets) or None,
+                           frames=frames, refits_dir=refits_dir, heat=heat, worst=worst, tile_width=tile_width)
+    logging.getLogger("refit_pipeline").info(
+        "wrote %s: %d refits, %d over a quality gate, %d missing; %d images in %.1f s (rendering %.1f s)",
+        summary.path, summary.refits, summary.failed, summary.missing, summary.images, summary.seconds,
+        summary.render_seconds)
+    return EXIT_OK
+
+
 @cli.command()
 @click.option("--source", required=True, metavar="STAGE.usd:/Prim", help="Source character body.")
 @click.option("--target", required=True, metavar="STAGE.usd:/Prim", help="Target character body.")

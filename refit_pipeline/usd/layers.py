@@ -155,6 +155,16 @@ def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, sam
     return layer
 
 
+def variant_selection_layer(root_path: str, variant_set: str, variant: str) -> Sdf.Layer:
+    """An anonymous layer selecting ``variant`` on ``root_path``: use it as a stage's session
+    layer to read one character's refit from an assembly without changing anything on disk."""
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    spec = Sdf.CreatePrimInLayer(layer, root_path)
+    spec.specifier = Sdf.SpecifierOver
+    spec.variantSelections[variant_set] = variant
+    return layer
+
+
 def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
     """Write ``layer`` to ``path`` atomically.
 

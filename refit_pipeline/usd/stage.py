@@ -35,8 +35,11 @@ def lock_layers(stage: Usd.Stage) -> None:
         layer.SetPermissionToEdit(False)
 
 
-def open_stage(path: str | os.PathLike) -> Usd.Stage:
+def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) -> Usd.Stage:
     """Open a source stage with all payloads loaded and every used layer locked.
+
+    ``session_layer`` (optional) is opened above the root layer, e.g. a variant selection
+    (:func:`refit_pipeline.usd.layers.variant_selection_layer`).
 
     Raises
     ------
@@ -50,7 +53,11 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     # names the stage, instead of multi-line reports on stderr
     with Tf.DiagnosticTrap() as trap:
         try:
-            stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+            if session_layer is None:
+                stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+            else:
+                root = Sdf.Layer.FindOrOpen(str(path))
+                stage = Usd.Stage.Open(root, session_layer, Usd.Stage.LoadAll) if root else None
         except Tf.ErrorException as exc:
             trap.Clear()
             raise InputError(f"{path}: cannot open USD stage: {_first_line(exc)}") from exc

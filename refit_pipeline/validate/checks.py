@@ -6,6 +6,8 @@ validators and the refit quality gates share them and tests can call them direct
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from refit_pipeline.geometry.mesh import Topology, polygon_vector_areas
@@ -19,6 +21,8 @@ __all__ = [
     "nonmanifold_edges",
     "unique_edges",
     "edge_distortion",
+    "FitQuality",
+    "fit_quality",
     "primvar_expected_size",
     "percentile",
 ]
@@ -204,6 +208,77 @@ def edge_distortion(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> 
         return r
     med = float(np.median(r))
     return np.abs(r / med - 1.0) if med > 0 else np.full(r.size, np.inf)
+
+
+@dataclass
+class FitQuality:
+    """How one refit garment (one frame) compares with the garment as modelled.
+
+    The summary numbers are what ``refit-pipeline validate`` gates on (``quality:`` in the
+    config); the per-vertex arrays are what the report paints as heat maps.
+
+    Attributes
+    ----------
+    vertex_distortion : (n,) float
+        Largest :func:`edge_distortion` of the edges at each vertex (0 for isolated vertices).
+    gap_error : (n,) float
+        ``|distance to the target body - distance to the source body|`` per vertex, scene units.
+    inside : (n,) bool
+        Vertices inside the target body.
+    edge_distortion_p95 : float
+        95th percentile of the per-edge distortion.
+    """
+
+    vertex_distortion: np.ndarray
+    gap_error: np.ndarray
+    inside: np.ndarray
+    edge_distortion_p95: float
+
+    @property
+    def inside_percent(self) -> float:
+        return 100.0 * float(self.inside.mean()) if self.inside.size else 0.0
+
+    @property
+    def tightness_deviation_p95(self) -> float:
+        return percentile(self.gap_error, 95)
+
+    def summary(self) -> dict[str, float]:
+        """The gated numbers, keyed like the config's ``quality:`` block."""
+        return {"edge_distortion_p95": self.edge_distortion_p95, "inside_percent": self.inside_percent,
+                "tightness_deviation_p95": self.tightness_deviation_p95}
+
+
+def fit_quality(rest: np.ndarray, points: np.ndarray, edges: np.ndarray, source_gap: np.ndarray,
+                target_gap: np.ndarray, inside: np.ndarray) -> FitQuality:
+    """Distortion, tightness change and body penetration of a refit garment.
+
+    Parameters
+    ----------
+    rest : (n, 3) float
+        The garment as modelled (on the source body, same frame).
+    points : (n, 3) float
+        The refit garment.
+    edges : (e, 2) int
+        Undirected edges (:func:`unique_edges`).
+    source_gap, target_gap : (n,) float
+        Distance of each vertex to the source body (modelled) and target body (refit).
+    inside : (n,) bool
+        Refit vertices inside the target body.
+
+    Returns
+    -------
+    FitQuality
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    kept = edges[np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1) > 0]
+    dist = edge_distortion(rest, points, kept)
+    per_vertex = np.zeros(len(rest))
+    if dist.size:
+        np.maximum.at(per_vertex, kept[:, 0], dist)
+        np.maximum.at(per_vertex, kept[:, 1], dist)
+    gap = np.abs(np.asarray(target_gap, dtype=np.float64) - np.asarray(source_gap, dtype=np.float64))
+    return FitQuality(per_vertex, gap, np.asarray(inside, dtype=bool), percentile(dist, 95))
 
 
 def primvar_expected_size(interpolation: str, num_points: int, num_faces: int, num_corners: int) -> int | None:

@@ -331,22 +331,12 @@ def fit_job(job: dict) -> tuple[list[CheckResult], dict]:
 
 # -- outputs: refit garment on every target ------------------------------------------------------
 
-def _selection_layer(root: str, variant_set: str, variant: str):
-    """An anonymous session layer selecting ``variant`` on ``root`` (nothing on disk changes)."""
-    from pxr import Sdf
-
-    layer = Sdf.Layer.CreateAnonymous(".usda")
-    spec = Sdf.CreatePrimInLayer(layer, root)
-    spec.specifier = Sdf.SpecifierOver
-    spec.variantSelections[variant_set] = variant
-    return layer
-
-
 def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     """Every target's variant and frames present and finite, and the quality gates, per frame."""
     from refit_pipeline.errors import InputError
     from refit_pipeline.geometry.binding import BodyProximity
     from refit_pipeline.geometry.rays import points_inside
+    from refit_pipeline.usd.layers import variant_selection_layer
     from refit_pipeline.usd.mesh import read_topology
     from refit_pipeline.validate import checks
 
@@ -388,7 +378,7 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
         name = target["name"]
         ctx = _Ctx(f"{job['subject']}.{name}", assembly)
         results_target = ctx.results
-        a_stage = open_stage(assembly, ctx, _selection_layer(root, job["variant_set"], name))
+        a_stage = open_stage(assembly, ctx, variant_selection_layer(root, job["variant_set"], name))
         if a_stage is None:
             results.extend(results_target)
             continue
@@ -433,25 +423,22 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
             if not ok or body is None:
                 continue
             refit = np.concatenate(parts)
-            dist = checks.edge_distortion(rest[t], refit, edges)
-            p95 = checks.percentile(dist, 95)
-            lim = gates["edge_distortion_p95"]
-            ctx.add(EDGE_DISTORTION, FAIL if p95 > lim else PASS, prim=root, frame=frame,
-                    message=f"p95 edge-length distortion {p95:.4f} (limit {lim:g})", value=p95, limit=lim)
             tmesh = body.mesh(t)
-            inside = points_inside(tmesh, refit)
-            pct = 100.0 * float(inside.mean())
-            lim = gates["inside_percent"]
-            ctx.add(INSIDE_BODY, FAIL if pct > lim else PASS, prim=root, frame=frame,
-                    message=f"{pct:.3f} % of garment vertices inside the target body (limit {lim:g} %)",
-                    value=pct, limit=lim)
             if tprox is None:
                 tprox = BodyProximity(tmesh)
             else:
                 tprox.update(tmesh)
-            dev = np.abs(tprox.query(refit).distance - gap[t])
-            p95 = checks.percentile(dev, 95)
-            lim = gates["tightness_deviation_p95"]
+            q = checks.fit_quality(rest[t], refit, edges, gap[t], tprox.query(refit).distance,
+                                   points_inside(tmesh, refit))
+            lim = gates["edge_distortion_p95"]
+            ctx.add(EDGE_DISTORTION, FAIL if q.edge_distortion_p95 > lim else PASS, prim=root, frame=frame,
+                    message=f"p95 edge-length distortion {q.edge_distortion_p95:.4f} (limit {lim:g})",
+                    value=q.edge_distortion_p95, limit=lim)
+            pct, lim = q.inside_percent, gates["inside_percent"]
+            ctx.add(INSIDE_BODY, FAIL if pct > lim else PASS, prim=root, frame=frame,
+                    message=f"{pct:.3f} % of garment vertices inside the target body (limit {lim:g} %)",
+                    value=pct, limit=lim)
+            p95, lim = q.tightness_deviation_p95, gates["tightness_deviation_p95"]
             ctx.add(TIGHTNESS, FAIL if p95 > lim else PASS, prim=root, frame=frame,
                     message=f"p95 change of the distance to the body {p95:.4g} (limit {lim:g})", value=p95, limit=lim)
         results.extend(results_target)
