@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-all demo bench assets clean
+.PHONY: install browser test test-all demo report bench assets clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,6 +13,13 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# headless Chromium for the report tests (Debian's package; needs root or passwordless sudo)
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  SUDO=""; [ "$$(id -u)" -eq 0 ] || SUDO="sudo -n"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
+	@chromium --version
 
 # default suite: fast (under ~10 minutes on 2 cores); slow tests are in test-all
 test: $(STAMP)
@@ -31,6 +38,11 @@ demo: $(STAMP)
 	@echo "View: usdview out/sample/garments/tshirt.usda (pick a 'fit' variant; add the character"
 	@echo "from sample_assets/characters/ to see it worn), or:"
 	@echo "  $(VENV)/bin/refit-pipeline inspect out/sample/garments/tshirt.usda"
+
+# the visual report of the demo's refits (run `make demo` first)
+report: $(STAMP)
+	$(VENV)/bin/refit-pipeline report configs/sample.yaml -o out/sample_report
+	@echo "Open out/sample_report/index.html in a browser."
 
 bench: $(STAMP)
 	$(PY) bench/bench_engine.py

@@ -1,0 +1,223 @@
+"""`refit-pipeline report`: a real run on synthetic stages, its report, and that report in Chromium."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from browser import find_browser, load_page
+from conftest import SYNTHETIC_CONFIG, tree_hashes
+from refit_pipeline.cli import main
+from refit_pipeline.report.pictures import GARMENT_COLORS, SKIN
+from synthetic_stages import write_sample_like_set
+
+
+@pytest.fixture(scope="module")
+def refit_run(tmp_path_factory):
+    """A finished run of the synthetic config (shirt + jacket to wide and tall, 3 frames)."""
+    root = tmp_path_factory.mktemp("report_run")
+    write_sample_like_set(root)
+    config = root / "config.yaml"
+    config.write_text(SYNTHETIC_CONFIG)
+    assert main(["-q", "run", str(config), "--progress", "none"]) == 0
+    return root, config
+
+
+@pytest.fixture(scope="module")
+def report(refit_run):
+    root, config = refit_run
+    out = root / "report"
+    assert main(["-q", "report", str(config), "-o", str(out)]) == 0
+    return out
+
+
+def _srcs(html: str) -> list[str]:
+    return re.findall(r'<img src="([^"]+)"', html)
+
+
+def test_report_numbers_are_validates_numbers(refit_run, report, tmp_path):
+    """The badges gate on exactly what `validate` gates on: same value per garment x target x frame."""
+    root, config = refit_run
+    vjson = tmp_path / "v.json"
+    assert main(["-q", "validate", str(config), "--outputs", "--json", str(vjson)]) == 0
+    names = {"refitPipeline:EdgeDistortion": "edge_distortion_p95", "refitPipeline:InsideBody": "inside_percent",
+             "refitPipeline:TightnessDeviation": "tightness_deviation_p95"}
+    expected = {}
+    for r in json.loads(vjson.read_text())["results"]:
+        if r["check"] in names:
+            _, garment, target = r["subject"].split(".")
+            expected[(garment, target, r["frame"], names[r["check"]])] = r["value"]
+    got = {}
+    data = json.loads((report / "report.json").read_text())
+    for g in data["garments"]:
+        for c in g["cells"]:
+            for k, v in c["values"].items():
+                got[(g["name"], c["target"], c["frame"], k)] = v
+    assert set(got) == set(expected) and len(got) == 2 * 2 * 3 * 3  # garments x targets x frames x metrics
+    for k, v in expected.items():
+        assert got[k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
+
+
+def test_every_refit_has_pictures_showing_garment_and_body(report):
+    html = (report / "index.html").read_text()
+    srcs = _srcs(html)
+    tiles = [s for s in srcs if s.endswith("_tile.png")]
+    assert len(tiles) == 2 * 2 * 3  # one tile per garment x target x frame
+    for s in srcs:
+        assert (report / s).is_file(), s
+    skin = np.array(SKIN) * 255
+    for s in tiles:
+        garment_rgb = np.array(GARMENT_COLORS[0 if "/shirt/" in s else 1]) * 255  # colours in config order
+        im = np.asarray(Image.open(report / s)).astype(float)
+        w = (im.shape[1] - 4) // 3
+        for panel in (im[:, :w], im[:, w + 2:2 * w + 2]):  # source, refit (shaded)
+            lit = panel.reshape(-1, 3)
+            lit = lit[lit.sum(1) < 3 * 250]  # not background
+            assert len(lit) > 0.2 * panel.shape[0] * panel.shape[1]  # the framed garment fills the view
+            # shaded colours are the base colour times a shade factor: compare hue directions
+            hue = lit / np.linalg.norm(lit, axis=1, keepdims=True)
+            on_garment = hue @ (garment_rgb / np.linalg.norm(garment_rgb)) > 0.999
+            on_body = hue @ (skin / np.linalg.norm(skin)) > 0.999
+            assert on_garment.mean() > 0.3, s
+            assert on_body.any(), s  # the body shows around the garment
+
+
+def test_links_point_at_the_usd_outputs(refit_run, report):
+    root, _ = refit_run
+    html = (report / "index.html").read_text()
+    hrefs = set(re.findall(r'<a href="([^"#]+)"', html))
+    usd = {h for h in hrefs if h.endswith((".usda", ".usdc"))}
+    assert {(report / h).resolve() for h in usd} == {
+        *(root / "out" / "garments").glob("*.usda"), *(root / "out" / "tasks").rglob("*.usdc")}
+    for h in hrefs - usd:
+        assert (report / h).is_file(), h  # detail sheets
+
+
+def test_worst_cases_come_first(report):
+    data = json.loads((report / "report.json").read_text())
+    cells = [c for g in data["garments"] for c in g["cells"]]
+
+    def severity(c):
+        return max(c["values"][k] / c["limits"][k] for k in c["values"])
+
+    html = (report / "index.html").read_text()
+    worst = html[html.index('id="worst"'):html.index('<h2 id="g-')]
+    shown = re.findall(r'img/([^/]+)/([^"]+)_f([^_"]+)_strip\.png', worst)
+    assert len(shown) == min(6, len(cells))
+    ranked = sorted(cells, key=severity, reverse=True)
+    by_key = {(g["name"], c["target"], c["frame"]): c for g in data["garments"] for c in g["cells"]}
+    sev = [severity(by_key[k]) for k in shown]
+    assert sev == sorted(sev, reverse=True) and sev[0] == severity(ranked[0])
+
+
+def test_rebuilt_report_is_byte_identical(refit_run, report):
+    _, config = refit_run
+    before = tree_hashes(report)
+    assert main(["-q", "report", str(config), "-o", str(report)]) == 0
+    assert tree_hashes(report) == before
+
+
+def test_report_replaces_an_earlier_report_and_nothing_else(refit_run, tmp_path):
+    _, config = refit_run
+    out = tmp_path / "r"
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "tall"]) == 0
+    srcs = _srcs((out / "index.html").read_text())
+    assert srcs and all("wide_" not in s for s in srcs)
+    assert {p.name for p in out.rglob("*wide*")} == set()  # the old report's images went with it
+    assert not list(tmp_path.glob(".r.*"))  # no temporary folders left
+
+
+def test_not_a_report_folder_is_refused(refit_run, tmp_path, capsys):
+    _, config = refit_run
+    out = tmp_path / "docs"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    assert main(["-q", "report", str(config), "-o", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out) in err[0] and "not a report folder" in err[0]
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+    assert not list(tmp_path.glob(".docs.*"))
+
+
+def test_report_into_the_refit_outputs_is_refused(refit_run, capsys):
+    root, config = refit_run
+    before = tree_hashes(root / "out")
+    assert main(["-q", "report", str(config), "-o", str(root / "out")]) == 3
+    assert "must not be" in capsys.readouterr().err
+    assert tree_hashes(root / "out") == before
+
+
+def test_missing_refits_are_shown_not_fatal(tmp_path):
+    write_sample_like_set(tmp_path)
+    config = tmp_path / "config.yaml"
+    config.write_text(SYNTHETIC_CONFIG)
+    assert main(["-q", "run", str(config), "--progress", "none", "--target", "wide"]) == 0
+    out = tmp_path / "report"
+    assert main(["-q", "report", str(config), "-o", str(out)]) == 0
+    data = json.loads((out / "report.json").read_text())
+    cells = [c for g in data["garments"] for c in g["cells"]]
+    missing = [c for c in cells if c["problem"]]
+    assert {c["target"] for c in missing} == {"tall"} and len(missing) == 2 * 3
+    assert all("not refit yet" in c["problem"] and not c["tile"] for c in missing)
+    assert all(c["values"] for c in cells if c["target"] == "wide")
+    assert "not refit yet" in (out / "index.html").read_text()
+
+
+def test_no_outputs_is_one_clear_error(tmp_path, capsys):
+    write_sample_like_set(tmp_path)
+    config = tmp_path / "config.yaml"
+    config.write_text(SYNTHETIC_CONFIG)
+    assert main(["-q", "report", str(config), "-o", str(tmp_path / "report")]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no refit outputs" in err[0] and str(tmp_path / "out") in err[0]
+    assert "Traceback" not in err[0]
+    assert not (tmp_path / "report").exists()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    path = find_browser()
+    if path is None:  # a failure, not a skip: the report's promise is that it works in a browser
+        pytest.fail("no Chromium found: install Debian's chromium package (`.ci/run` does; "
+                    "or `apt-get install chromium`)")
+    return path
+
+
+def test_page_loads_in_chromium_without_errors_and_every_image_shows(report, browser):
+    page = load_page(report / "index.html", browser)
+    assert page.console_errors == [] and page.failed_requests == []
+    srcs = _srcs((report / "index.html").read_text())
+    assert sorted(i["src"] for i in page.images) == sorted(srcs) and len(srcs) >= 12
+    for img in page.images:
+        assert img["complete"] and img["width"] > 0 and img["height"] > 0, img
+    assert page.title.startswith("Refit report") and "over a quality gate" in page.text
+
+
+def test_browser_check_catches_a_broken_page(tmp_path, browser):
+    """The harness can fail: a missing image and a script error are reported."""
+    Image.fromarray(np.zeros((4, 4, 3), dtype=np.uint8)).save(tmp_path / "ok.png")
+    (tmp_path / "bad.html").write_text('<!DOCTYPE html><html><head><title>t</title></head><body>'
+                                       '<img src="ok.png"><img src="gone.png">'
+                                       '<script>console.error("boom"); undefinedCall();</script></body></html>')
+    page = load_page(tmp_path / "bad.html", browser)
+    state = {i["src"]: i["width"] for i in page.images}
+    assert state == {"ok.png": 4, "gone.png": 0}
+    assert any("boom" in e for e in page.console_errors)
+    assert any("undefinedCall" in e for e in page.console_errors)
+    assert page.failed_requests  # gone.png
+
+
+def test_report_offline_page_has_no_external_references(report):
+    html = (report / "index.html").read_text()
+    assert not re.search(r'(src|href)="(https?:)?//', html)
+    assert "<script" not in html
+    shutil.copytree(report, report.parent / "moved_report")  # relative image paths survive a move
+    moved = (report.parent / "moved_report" / "index.html").read_text()
+    assert all((report.parent / "moved_report" / s).is_file() for s in _srcs(moved))
