@@ -109,8 +109,14 @@ def main(argv=None) -> int:
 
     worst_g, worst = max(cells, key=lambda gc: sev(gc[1]))
     if not args.no_pictures:
+        from PIL import Image
+
         shutil.copyfile(out / worst["detail"], ROOT / "docs" / "report_sheet.png")
         screenshot(out / "index.html", ROOT / "docs" / "report_page.png")
+        for name in ("report_sheet.png", "report_page.png"):  # committed: spend the time to shrink them
+            p = ROOT / "docs" / name
+            if p.is_file():
+                Image.open(p).convert("RGB").save(p, optimize=True)
     lines = [
         f"`python bench/bench_report.py` on {platform.machine()}, {os.cpu_count()} cores "
         f"({time.strftime('%Y-%m-%d')}). `refit-pipeline report configs/sample.yaml` on the sample refits "
