@@ -45,12 +45,17 @@ def _frame_label(t: float | None) -> str:
     return "static" if t is None else f"{t:g}"
 
 
+def _check_replaceable(final: Path) -> None:
+    """Refuse to replace a folder that is not an earlier report (or empty)."""
+    if final.exists() and not (final.is_dir() and ((final / "index.html").is_file() or not any(final.iterdir()))):
+        raise InputError(f"{final}: exists and is not a report folder (no index.html); choose another -o")
+
+
 def _replace_dir(tmp: Path, final: Path) -> None:
     """Swap the finished ``tmp`` folder in for ``final`` (kept intact until the swap)."""
     old = final.with_name(f".{final.name}.old-{os.getpid()}")
     if final.exists():
-        if not (final / "index.html").is_file() and any(final.iterdir()):
-            raise InputError(f"{final}: exists and is not a report folder (no index.html); choose another -o")
+        _check_replaceable(final)
         os.replace(final, old)
     os.replace(tmp, final)
     shutil.rmtree(old, ignore_errors=True)
@@ -99,6 +104,7 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     out = Path(out).absolute()
     if out == plan.out_dir.absolute() or out in plan.out_dir.absolute().parents:
         raise InputError(f"{out}: the report folder must not be (or contain) the refit output folder")
+    _check_replaceable(out)  # before any work
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
