@@ -99,7 +99,8 @@ def load_page(path: Path, browser: str, timeout: float = 90) -> PageLoad:
     r2, w2 = os.pipe()  # browser writes fd 4 -> we read
     profile = tempfile.mkdtemp(prefix="refit-browser-")
     args = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--no-default-browser-check",
-            "--disable-extensions", "--disable-background-networking", f"--user-data-dir={profile}",
+            "--disable-extensions", "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--disable-quic", f"--user-data-dir={profile}",
             "--remote-debugging-pipe", "about:blank"]
 
     def child_fds():  # the protocol's fixed descriptors; copy high first so 3/4 cannot clobber them
