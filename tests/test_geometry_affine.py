@@ -4,7 +4,7 @@ import scipy.sparse as sp
 from refit_pipeline.geometry.affine import affine_laplacian, affine_projectors, affine_residuals
 from refit_pipeline.geometry.refitter import tightness_weights
 from refit_pipeline.geometry.solver import SPDSolver
-from refit_pipeline.geometry.stencils import build_stencils, cluster_sets, panel_boundary_sets
+from refit_pipeline.geometry.stencils import build_stencils, cluster_sets, panel_boundary_sets, spread_subsets
 
 from geometry_fixtures import band_garment
 
@@ -75,3 +75,27 @@ def test_seam_sets_and_clusters_reach_the_stencils():
     faces[:5] = 7
     groups = cluster_sets(faces)
     assert any(set(grp) == set(range(5)) for grp in groups)
+
+
+def test_seam_subsets_span_the_set_and_load_every_member_evenly():
+    """Each member is tied to every region of its panel outline, and no member is a pin.
+
+    (A fixed subset appended to every member made those few vertices members of hundreds
+    of stencils: the sample tshirt showed spikes there, up to 4.75 edge lengths.)"""
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    pts = np.c_[np.cos(t), np.sin(t), np.zeros_like(t)] * 10  # a panel outline: a ring
+    members = np.arange(200) * 3  # set vertices are some of the mesh's
+    points = np.zeros((600, 3))
+    points[members] = pts
+    rows, cols = spread_subsets(points, members, 16)
+    assert len(rows) == len(cols) == 200 * 16
+    load = np.bincount(cols, minlength=600)[members]
+    assert load.min() >= 8 and load.max() <= 32  # about k = 16 each (a fixed subset: 0 or 200)
+    for v in members[::37]:
+        picked = points[cols[rows == v]]
+        angles = np.sort(np.arctan2(picked[:, 1], picked[:, 0]))
+        gaps = np.diff(np.r_[angles, angles[0] + 2 * np.pi])
+        assert gaps.max() < np.pi / 2  # spread around the whole outline
+    # small sets: everyone gets everyone
+    r, c = spread_subsets(points, members[:5], 16)
+    assert set(zip(r, c)) == {(a, b) for a in members[:5] for b in members[:5]}

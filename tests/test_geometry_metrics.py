@@ -5,6 +5,7 @@ from refit_pipeline.geometry.metrics import (
     dihedral_change,
     edge_length_distortion,
     gap_change,
+    laplacian_growth,
     panel_affine_deviation,
 )
 
@@ -26,6 +27,12 @@ def test_metrics_vanish_for_identity_and_see_real_changes():
     bumped = g.points.copy()
     bumped[5] *= 1.3
     assert dihedral_change(g, bumped).max() > 5.0
+    # the bump is a spike of the vertex against its neighbours; scale and rotation are not
+    assert np.abs(laplacian_growth(g, s)).max() < 1e-9
+    c, sn = np.cos(0.7), np.sin(0.7)
+    assert np.abs(laplacian_growth(g, g.points @ np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]]))).max() < 1e-9
+    growth = laplacian_growth(g, bumped)
+    assert np.argmax(growth) == 5 and growth[5] > 0.2
     assert panel_affine_deviation(g, bumped).max() > 1e-3
 
 

@@ -12,7 +12,7 @@ import pytest
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
-from refit_pipeline.geometry.metrics import signed_gaps, stacked_pairs
+from refit_pipeline.geometry.metrics import laplacian_growth, signed_gaps, stacked_pairs
 from refit_pipeline.geometry.stencils import build_stencils
 
 ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
@@ -102,3 +102,17 @@ def test_jeans_cuffs_stay_folded_with_either_frame_field():
         assert r.converged
         g1, _ = signed_gaps(tgt, r.points[cuff])
         assert np.all(g1[outer] > g1[inner]), f"{field}: the cuff unfolded"
+
+
+def test_layered_tops_on_the_elder_have_no_spikes_at_the_seams():
+    """tshirt + hoodie to the elder, arms raised: no vertex juts out of the surface.
+
+    Found in the visual report: side-seam and hem vertices that were in every seam
+    stencil stood up to 4.75 edge lengths out of the tshirt (12 vertices over 1)."""
+    f = 3
+    (shirt, ws), (hood, wh) = _garment("tshirt", f), _garment("hoodie", f)
+    r = GarmentRefitter([shirt, hood], _body("adult_male", f), RefitOptions(), tightness=[ws, wh])
+    out = r.refit(_body("elder", f))
+    for g, pts in zip((shirt, hood), r.split(out.points)):
+        growth = laplacian_growth(g, pts)
+        assert growth.max() < 1.0, (g.name, int(np.argmax(growth)), float(growth.max()))

@@ -18,6 +18,7 @@ __all__ = [
     "dihedral_change",
     "gap_change",
     "panel_affine_deviation",
+    "laplacian_growth",
     "triangle_dihedrals",
     "signed_gaps",
     "stacked_pairs",
@@ -163,3 +164,28 @@ def panel_affine_deviation(garment: Mesh, points: np.ndarray) -> np.ndarray:
         radius = np.sqrt(np.mean(np.sum((x1 - x1.mean(0)) ** 2, axis=1)))
         out.append(np.sqrt(np.mean(np.sum(resid ** 2, axis=1))) / max(radius, 1e-300))
     return np.asarray(out)
+
+
+def _umbrella_offsets(mesh: Mesh, points: np.ndarray) -> np.ndarray:
+    """(n,) |x_v - mean of its edge neighbours| in median edge lengths of ``points``."""
+    e = mesh.topology.edges
+    n = mesh.n_vertices
+    acc = np.zeros((n, 3))
+    np.add.at(acc, e[:, 0], points[e[:, 1]])
+    np.add.at(acc, e[:, 1], points[e[:, 0]])
+    deg = np.bincount(e.ravel(), minlength=n).astype(np.float64)
+    med = float(np.median(np.linalg.norm(points[e[:, 1]] - points[e[:, 0]], axis=1)))
+    off = np.linalg.norm(points - acc / np.maximum(deg, 1.0)[:, None], axis=1)
+    off[deg == 0] = 0.0
+    return off / max(med, 1e-300)
+
+
+def laplacian_growth(garment: Mesh, points: np.ndarray) -> np.ndarray:
+    """(n,) float: how much farther each vertex sits from its neighbours' centroid than modelled.
+
+    ``|x_v - avg(x_N(v))|`` in median edge lengths, refit minus modelled (so a uniform
+    scale or a rotation gives 0 and curvature the model already has is not counted). Smooth
+    refits stay well below 1; a spike or kink the model does not have reaches 1 and more.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    return _umbrella_offsets(garment, points) - _umbrella_offsets(garment, garment.points)

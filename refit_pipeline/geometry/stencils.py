@@ -13,10 +13,16 @@ every stencil up to an affine map, so the stencil choice decides what is preserv
 
 Cost bound: a set of B members appended to each of its members makes a dense B×B block
 in the system matrix (and a stencil of size ~B per member, which costs (B+1)² matrix
-entries). Sets larger than ``max_set_size`` are therefore represented by a
-deterministic subset of ``max_set_size`` members (farthest-point samples for seams,
-height quantiles for clusters so every stacked layer is represented); every member
-still gets the subset, so each member stays tied to the whole set through it.
+entries). Sets larger than the bound are therefore thinned:
+
+- seam sets (``max_set_size``): the outline is split into that many regions and every
+  member takes one vertex of each region, in turn (:func:`spread_subsets`), so each
+  member is still tied to the whole outline and every member carries the same load. A
+  fixed subset shared by all members pinned those few vertices to the panel's affine map
+  and kinked the garment around them (the sample tshirt on the elder: 12 spikes of up to
+  4.75 edge lengths, none after).
+- clusters (``max_cluster_size``): height quantiles, so every stacked layer is
+  represented; every member gets the subset.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ __all__ = [
     "sheet_labels",
     "build_stencils",
     "farthest_point_subset",
+    "spread_subsets",
 ]
 
 
@@ -182,6 +189,45 @@ def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None,
     return [g for g in np.split(order, cut) if g.size >= 2]
 
 
+def spread_subsets(points: np.ndarray, members: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Give every member of a large set one vertex from each of ``k`` regions of the set.
+
+    The set is split into ``k`` regions (farthest-point centres, nearest-centre
+    assignment); member ``j`` takes the ``j``-th vertex of every region in turn. Each
+    member's stencil still spans the whole set, but the load is even: every member is
+    picked about ``k`` times. A fixed subset appended to every member instead pins those
+    few vertices to the set's affine map (hundreds of stencils each) and kinks the surface
+    around them.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    members : (b,) int
+        The set's vertex indices.
+    k : int
+        Regions (stencil members taken from the set per vertex).
+
+    Returns
+    -------
+    rows, cols : (b * min(k, b),) int
+        Pairs (member, appended vertex); a member may meet itself (stencils drop v).
+    """
+    members = np.asarray(members, dtype=np.int64)
+    b = members.size
+    if b <= k:
+        return np.repeat(members, b), np.tile(members, b)
+    p = points[members]
+    centres = farthest_point_subset(p, k)
+    dist = np.linalg.norm(p[:, None, :] - p[centres][None, :, :], axis=2)
+    region = np.argmin(dist, axis=1)
+    j = np.arange(b)
+    cols = []
+    for c in range(len(centres)):
+        grp = members[region == c]  # never empty: holds its centre
+        cols.append(grp[j % grp.size])
+    return np.tile(members, len(centres)), np.concatenate(cols)
+
+
 def _set_subset_ordered(members: np.ndarray, k: int) -> np.ndarray:
     """Evenly spaced members of an ordered set (height quantiles), at most k."""
     if members.size <= k:
@@ -224,8 +270,9 @@ def build_stencils(
     rows, cols = [pattern.row.astype(np.int64)], [pattern.col.astype(np.int64)]
     if seams:
         for members in panel_boundary_sets(mesh):
-            subset = members[farthest_point_subset(mesh.points[members], max_set_size)]
-            _append_sets(rows, cols, members, subset)
+            r, c = spread_subsets(mesh.points, members, max_set_size)
+            rows.append(r)
+            cols.append(c)
     if binding_faces is not None:
         binding_faces = np.asarray(binding_faces)
         sheets = sheet_labels(mesh, binding_faces)
