@@ -10,6 +10,8 @@ the full method, side by side. Metrics:
 - gap error: | distance to target body - distance to source body | (cm, mean and p95);
 - new inside %: garment vertices inside the target body that were outside the source;
 - bending: |change of dihedral angle| (degrees, mean and p95);
+- spikes: vertices standing out of the surface by more than one edge length more than
+  modelled (metrics.laplacian_growth > 1; count, mean and max over refits);
 - edge and area distortion: |l/l0 - 1| and |A/A0 - 1| (mean and p95);
 - seam panels: RMS deviation of each UV panel from the best affine image of its source
   (relative to the panel size, mean over panels);
@@ -138,7 +140,9 @@ def main(argv=None):
                     edge = metrics.edge_length_distortion(merged, r.points)
                     area = metrics.area_distortion(merged, r.points)
                     panels = metrics.panel_affine_deviation(merged, r.points)
+                    growth = metrics.laplacian_growth(merged, r.points)
                     extra = {
+                        "spikes": int((growth > 1.0).sum()), "spike_max": float(growth.max()),
                         "bend_mean": float(bend.mean()), "bend_p95": float(np.percentile(bend, 95)),
                         "edge_mean": float(edge.mean()), "edge_p95": float(np.percentile(edge, 95)),
                         "area_mean": float(area.mean()), "area_p95": float(np.percentile(area, 95)),
@@ -173,7 +177,8 @@ def main(argv=None):
 
         legend = ("Metrics (bench/bench_sample_refits.py): non-affine = residual of the best affine map of each "
                   "source one-ring onto its refit one-ring, relative to the ring size; bending = change of "
-                  "dihedral angles; edge/area = |l/l0 - 1|, |A/A0 - 1| (these include the body's own change of "
+                  "dihedral angles; spikes = vertices standing out of the surface by more than one edge length "
+                  "more than modelled (metrics.laplacian_growth > 1), per refit; edge/area = |l/l0 - 1|, |A/A0 - 1| (these include the body's own change of "
                   "size); gap err = |distance to target body - distance to source body|; new inside = garment "
                   "vertices inside the target body that were outside the source body (Embree ray parity); "
                   "panel dev = RMS deviation of each UV panel from an affine image of its source; layer viol. = "
@@ -181,6 +186,8 @@ def main(argv=None):
                   "cuff pairs whose order flipped. full+post = the full method plus the intersection post-pass.")
         update_section(Path(args.benchmarks), "Refit quality",
                        table + "\n\n" + legend + "\n\n![refit quality](bench_quality.png)")
+        if any(r["mode"] == "full+post" for r in rows):
+            update_section(Path(args.benchmarks), "Intersection post-pass", postpass_table(info))
 
 
 def _stats(sel, key):
@@ -193,8 +200,8 @@ def summary_table(info) -> str:
     rows = info["rows"]
     out = [f"Sample-asset refits, {info['date']}, {info['machine']}: means over poses and targets "
            f"({len(rows)} refits).", "",
-           "| garment | method | refits | converged | rounds mean/max | refit s | non-affine mean / p95 | bending ° mean / p95 | edge mean / p95 | area mean / p95 | gap err cm mean / p95 | new inside % mean / max | panel dev | layer viol. % | cuff swapped % |",
-           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+           "| garment | method | refits | converged | rounds mean/max | refit s | non-affine mean / p95 | bending ° mean / p95 | spikes mean / max | edge mean / p95 | area mean / p95 | gap err cm mean / p95 | new inside % mean / max | panel dev | layer viol. % | cuff swapped % |",
+           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for label, _, _ in GROUPS:
         for mode in MODES:
             sel = [r for r in rows if r["garment"] == label and r["mode"] == mode]
@@ -207,9 +214,38 @@ def summary_table(info) -> str:
                 f"| {label} | {mode} | {len(sel)} | {sum(r['converged'] for r in sel)} | "
                 f"{m('rounds'):.1f}/{mx('rounds'):.0f} | {m('refit_s'):.2f} | "
                 f"{m('nonaffine_mean'):.4f} / {m('nonaffine_p95'):.4f} | {m('bend_mean'):.2f} / {m('bend_p95'):.2f} | "
+                f"{m('spikes'):.1f} / {mx('spikes'):.0f} | "
                 f"{m('edge_mean'):.3f} / {m('edge_p95'):.3f} | {m('area_mean'):.3f} / {m('area_p95'):.3f} | "
                 f"{m('gap_err_mean'):.3f} / {m('gap_err_p95'):.3f} | {m('new_inside_pct'):.2f} / {mx('new_inside_pct'):.2f} | "
                 f"{fmt(m('panel_dev'), 4)} | {fmt(m('layer_violation_pct'), 2)} | {fmt(m('fold_swapped_pct'), 2)} |")
+    return "\n".join(out)
+
+
+def postpass_table(info) -> str:
+    """Per refit: the full method without and with the intersection post-pass."""
+    rows = info["rows"]
+    key = lambda r: (r["garment"], r["frame"], r["target"])  # noqa: E731
+    full = {key(r): r for r in rows if r["mode"] == "full"}
+    post = {key(r): r for r in rows if r["mode"] == "full+post"}
+    keys = sorted(set(full) & set(post))
+    clean = [k for k in keys if post[k]["new_inside_pct"] == 0.0]
+    left = [k for k in keys if post[k]["new_inside_pct"] > 0.0]
+    fmt = lambda v, p=2: "–" if not np.isfinite(v) else f"{v:.{p}f}"  # noqa: E731
+    out = [f"Every sample refit of the quality run ({info['date']}), full method without and with the post-pass "
+           "(`solver.resolve_intersections`, on by default in configs). New inside = % of garment vertices inside "
+           "the target body that were outside the source body.", "",
+           f"After the post-pass **{len(clean)} of {len(keys)}** refits have no new intersection. Left: "
+           + (", ".join(f"{g} pose {f} to {t} ({post[(g, f, t)]['new_inside_pct']:.2f} %)" for g, f, t in left)
+              or "none") + ".", "",
+           "| garment | pose | target | new inside % before | after | non-affine mean before | after | bending ° before "
+           "| after | layer viol. % before | after | post-pass s |",
+           "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for k in keys:
+        a, b = full[k], post[k]
+        out.append(f"| {k[0]} | {k[1]} | {k[2]} | {a['new_inside_pct']:.2f} | {b['new_inside_pct']:.2f} | "
+                   f"{a['nonaffine_mean']:.4f} | {b['nonaffine_mean']:.4f} | {a['bend_mean']:.2f} | {b['bend_mean']:.2f} | "
+                   f"{fmt(a['layer_violation_pct'])} | {fmt(b['layer_violation_pct'])} | "
+                   f"{max(b['refit_s'] - a['refit_s'], 0.0):.1f} |")
     return "\n".join(out)
 
 
