@@ -194,10 +194,13 @@ def spread_subsets(points: np.ndarray, members: np.ndarray, k: int) -> tuple[np.
 
     The set is split into ``k`` regions (farthest-point centres, nearest-centre
     assignment); member ``j`` takes the ``j``-th vertex of every region in turn. Each
-    member's stencil still spans the whole set, but the load is even: every member is
-    picked about ``k`` times. A fixed subset appended to every member instead pins those
-    few vertices to the set's affine map (hundreds of stencils each) and kinks the surface
-    around them.
+    member's stencil still spans the whole set, and the load is even: every member is
+    picked about ``k`` times. One subset shared by all members instead pins those few
+    vertices to the set's affine map (hundreds of stencils each) and kinks the surface
+    around them. The price is fill: the picks link the whole outline, so the Cholesky
+    factor of a garment with seams is 2-3.5x slower to compute (0.6 -> 1.9 s at 50k
+    vertices, 1.7 -> 6-7 s for the sample tshirt + hoodie); fewer, steadier rounds make
+    the refit itself about as fast.
 
     Parameters
     ----------
