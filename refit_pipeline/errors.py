@@ -23,3 +23,8 @@ class ConnectivityMismatchError(InputError):
 
 class ConfigError(RefitError):
     """Bad configuration or usage (exit code 2)."""
+
+
+class OutputError(RefitError, OSError):
+    """An output file or folder cannot be written: full disk, read-only folder, a file in
+    the way (exit code 4). The message names the path; nothing partial is left there."""

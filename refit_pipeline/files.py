@@ -1,11 +1,58 @@
-"""Atomic file writes shared by every layer (USD layers have their own, in usd/layers.py)."""
+"""Atomic file writes, the output folder's write lock and leftovers of killed runs.
+
+Shared by every layer (USD layers have their own exporter, in usd/layers.py, built on
+the same helpers). Every temporary file is named ``<name>.<pid>.tmp...`` (or
+``.probe``) next to its destination, so the temporaries of a process that was killed
+can be recognised and removed by the next run (:func:`sweep_stale_temporaries`).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 from pathlib import Path
 
-__all__ = ["write_text_atomic"]
+from refit_pipeline.errors import OutputError
+
+__all__ = ["write_text_atomic", "ensure_dir", "check_writable", "output_error", "directory_lock",
+           "sweep_stale_temporaries", "TEMP_NAME"]
+
+#: temporary files of :func:`write_text_atomic`, ``export_atomic`` and the assembly probe
+TEMP_NAME = re.compile(r"^.+\.(?P<pid>\d+)\.(?:tmp|probe)(?:\.[A-Za-z0-9]+)?$")
+
+
+def output_error(path: str | os.PathLike, exc: OSError) -> OutputError:
+    """One-line :class:`OutputError` naming the file that could not be written."""
+    return OutputError(f"cannot write {path}: {exc.strerror or exc}")
+
+
+def ensure_dir(path: str | os.PathLike) -> Path:
+    """``mkdir -p`` that reports a failure as an :class:`OutputError` naming the folder."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(path, exc) from None
+    return path
+
+
+def check_writable(directory: str | os.PathLike) -> None:
+    """Create ``directory`` and prove a file can be created in it (a real probe, not ``os.access``).
+
+    Raises
+    ------
+    OutputError
+        The folder cannot be created or written (read-only, a file in the way, ...).
+    """
+    directory = ensure_dir(directory)
+    probe = directory / f"write-check.{os.getpid()}.tmp"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except OSError as exc:
+        raise OutputError(f"cannot write to output folder {directory}: {exc.strerror or exc}") from None
+    os.close(fd)
+    probe.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
@@ -13,14 +60,103 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 
     Writes ``<name>.<pid>.tmp`` next to ``path`` (creating the folder) and ``os.replace`` s
     it over ``path``; the temporary file is removed on any failure.
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written (full disk, read-only folder, ...); ``path`` is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    ensure_dir(path.parent)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
+    except OSError as exc:
+        remove_quietly(tmp)
+        raise output_error(path, exc) from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        remove_quietly(tmp)
         raise
     return path
+
+
+def remove_quietly(path: Path) -> None:
+    """Remove a temporary file if it is there; never raises (it is cleanup on a failure path)."""
+    with contextlib.suppress(OSError):
+        path.unlink()
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def sweep_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """Remove temporaries left under ``directory`` by processes that no longer run.
+
+    A run killed with SIGKILL (OOM killer, farm pre-emption) cannot clean up after
+    itself; its ``<name>.<pid>.tmp...`` files are recognised by their name and the pid not
+    running any more. Files of live processes are left alone. Call it holding
+    :func:`directory_lock`, as every writer does.
+
+    Returns
+    -------
+    The files removed.
+    """
+    directory = Path(directory)
+    removed = []
+    if not directory.is_dir():
+        return removed
+    for p in directory.rglob("*"):
+        m = TEMP_NAME.match(p.name)
+        if m and p.is_file() and not _alive(int(m.group("pid"))):
+            remove_quietly(p)
+            removed.append(p)
+    return removed
+
+
+_held: dict[str, list[int]] = {}  # real path -> [fd, depth]: the lock is re-entrant in one process
+
+
+@contextlib.contextmanager
+def directory_lock(directory: str | os.PathLike):
+    """Exclusive advisory lock on a folder (POSIX ``flock``), re-entrant within a process.
+
+    Every write to an output folder (task files with their manifest entries, records,
+    assemblies) happens under it, so concurrent runs sharing a folder take turns and a
+    manifest entry always describes the bytes its writer put there. The kernel releases
+    the lock when the holder dies, even by SIGKILL. A no-op where ``fcntl`` is missing
+    (Windows: single-writer use only).
+    """
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    key = os.path.realpath(ensure_dir(directory))
+    if key in _held:
+        _held[key][1] += 1
+        try:
+            yield
+        finally:
+            _held[key][1] -= 1
+        return
+    fd = os.open(key, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        _held[key] = [fd, 1]
+        try:
+            yield
+        finally:
+            del _held[key]
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)

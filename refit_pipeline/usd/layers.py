@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Vt
 
-from refit_pipeline.errors import RefitError
+from refit_pipeline.errors import OutputError
+from refit_pipeline.files import ensure_dir, output_error, remove_quietly
 
 
 @dataclass(frozen=True)
@@ -39,8 +40,7 @@ class LayerMetadata:
     end_time_code: float | None = None
 
 
-class OutputWriteError(RefitError):
-    """Writing an output file failed."""
+OutputWriteError = OutputError  # the name this module used before errors.OutputError
 
 
 # {prim path: {time code or None (default value): (n, 3) local-space points}}
@@ -161,15 +161,39 @@ def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
     Exports to ``<stem>.<pid>.tmp<suffix>`` (a real extension so the right file format
     is chosen) in the same directory, then ``os.replace`` s it over ``path``. On any
     failure the temporary file is removed and ``path`` is untouched.
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written (full disk, read-only folder, a directory in the
+        way); the message names ``path``.
     """
+    from pxr import Tf
+
+    from refit_pipeline.usd.stage import usd_error_text
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    ensure_dir(path.parent)
     tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
-        if not layer.Export(str(tmp)):
-            raise OutputWriteError(f"{path}: USD export failed")
+        try:
+            with Tf.DiagnosticTrap() as trap:  # USD reports a failed write as errors, not an exception
+                ok = layer.Export(str(tmp))
+                problems = [usd_error_text(d.commentary) for d in trap.GetErrors()]
+                trap.Clear()
+        except Tf.ErrorException as exc:
+            ok, problems = False, [usd_error_text(exc)]
+        if not ok:
+            raise OutputError(f"cannot write {path}: USD export failed"
+                              + (f": {problems[0]}" if problems else ""))
         os.replace(tmp, path)
+    except OutputError:
+        remove_quietly(tmp)
+        raise
+    except OSError as exc:
+        remove_quietly(tmp)
+        raise output_error(path, exc) from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        remove_quietly(tmp)
         raise
     return path

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,9 +54,9 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
             stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
         except Tf.ErrorException as exc:
             trap.Clear()
-            raise InputError(f"{path}: cannot open USD stage: {_first_line(exc)}") from exc
+            raise InputError(f"{path}: cannot open USD stage: {usd_error_text(exc)}") from exc
         for diag in list(trap.GetWarnings()) + list(trap.GetErrors()):
-            log.warning("%s: USD: %s", path, _first_line(diag.commentary))
+            log.warning("%s: USD: %s", path, usd_error_text(diag.commentary))
         trap.Clear()
     if stage is None:
         raise InputError(f"{path}: cannot open USD stage")
@@ -63,9 +64,14 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     return stage
 
 
-def _first_line(exc: BaseException | str) -> str:
+_TF_ERROR = re.compile(r"Error in '[^']*' at line \d+ in file \S+ : '(.*?)'(?= Error in '|$)")
+
+
+def usd_error_text(exc: BaseException | str) -> str:
+    """One line of a USD error: the first commentary, without Tf's C++ function and file."""
     text = " ".join(str(exc).split())
-    return text[:300]
+    m = _TF_ERROR.search(text)
+    return (m.group(1) if m else text)[:300]
 
 
 def stage_units(stage: Usd.Stage) -> StageUnits:
