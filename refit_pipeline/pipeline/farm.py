@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from refit_pipeline.errors import ConfigError
-from refit_pipeline.files import write_text_atomic
+from refit_pipeline.files import directory_lock, write_text_atomic
 from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
 from refit_pipeline.pipeline.frames import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, sha256_of
 from refit_pipeline.pipeline.progress import Progress
-from refit_pipeline.pipeline.runner import RunSummary, execute_jobs
+from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir
 
 log = logging.getLogger(__name__)
 
@@ -204,6 +204,8 @@ def _read_record(path: Path) -> dict | None:
 
 def chunk_done(plan: Plan, unit: str, target: str, times: tuple, task: Task, label: str | None = None) -> bool:
     """Whether the chunk's record matches its key and its outputs still hash as recorded."""
+    if task.error:
+        return False
     label = label or chunk_label(times)
     rec = _read_record(record_file(plan, unit, target, label))
     if not rec or rec.get("key") != chunk_key(task, times):
@@ -270,10 +272,16 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             frames=plan.frames, solver=plan.solver, units_policy=plan.config.model.units,
             task_format=plan.config.model.output.task_format, times=ft.times, n_times=ft.n_times,
             task_suffix=f"@{ft.label}", progress_scale=ft.n_times / len(ft.times))))
+    if jobs:
+        prepare_output_dir(plan.out_dir)
     progress = Progress(sum(len(j.targets) for _, j in jobs), progress_mode)
     by_job = {id(job): ft for ft, job in jobs}
 
     def finish(result: JobResult, job: JobSpec) -> None:
+        with directory_lock(plan.out_dir):  # a chunk file and its record, one writer at a time
+            _write_and_record(result, job)
+
+    def _write_and_record(result: JobResult, job: JobSpec) -> None:
         ft = by_job[id(job)]
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)

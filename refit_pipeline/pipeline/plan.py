@@ -16,14 +16,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from refit_pipeline.errors import ConfigError
-from refit_pipeline.files import write_text_atomic
+from refit_pipeline.errors import ConfigError, InputError
+from refit_pipeline.files import directory_lock, ensure_dir, write_text_atomic
 from refit_pipeline.pipeline.config import LoadedConfig
 from refit_pipeline.pipeline.frames import parse_frames
 
@@ -65,6 +64,7 @@ class Task:
     outputs: dict[str, str]  # garment name -> absolute output path
     key: str = ""
     selected: bool = True  # False: only planned so assemblies know about it (--target filter)
+    error: tuple[str, str] | None = None  # (kind, message): an input stage could not be read for the key
 
     @property
     def id(self) -> str:
@@ -180,7 +180,7 @@ class Manifest:
 
     def is_up_to_date(self, task: Task) -> bool:
         entry = self.tasks.get(task.id)
-        if not entry or entry.get("key") != task.key:
+        if task.error or not entry or entry.get("key") != task.key:
             return False
         outputs = entry.get("outputs", {})
         if set(outputs) != {self._rel(p) for p in task.outputs.values()}:
@@ -216,8 +216,8 @@ class Manifest:
         Also refreshes :attr:`tasks` with entries other processes recorded. The file is
         not rewritten when its bytes would not change.
         """
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with _dir_lock(self.path.parent):
+        ensure_dir(self.path.parent)
+        with directory_lock(self.path.parent):
             merged = self._read()
             for tid in self._dirty:
                 if tid in self.tasks:
@@ -232,21 +232,7 @@ class Manifest:
             write_text_atomic(self.path, text)
 
 
-@contextmanager
-def _dir_lock(directory: Path):
-    """Exclusive advisory lock on a directory (POSIX flock; no-op where unavailable)."""
-    try:
-        import fcntl
-    except ImportError:  # Windows: single-writer use only
-        yield
-        return
-    fd = os.open(directory, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
+_dir_lock = directory_lock  # the name this module used before files.directory_lock
 
 
 # -- planning ----------------------------------------------------------------------------------
@@ -316,7 +302,10 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
             task = Task(unit, target, list(members),
                         {m: str(plan.task_file(m, target)) for m in members},
                         selected=not targets or target in targets)
-            task.key = task_key(plan, task)
+            try:
+                task.key = task_key(plan, task)
+            except InputError as exc:  # an unreadable stage fails its tasks, not the whole plan
+                task.error = (type(exc).__name__, str(exc))
             plan.tasks.append(task)
     _refuse_overwriting_inputs(plan)
     plan.manifest = Manifest(base_out / MANIFEST_NAME)
@@ -327,7 +316,12 @@ def _refuse_overwriting_inputs(plan: Plan) -> None:
     """An output path must never be one of the input layers (sources are never changed)."""
     used = {plan.sources[t.unit] for t in plan.tasks} | {t.target for t in plan.tasks}
     stages = {g.stage for g in plan.garments.values()} | {plan.bodies[c].stage for c in used}
-    inputs = {os.path.realpath(f) for s in stages for f in _cached_layer_files(s)} | {os.path.realpath(s) for s in stages}
+    inputs = {os.path.realpath(s) for s in stages}
+    for s in stages:
+        try:
+            inputs.update(os.path.realpath(f) for f in _cached_layer_files(s))
+        except InputError:
+            pass  # an unreadable stage fails its tasks; its own path is still protected
     outputs = [p for t in plan.tasks for p in t.outputs.values()]  # selected or not
     outputs += [str(plan.assembly_file(g)) for g in plan.garments] + [str(plan.out_dir / MANIFEST_NAME)]
     for p in outputs:

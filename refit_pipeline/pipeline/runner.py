@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from refit_pipeline.errors import InputError
+from refit_pipeline.errors import InputError, OutputError
+from refit_pipeline.files import check_writable, directory_lock, remove_quietly, sweep_stale_temporaries
 from refit_pipeline.pipeline.execute import (
     JobResult,
     JobSpec,
@@ -145,6 +146,11 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     for tid in summary.skipped:
         log.info("up to date: %s", tid)
     tasks_by_id = {t.id: t for t in plan.tasks}
+    prepare_output_dir(plan.out_dir)
+    for t in [t for t in pending if t.error]:  # its inputs could not even be read for its key
+        pending.remove(t)
+        summary.failed[t.id] = t.error
+        plan.manifest.forget(t)
     progress = Progress(len(pending), progress_mode)
     jobs = make_jobs(plan, pending, workers)
     chunks_left = {}
@@ -162,6 +168,11 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
         if chunks_left[unit]:
             return
         result = merged.pop(unit)
+        with directory_lock(plan.out_dir):  # files and their manifest entries, one run at a time
+            _write_and_record(result, job)
+
+    def _write_and_record(result: JobResult, job: JobSpec) -> None:
+        unit = result.unit
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)
         for target in done:
@@ -188,6 +199,18 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             client.close()
     summary.assemblies = [str(p) for p in write_assemblies(plan)]
     return summary
+
+
+def prepare_output_dir(out_dir: Path) -> None:
+    """Before any work: prove the output folder is writable, and clear what killed runs left.
+
+    Failing here costs one clear line (``cannot write to output folder ...``) instead of
+    the whole refit's time and a failure per task.
+    """
+    check_writable(out_dir)
+    with directory_lock(out_dir):
+        for p in sweep_stale_temporaries(out_dir):
+            log.info("removed %s, left by a run that was killed", p)
 
 
 def execute_jobs(jobs: list[JobSpec], finish: Callable[[JobResult, JobSpec], None], progress: Progress, *,
@@ -277,6 +300,11 @@ def write_assemblies(plan: Plan, *, done: set[str] | None = None, task_file=None
     decorate : ``(layer, out, garment, root, variant_set)`` called before writing, e.g. to add
         value clips (``assemble``).
     """
+    with directory_lock(plan.out_dir):  # a concurrent run must not write an older assembly over ours
+        return _write_assemblies(plan, done=done, task_file=task_file, decorate=decorate)
+
+
+def _write_assemblies(plan: Plan, *, done, task_file, decorate) -> list[Path]:
     from refit_pipeline.usd.garment import garment_mesh_prims
     from refit_pipeline.usd.layers import LayerMetadata, Variant, build_assembly_layer
     from refit_pipeline.usd.stage import open_stage, stage_units
@@ -295,8 +323,12 @@ def write_assemblies(plan: Plan, *, done: set[str] | None = None, task_file=None
             continue
         for g in members:
             gj = plan.garments[g]
-            stage = open_stage(gj.stage)
-            root, _ = garment_mesh_prims(stage, gj.prims)
+            try:
+                stage = open_stage(gj.stage)
+                root, _ = garment_mesh_prims(stage, gj.prims)
+            except InputError as exc:  # its tasks failed and say why; the other garments go on
+                log.debug("no assembly for %s: %s", g, exc)
+                continue
             units = stage_units(stage)
             meta = LayerMetadata(
                 units.meters_per_unit, units.up_axis, stage.GetTimeCodesPerSecond(), stage.GetFramesPerSecond(),
@@ -322,15 +354,20 @@ def export_if_changed(layer, path: Path) -> bool:
     """Atomically write ``layer`` to ``path`` unless the file already has those bytes."""
     from refit_pipeline.usd.layers import export_atomic
 
-    tmp_dir = path.parent
-    tmp_dir.mkdir(parents=True, exist_ok=True)
+    from refit_pipeline.files import ensure_dir, output_error
+
+    ensure_dir(path.parent)
     probe = path.with_name(f"{path.stem}.{os.getpid()}.probe{path.suffix}")
     try:
         if not layer.Export(str(probe)):
-            raise InputError(f"{path}: USD export failed")
+            raise OutputError(f"cannot write {path}: USD export failed")
         if path.is_file() and path.read_bytes() == probe.read_bytes():
             return False
+    except OSError as exc:
+        if isinstance(exc, OutputError):
+            raise
+        raise output_error(path, exc) from None
     finally:
-        probe.unlink(missing_ok=True)
+        remove_quietly(probe)
     export_atomic(layer, path)
     return True
