@@ -224,6 +224,17 @@ def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, def
     return w * area
 
 
+def _require_area(mesh: Mesh, role: str) -> None:
+    """Refuse a mesh whose faces all have zero area: it has collapsed to a point or a line.
+
+    Single zero-area faces are fine (posed garments have a few); with none of positive
+    area there is no surface to bind to or to keep the shape of.
+    """
+    if not (mesh.face_areas() > 0).any():
+        raise InputError(f"{mesh.name or 'mesh'}: every face of the {role} has zero area "
+                         "(collapsed to a point or a line)")
+
+
 class GarmentRefitter:
     """Everything a refit needs that does not depend on the target: prepared once.
 
@@ -251,6 +262,9 @@ class GarmentRefitter:
         garments = [garment] if isinstance(garment, Mesh) else list(garment)
         if not garments:
             raise InputError("no garment given")
+        for g in garments:
+            _require_area(g, "garment")
+        _require_area(source_body, "source body")
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         self.source = source_body
@@ -376,6 +390,7 @@ class GarmentRefitter:
         opts = self.options
         t0 = time.perf_counter()
         check_same_connectivity(self.source, target_body)
+        _require_area(target_body, "target body")
         rotations = vertex_rotations(self.source, target_body)
         z, d = self.warp(target_body, rotations)
         warp_points = z.copy()

@@ -366,6 +366,10 @@ def load_config(path: str | Path) -> LoadedConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{display}: cannot read config: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        line = exc.object[:exc.start].count(b"\n") + 1
+        raise ConfigError(f"{display}:{line}: cannot read config: not UTF-8 text "
+                          f"(byte 0x{exc.object[exc.start]:02x})") from None
     data, marks = _compose(text, display)
     if not isinstance(data, dict):
         raise ConfigError(f"{display}:1:1: the config must be a mapping of keys")

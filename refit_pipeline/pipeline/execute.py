@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from refit_pipeline.errors import ConnectivityMismatchError, InputError
+from refit_pipeline.errors import ConnectivityMismatchError, InputError, OutputError
 from refit_pipeline.pipeline.frames import format_frames, select_times
 from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
 
@@ -216,14 +216,23 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
             failed[t.name] = (type(exc).__name__, str(exc))
             continue
         bodies[t.name] = b
-    timed = [t for t in data.times if t is not None]
+    # an animated body without a sample at a garment frame would be held or interpolated
+    # by USD: a refit to a pose the garment was never in, silently; refuse it instead
+    timed = [t for t in data.times if t is not None]  # this chunk's frames
     for b in [src, *bodies.values()]:
-        have = {round(t / b.time_scale, 6) for t in b.evaluator.time_samples()}
-        lacking = [t for t in timed if have and round(t, 6) not in have]
-        if lacking:
-            # USD holds or interpolates between samples: the pose may not match the garment's
-            log.warning("%s: body %r has no sample at frames %s of the garment; using USD's held/"
-                        "interpolated values", b.ref.stage, b.ref.name, format_frames(lacking))
+        lacking = _frames_lacking(b, timed)
+        if not lacking:
+            continue
+        msg = (f"{b.ref.stage}: body of {b.ref.name!r} has no time sample at frames {format_frames(lacking)} "
+               f"of the garment (it has {format_frames(sorted(b.evaluator.time_samples()))}); "
+               "USD would hold or interpolate its pose")
+        if b is src:
+            for name in bodies:
+                failed[name] = ("InputError", msg)
+            bodies.clear()
+            break
+        failed[b.ref.name] = ("InputError", msg)
+        del bodies[b.ref.name]
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
@@ -241,6 +250,11 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 del bodies[name], results[name]
                 continue
             parts = res.garment_points if len(pieces) > 1 else [res.points]
+            if not all(np.isfinite(w).all() for w in parts):  # never write a corrupt output
+                failed[name] = ("InputError", f"frame {'default' if t is None else f'{t:g}'}: the refit to "
+                                f"{bodies[name].ref.stage} gave non-finite points (degenerate input geometry)")
+                del bodies[name], results[name]
+                continue
             for (g, p), world in zip(owner, parts):
                 local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
                 results[name][g][p.path][t] = local
@@ -339,9 +353,15 @@ def unit_times(garments: list[GarmentJob], frames: tuple[int, ...] | None) -> li
     return UnitData(garments, frames).all_times
 
 
+def _frames_lacking(body: _Body, times: list[float]) -> list[float]:
+    """Garment frames an animated body has no time sample for (empty for a static body)."""
+    have = {round(t / body.time_scale, 6) for t in body.evaluator.time_samples()}
+    return [t for t in times if have and round(t, 6) not in have]
+
+
 def _describe(exc: BaseException) -> str:
     text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if isinstance(exc, InputError) else f"{type(exc).__name__}: {text}"
+    return text if isinstance(exc, (InputError, OutputError)) else f"{type(exc).__name__}: {text}"
 
 
 def parse_stage_prim(text: str, option: str) -> tuple[str, str | None]:

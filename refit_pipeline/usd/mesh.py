@@ -83,7 +83,7 @@ def read_topology(prim: Usd.Prim) -> MeshTopology:
     attr = mesh.GetPointsAttr()
     samples = attr.GetTimeSamples()
     points = attr.Get(samples[0] if samples else Usd.TimeCode.Default())
-    if points is None:
+    if points is None or len(points) == 0:
         raise TopologyError(f"{where(prim)}: mesh has no points")
     ok, reason = UsdGeom.Mesh.ValidateTopology(indices, counts, len(points))
     if not ok:
