@@ -1,0 +1,153 @@
+"""The bad-input corpus (tests/bad_inputs/cases.py) through the real CLI, one subprocess per case.
+
+For every case: the documented exit code; exactly one non-empty error line (``-q``: no
+progress or info lines) that matches the case's regex and names the culprit; no
+traceback; nothing that claims a refit left behind (no task files, no temporaries,
+no manifest entry, no target variant in an assembly); every source file byte-identical
+with an unchanged mtime.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from pxr import Usd
+
+from bad_inputs.cases import CASES, FOLDER, Case, Project, make_project
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_cli(argv: list[str], *, preexec=None, cwd: Path | None = None, timeout: float = 120
+            ) -> subprocess.CompletedProcess:
+    """``python -m refit_pipeline -q ARGV`` in a fresh process."""
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    env.pop("REFIT_PIPELINE_DEBUG", None)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    return subprocess.run([sys.executable, "-m", "refit_pipeline", "-q", *argv], capture_output=True,
+                          text=True, encoding="utf-8", errors="replace", env=env, cwd=cwd,
+                          preexec_fn=preexec, timeout=timeout)
+
+
+def source_state(root: Path, out: Path) -> dict[str, tuple[str, int]]:
+    """{relative path: (sha256, mtime_ns)} of every file under ``root`` outside ``out``."""
+    state = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and out not in p.parents:
+            state[p.relative_to(root).as_posix()] = (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
+    return state
+
+
+def refit_claims(out: Path) -> list[str]:
+    """Files under ``out`` that claim a refit exists: task files, chunk records, temporaries,
+    manifest entries and assembly variants other than the source's."""
+    if not out.is_dir():
+        return []
+    claims = []
+    for p in out.rglob("*"):
+        rel = p.relative_to(out).as_posix()
+        if not p.is_file():
+            continue
+        if ".tmp" in p.name or ".probe" in p.name or rel.startswith(("tasks/", "records/")):
+            claims.append(rel)
+        elif rel == "manifest.json":
+            claims += [f"manifest entry {t}" for t in json.loads(p.read_text())["tasks"]]
+        elif rel.startswith("garments/"):
+            stage = Usd.Stage.Open(str(p))
+            vset = stage.GetDefaultPrim().GetVariantSets().GetVariantSet("fit")
+            claims += [f"{rel} variant {v}" for v in vset.GetVariantNames() if v != "base"]
+    return sorted(claims)
+
+
+def build_case(case: Case, tmp_path: Path) -> Project:
+    project = make_project(tmp_path / FOLDER.get(case.id, "project"))
+    case.build(project)
+    return project
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory) -> dict[str, tuple[Project, dict, subprocess.CompletedProcess]]:
+    """Every case built (in this process: pxr authoring), then run two subprocesses at a time.
+
+    {case id: (project, source state before the run, finished process)}
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    built = {}
+    for case in CASES:
+        project = build_case(case, tmp_path_factory.mktemp(case.id))
+        built[case.id] = (project, source_state(project.root, project.out))
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {cid: pool.submit(run_cli, p.argv) for cid, (p, _) in built.items() if p.preexec is None}
+        procs = {cid: f.result() for cid, f in futures.items()}
+    for cid, (p, _) in built.items():  # preexec_fn is not safe next to threads: these run alone
+        if p.preexec is not None:
+            try:
+                procs[cid] = run_cli(p.argv, preexec=p.preexec)
+            except subprocess.SubprocessError as exc:  # e.g. the kernel refused to drop a capability
+                procs[cid] = exc
+    return {cid: (p, before, procs[cid]) for cid, (p, before) in built.items()}
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_input(case: Case, corpus):
+    project, before, proc = corpus[case.id]
+    if isinstance(proc, Exception):
+        # only output-dir-read-only under root without CAP_SETPCAP; output-parent-is-a-file
+        # and disk-full still check unwritable outputs for real
+        pytest.skip(f"cannot set up {case.id} here: {proc}")
+    pattern, culprit = case.expand(project)
+    stream = proc.stdout if project.stream == "stdout" else proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    if project.stream == "stdout":  # validate: the report's failure lines, then the totals
+        lines = [ln for ln in stream.splitlines() if ln.startswith("FAIL ")]
+    else:
+        lines = [ln for ln in stream.splitlines() if ln.strip()]
+    assert len(lines) == 1, f"expected one error line, got:\n{stream}"
+    assert proc.returncode == case.exit_code, stream
+    assert pattern.search(lines[0]), f"{lines[0]!r} does not match {pattern.pattern!r}"
+    assert culprit in lines[0]
+    assert refit_claims(project.out) == []
+    assert source_state(project.root, project.out) == before
+
+
+def test_corpus_covers_the_issue_list():
+    """At least 30 cases, in every category issue #9 names."""
+    assert len(CASES) >= 30
+    assert len({c.id for c in CASES}) == len(CASES)
+    needed = {"config", "missing", "prim type", "connectivity", "non-finite", "degenerate", "empty",
+              "placement", "units", "frames", "output", "paths"}
+    assert needed <= {c.category for c in CASES}
+
+
+def test_good_project_in_a_path_with_spaces_and_non_ascii(tmp_path):
+    """The unbroken project runs cleanly from a folder with spaces and non-ASCII characters."""
+    project = make_project(tmp_path / "my assets" / "ñandú 衣服")
+    before = source_state(project.root, project.out)
+    proc = run_cli(project.argv)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert (project.out / "tasks/shirt/wide.usdc").is_file()
+    assert source_state(project.root, project.out) == before
+
+
+def test_one_bad_file_fails_only_its_tasks(tmp_path):
+    """A corrupt garment stage next to a good one: one error line, the good garment is done."""
+    project = make_project(tmp_path / "project")
+    project.path("garments/jacket.usdc").write_bytes(b"PXR-USDC" + b"\0" * 64)  # truncated crate file
+    text = project.config.read_text().replace(
+        "solver:", "  jacket: {stage: garments/jacket.usdc, source: base, targets: [wide]}\nsolver:")
+    project.config.write_text(text)
+    proc = run_cli(project.argv)
+    assert proc.returncode == 3
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        f"error: task jacket__wide: {project.root}/garments/jacket.usdc: cannot open USD stage: "), proc.stderr
+    assert (project.out / "tasks/shirt/wide.usdc").is_file() and (project.out / "garments/shirt.usda").is_file()
+    assert set(json.loads((project.out / "manifest.json").read_text())["tasks"]) == {"shirt__wide"}
+    assert not (project.out / "garments/jacket.usda").exists()
