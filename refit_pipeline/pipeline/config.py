@@ -232,7 +232,13 @@ class _Marks(dict):
 
 
 def _compose(text: str, filename: str) -> tuple[Any, _Marks]:
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)
+    except yaml.reader.ReaderError as exc:  # a control character: checked before parsing starts
+        line = text.count("\n", 0, exc.position) + 1
+        col = exc.position - (text.rfind("\n", 0, exc.position) + 1) + 1
+        raise ConfigError(f"{filename}:{line}:{col}: invalid YAML: unacceptable character "
+                          f"#x{exc.character:04x}") from None
     marks = _Marks()
     try:
         node = loader.get_single_node()
