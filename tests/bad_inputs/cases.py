@@ -158,6 +158,10 @@ def config_not_utf8(p: Project) -> None:
     p.config.write_bytes(p.config.read_bytes().replace(b"source: base", b"source: b\xe9se"))
 
 
+def config_control_character(p: Project) -> None:
+    edit_config(p, "source: base", "source: base\x1f")
+
+
 def unknown_top_level_key(p: Project) -> None:
     edit_config(p, "solver:", "solvr: {mode: warp}\nsolver:")
 
@@ -446,6 +450,8 @@ CASES: list[Case] = [
          r"^config error: {cfg}: cannot read config: No such file", "{cfg}"),
     Case("config-not-utf8", "config", config_not_utf8, EXIT_USAGE,
          r"^config error: {cfg}:9: cannot read config: not UTF-8 text \(byte 0xe9\)$", "{cfg}"),
+    Case("config-control-character", "config", config_control_character, EXIT_USAGE,
+         r"^config error: {cfg}:9:17: invalid YAML: unacceptable character #x001f$", "{cfg}"),
     Case("unknown-top-level-key", "config", unknown_top_level_key, EXIT_USAGE,
          r"^config error: {cfg}:\d+:1: solvr: unknown key$", "solvr"),
     Case("misspelled-garment-key", "config", misspelled_garment_key, EXIT_USAGE,
