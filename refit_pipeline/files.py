@@ -1,25 +1,36 @@
 """Atomic file writes, the output folder's write lock and leftovers of killed runs.
 
 Shared by every layer (USD layers have their own exporter, in usd/layers.py, built on
-the same helpers). Every temporary file is named ``<name>.<pid>.tmp...`` (or
+the same helpers). Every temporary file is named ``<name>.<pid>@<host>.tmp...`` (or
 ``.probe``) next to its destination, so the temporaries of a process that was killed
-can be recognised and removed by the next run (:func:`sweep_stale_temporaries`).
+can be recognised and removed by the next run on that host (:func:`sweep_stale_temporaries`),
+while those of live writers, here or on other hosts sharing the folder, are left alone.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import re
+import socket
 from pathlib import Path
 
 from refit_pipeline.errors import OutputError
 
+log = logging.getLogger(__name__)
+
 __all__ = ["write_text_atomic", "ensure_dir", "check_writable", "output_error", "directory_lock",
-           "sweep_stale_temporaries", "TEMP_NAME"]
+           "sweep_stale_temporaries", "temp_token", "TEMP_NAME"]
 
 #: temporary files of :func:`write_text_atomic`, ``export_atomic`` and the assembly probe
-TEMP_NAME = re.compile(r"^.+\.(?P<pid>\d+)\.(?:tmp|probe)(?:\.[A-Za-z0-9]+)?$")
+TEMP_NAME = re.compile(r"^.+\.(?P<pid>\d+)@(?P<host>[A-Za-z0-9_-]+)\.(?:tmp|probe)(?:\.[A-Za-z0-9]+)?$")
+HOST = re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname()) or "localhost"
+
+
+def temp_token(pid: int | None = None) -> str:
+    """``<pid>@<host>``: who writes a temporary file (part of its name)."""
+    return f"{os.getpid() if pid is None else pid}@{HOST}"
 
 
 def output_error(path: str | os.PathLike, exc: OSError) -> OutputError:
@@ -46,7 +57,7 @@ def check_writable(directory: str | os.PathLike) -> None:
         The folder cannot be created or written (read-only, a file in the way, ...).
     """
     directory = ensure_dir(directory)
-    probe = directory / f"write-check.{os.getpid()}.tmp"
+    probe = directory / f"write-check.{temp_token()}.tmp"
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     except OSError as exc:
@@ -58,7 +69,7 @@ def check_writable(directory: str | os.PathLike) -> None:
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` so readers never see a half file.
 
-    Writes ``<name>.<pid>.tmp`` next to ``path`` (creating the folder) and ``os.replace`` s
+    Writes ``<name>.<pid>@<host>.tmp`` next to ``path`` (creating the folder) and ``os.replace`` s
     it over ``path``; the temporary file is removed on any failure.
 
     Raises
@@ -68,7 +79,7 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """
     path = Path(path)
     ensure_dir(path.parent)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f"{path.name}.{temp_token()}.tmp")
     try:
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
@@ -100,12 +111,13 @@ def _alive(pid: int) -> bool:
 
 
 def sweep_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
-    """Remove temporaries left under ``directory`` by processes that no longer run.
+    """Remove temporaries left under ``directory`` by processes of this host that no longer run.
 
     A run killed with SIGKILL (OOM killer, farm pre-emption) cannot clean up after
-    itself; its ``<name>.<pid>.tmp...`` files are recognised by their name and the pid not
-    running any more. Files of live processes are left alone. Call it holding
-    :func:`directory_lock`, as every writer does.
+    itself; its ``<name>.<pid>@<host>.tmp...`` files are recognised by their name, this
+    host and the pid not running any more. Files of live processes, and of other hosts
+    (whose pids mean nothing here), are left alone. Nothing else ever writes such a file,
+    so no lock is needed.
 
     Returns
     -------
@@ -117,7 +129,7 @@ def sweep_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
         return removed
     for p in directory.rglob("*"):
         m = TEMP_NAME.match(p.name)
-        if m and p.is_file() and not _alive(int(m.group("pid"))):
+        if m and m.group("host") == HOST and not _alive(int(m.group("pid"))) and p.is_file():
             remove_quietly(p)
             removed.append(p)
     return removed
@@ -151,7 +163,11 @@ def directory_lock(directory: str | os.PathLike):
         return
     fd = os.open(key, os.O_RDONLY)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError as exc:  # e.g. ENOLCK on an NFS mount without a lock manager
+            log.warning("%s: cannot lock the output folder (%s); concurrent runs may race", key,
+                        exc.strerror or exc)
         _held[key] = [fd, 1]
         try:
             yield

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from refit_pipeline.files import temp_token
+
 from conftest import tree_hashes
 from synthetic_stages import write_sample_like_set
 
@@ -163,20 +165,24 @@ def test_killed_parallel_runs_resume_to_identical_outputs(tmp_path):
 
 
 def test_leftover_temporaries_of_a_killed_run_are_swept(tmp_path):
-    """A SIGKILLed writer leaves ``<name>.<pid>.tmp.<ext>``; the next run removes it."""
+    """A SIGKILLed writer leaves ``<name>.<pid>@<host>.tmp.<ext>``; the next run on that host removes it."""
     config = _project(tmp_path)
     _run_to_completion(config)
     out = tmp_path / "out"
     reference = tree_hashes(out)
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()  # a pid that no longer runs
-    stale = [out / f"tasks/shirt/wide.{dead.pid}.tmp.usdc", out / f"manifest.json.{dead.pid}.tmp"]
+    stale = [out / f"tasks/shirt/wide.{temp_token(dead.pid)}.tmp.usdc",
+             out / f"manifest.json.{temp_token(dead.pid)}.tmp", out / f"garments/shirt.{temp_token(dead.pid)}.probe.usda"]
     for p in stale:
         p.write_bytes(b"half a file")
-    live = out / f"tasks/shirt/tall.{os.getpid()}.tmp.usdc"  # a live writer's file is left alone
-    live.write_bytes(b"being written")
+    live = [out / f"tasks/shirt/tall.{temp_token()}.tmp.usdc",  # a live writer's file is left alone,
+            out / f"tasks/jacket/tall.{dead.pid}@another-host.tmp.usdc"]  # and so are other hosts'
+    for p in live:
+        p.write_bytes(b"being written")
     _run_to_completion(config)
-    assert not any(p.exists() for p in stale) and live.exists()
-    live.unlink()
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in live)
+    for p in live:
+        p.unlink()
     assert tree_hashes(out) == reference
     shutil.rmtree(out)

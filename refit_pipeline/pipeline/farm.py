@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from refit_pipeline.errors import ConfigError
-from refit_pipeline.files import directory_lock, write_text_atomic
+from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
 from refit_pipeline.pipeline.frames import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, sha256_of
@@ -278,10 +278,6 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
     by_job = {id(job): ft for ft, job in jobs}
 
     def finish(result: JobResult, job: JobSpec) -> None:
-        with directory_lock(plan.out_dir):  # a chunk file and its record, one writer at a time
-            _write_and_record(result, job)
-
-    def _write_and_record(result: JobResult, job: JobSpec) -> None:
         ft = by_job[id(job)]
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)

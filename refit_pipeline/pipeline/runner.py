@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 from refit_pipeline.errors import InputError, OutputError
-from refit_pipeline.files import check_writable, directory_lock, remove_quietly, sweep_stale_temporaries
+from refit_pipeline.files import check_writable, directory_lock, remove_quietly, sweep_stale_temporaries, temp_token
 from refit_pipeline.pipeline.execute import (
     JobResult,
     JobSpec,
@@ -146,7 +146,7 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     for tid in summary.skipped:
         log.info("up to date: %s", tid)
     tasks_by_id = {t.id: t for t in plan.tasks}
-    prepare_output_dir(plan.out_dir)
+    prepare_output_dir(plan.out_dir, check=bool(pending))
     for t in [t for t in pending if t.error]:  # its inputs could not even be read for its key
         pending.remove(t)
         summary.failed[t.id] = t.error
@@ -201,16 +201,17 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     return summary
 
 
-def prepare_output_dir(out_dir: Path) -> None:
+def prepare_output_dir(out_dir: Path, check: bool = True) -> None:
     """Before any work: prove the output folder is writable, and clear what killed runs left.
 
     Failing here costs one clear line (``cannot write to output folder ...``) instead of
-    the whole refit's time and a failure per task.
+    the whole refit's time and a failure per task. ``check=False`` (nothing to refit: an
+    up-to-date re-run writes nothing, not even a probe) only sweeps.
     """
-    check_writable(out_dir)
-    with directory_lock(out_dir):
-        for p in sweep_stale_temporaries(out_dir):
-            log.info("removed %s, left by a run that was killed", p)
+    if check:
+        check_writable(out_dir)
+    for p in sweep_stale_temporaries(out_dir):
+        log.info("removed %s, left by a run that was killed", p)
 
 
 def execute_jobs(jobs: list[JobSpec], finish: Callable[[JobResult, JobSpec], None], progress: Progress, *,
@@ -357,7 +358,7 @@ def export_if_changed(layer, path: Path) -> bool:
     from refit_pipeline.files import ensure_dir, output_error
 
     ensure_dir(path.parent)
-    probe = path.with_name(f"{path.stem}.{os.getpid()}.probe{path.suffix}")
+    probe = path.with_name(f"{path.stem}.{temp_token()}.probe{path.suffix}")
     try:
         if not layer.Export(str(probe)):
             raise OutputError(f"cannot write {path}: USD export failed")

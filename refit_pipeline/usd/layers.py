@@ -11,7 +11,7 @@ Layout (see docs/CLI.md):
   to the asset (LIVRPS), so selecting a variant shows the refit points.
 
 All authoring is Sdf-level inside ``Sdf.ChangeBlock`` on an anonymous layer, then
-:func:`export_atomic` writes it to ``name.<pid>.tmp.<ext>`` and ``os.replace`` s it into
+:func:`export_atomic` writes it to ``name.<pid>@<host>.tmp.<ext>`` and ``os.replace`` s it into
 place, so readers never see a half-written file and a re-run writes identical bytes.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 from pxr import Sdf, Vt
 
 from refit_pipeline.errors import OutputError
-from refit_pipeline.files import ensure_dir, output_error, remove_quietly
+from refit_pipeline.files import ensure_dir, output_error, remove_quietly, temp_token
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, sam
 def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
     """Write ``layer`` to ``path`` atomically.
 
-    Exports to ``<stem>.<pid>.tmp<suffix>`` (a real extension so the right file format
+    Exports to ``<stem>.<pid>@<host>.tmp<suffix>`` (a real extension so the right file format
     is chosen) in the same directory, then ``os.replace`` s it over ``path``. On any
     failure the temporary file is removed and ``path`` is untouched.
 
@@ -174,7 +174,7 @@ def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
 
     path = Path(path)
     ensure_dir(path.parent)
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    tmp = path.with_name(f"{path.stem}.{temp_token()}.tmp{path.suffix}")
     try:
         try:
             with Tf.DiagnosticTrap() as trap:  # USD reports a failed write as errors, not an exception
