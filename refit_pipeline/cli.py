@@ -6,7 +6,8 @@ Exit codes (docs/CLI.md):
 - 1 validation failures (the ``validate`` command)
 - 2 usage or config error
 - 3 bad input asset (missing file or prim, bad topology, connectivity mismatch, units refused)
-- 4 internal error (a bug: run with ``--debug`` for the traceback)
+- 4 internal or environment error (a bug: run with ``--debug`` for the traceback; or an
+  output that cannot be written: full disk, read-only folder, ``error: cannot write ...``)
 - 5 ``assemble``: some tasks are not done yet
 - 130 interrupted
 
