@@ -43,6 +43,8 @@ def ensure_dir(path: str | os.PathLike) -> Path:
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # exist_ok covers folders only: a file has that name
+        raise OutputError(f"cannot write {path}: it exists and is not a folder") from None
     except OSError as exc:
         raise output_error(path, exc) from None
     return path

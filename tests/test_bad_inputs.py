@@ -54,14 +54,14 @@ def refit_claims(out: Path) -> list[str]:
         rel = p.relative_to(out).as_posix()
         if not p.is_file():
             continue
-        if ".tmp" in p.name or ".probe" in p.name or rel.startswith(("tasks/", "records/")):
-            claims.append(rel)
-        elif rel == "manifest.json":
+        if rel == "manifest.json":
             claims += [f"manifest entry {t}" for t in json.loads(p.read_text())["tasks"]]
-        elif rel.startswith("garments/"):
+        elif rel.startswith("garments/") and rel.endswith(".usda") and ".tmp" not in rel and ".probe" not in rel:
             stage = Usd.Stage.Open(str(p))
             vset = stage.GetDefaultPrim().GetVariantSets().GetVariantSet("fit")
             claims += [f"{rel} variant {v}" for v in vset.GetVariantNames() if v != "base"]
+        else:  # task files, chunk records, temporaries, one-off outputs: anything else is a claim
+            claims.append(rel)
     return sorted(claims)
 
 
@@ -122,7 +122,7 @@ def test_corpus_covers_the_issue_list():
     assert len(CASES) >= 30
     assert len({c.id for c in CASES}) == len(CASES)
     needed = {"config", "missing", "prim type", "connectivity", "non-finite", "degenerate", "empty",
-              "placement", "units", "frames", "output", "paths"}
+              "placement", "units", "frames", "output", "paths", "farm", "one-off"}
     assert needed <= {c.category for c in CASES}
 
 

@@ -26,7 +26,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from synthetic_stages import cube_sphere, write_baked_character, write_garment
 
-EXIT_VALIDATION, EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL = 1, 2, 3, 4
+EXIT_VALIDATION, EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL, EXIT_INCOMPLETE = 1, 2, 3, 4, 5
 
 CONFIG = """\
 version: 1
@@ -380,6 +380,41 @@ def spaces_and_non_ascii_path(p: Project) -> None:
     body_prim_missing(p)
 
 
+# -- other commands: farm tasks, assemble, the one-off refit ---------------------------------------
+
+def farm_task_unknown_unit(p: Project) -> None:
+    p.argv += ["--task", "trousers@1-3"]
+
+
+def farm_task_nan_target(p: Project) -> None:
+    nan_points_on_target(p)
+    p.argv += ["--task", "shirt@1-3"]
+
+
+def assemble_before_tasks(p: Project) -> None:
+    p.argv = ["assemble", str(p.config)]
+
+
+def _one_off(p: Project, target: str, out: str) -> None:
+    p.argv = ["refit", "--source", f"{p.path('characters/base.usdc')}:{BODY}",
+              "--target", f"{p.path(target)}:{BODY}", "--garment", f"{p.path('garments/shirt.usdc')}:{SHIRT}",
+              "-o", str(p.path(out)), "--progress", "none"]
+
+
+def one_off_nan_target(p: Project) -> None:
+    nan_points_on_target(p)
+    _one_off(p, "characters/wide.usdc", "out/shirt_wide.usdc")
+
+
+def one_off_output_over_input(p: Project) -> None:
+    _one_off(p, "characters/wide.usdc", "garments/shirt.usdc")
+
+
+def one_off_output_parent_is_a_file(p: Project) -> None:
+    p.out.write_text("not a folder\n")
+    _one_off(p, "characters/wide.usdc", "out/shirt_wide.usdc")
+
+
 # -- environment ------------------------------------------------------------------------------------
 
 def output_parent_is_a_file(p: Project) -> None:
@@ -554,6 +589,20 @@ CASES: list[Case] = [
     Case("spaces-and-non-ascii-in-paths", "paths", spaces_and_non_ascii_path, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/characters/wide\.usdc: no prim at /Character/Bod$",
          "my assets/ñandú 衣服/characters/wide.usdc"),
+    # farm tasks, assemble and the one-off refit answer the same way
+    Case("farm-task-unknown-unit", "farm", farm_task_unknown_unit, EXIT_USAGE,
+         r"^config error: --task trousers@1-3: unknown garment or layer group 'trousers'", "trousers"),
+    Case("farm-task-nan-points-on-target", "farm", farm_task_nan_target, EXIT_INPUT,
+         r"^error: task shirt__wide@1-3: .*{root}/characters/wide\.usdc:/Character/Body.* not finite",
+         "characters/wide.usdc"),
+    Case("assemble-before-tasks-ran", "farm", assemble_before_tasks, EXIT_INCOMPLETE,
+         r"^error: task shirt__wide not done: frames 1-3$", "shirt__wide"),
+    Case("one-off-refit-nan-points-on-target", "one-off", one_off_nan_target, EXIT_INPUT,
+         r"^input error: .*{root}/characters/wide\.usdc:/Character/Body.* not finite", "characters/wide.usdc"),
+    Case("one-off-refit-output-over-input", "one-off", one_off_output_over_input, EXIT_USAGE,
+         r"^config error: -o/--output: {root}/garments/shirt\.usdc is an input layer", "garments/shirt.usdc"),
+    Case("one-off-refit-output-parent-is-a-file", "one-off", one_off_output_parent_is_a_file, EXIT_INTERNAL,
+         r"^error: cannot write {root}/out: it exists and is not a folder$", "{root}/out"),
     # environment: exit 4, the line names the file that could not be written
     Case("output-parent-is-a-file", "output", output_parent_is_a_file, EXIT_INTERNAL,
          r"^error: .*{root}/blocked.*Not a directory", "{root}/blocked"),
