@@ -212,6 +212,7 @@ def plan_cmd(config, garments, targets, frames, chunk_size, out_dir, as_json) ->
 
     plan = make_plan(load_config(config), garments=list(garments) or None, targets=list(targets) or None,
                      frames=frames, out_dir=out_dir)
+    _refuse_unreadable_inputs(plan)
     size = chunk_size or farm.DEFAULT_CHUNK_SIZE
     rows = _farm_task_rows(plan, farm.farm_tasks(plan, size), False)
     if as_json:
@@ -265,6 +266,7 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
     from refit_pipeline.pipeline.plan import make_plan
 
     plan = make_plan(load_config(config))
+    _refuse_unreadable_inputs(plan)
     size = chunk_size or farm.DEFAULT_CHUNK_SIZE
     template = openjd_template(plan, farm.farm_tasks(plan, size), chunk_size=size, threads=threads,
                                command=command, template_dir=os.path.dirname(os.path.abspath(output)))
@@ -375,6 +377,14 @@ def schema(output) -> int:
     else:
         click.echo(text, nl=False)
     return EXIT_OK
+
+
+def _refuse_unreadable_inputs(plan) -> None:
+    """`plan` / `export-job` list work for a farm: an input stage that cannot be read is
+    reported now (exit 3), not as failing farm tasks later. `run` fails only those tasks."""
+    for t in plan.selected:
+        if t.error:
+            raise InputError(t.error[1])
 
 
 def _one_line(exc: BaseException) -> str:
