@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import shutil
 import signal
 import subprocess
 import sys
@@ -120,7 +119,7 @@ def _assert_consistent(out: Path, reference: dict[str, str]) -> None:
         manifest = json.loads((out / "manifest.json").read_text())  # never half-written
         for entry in manifest["tasks"].values():
             for rel, digest in entry["outputs"].items():
-                assert now.get(rel) == reference[rel] == f"{digest}", f"manifest records {rel} wrongly"
+                assert now.get(rel) == reference[rel] == digest, f"manifest records {rel} wrongly"
 
 
 def _kill_and_resume(tmp_path: Path, kills: int, seed: int, extra: tuple[str, ...] = (),
@@ -184,5 +183,4 @@ def test_leftover_temporaries_of_a_killed_run_are_swept(tmp_path):
     assert not any(p.exists() for p in stale) and all(p.exists() for p in live)
     for p in live:
         p.unlink()
-    assert tree_hashes(out) == reference
-    shutil.rmtree(out)
+    assert tree_hashes(out) == reference  # and nothing else changed
