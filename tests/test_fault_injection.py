@@ -45,7 +45,7 @@ output: {directory: out}
 
 
 def _project(root: Path) -> Path:
-    write_sample_like_set(root)
+    write_sample_like_set(root, frames=(1, 2, 3, 4, 5, 6))  # six poses: a unit takes a while to refit
     config = root / "config.yaml"
     config.write_text(CONFIG)
     return config
@@ -85,13 +85,15 @@ def _run_to_completion(config: Path, *extra: str) -> tuple[float, float]:
 
 
 def _snapshot(out: Path) -> dict[str, int]:
+    """{final file: mtime} (temporaries left out: they come and go within one write)."""
     if not out.is_dir():
         return {}
-    return {str(p): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    return {str(p): p.stat().st_mtime_ns for p in out.rglob("*")
+            if p.is_file() and ".tmp" not in p.name and ".probe" not in p.name}
 
 
 def _wait_for_changes(proc: subprocess.Popen, out: Path, changes: int) -> None:
-    """Return once the output folder changed ``changes`` times (a file appeared or was replaced)."""
+    """Return once ``changes`` final files appeared or were replaced in the output folder."""
     seen = _snapshot(out)
     while proc.poll() is None and changes > 0:
         try:
@@ -133,9 +135,9 @@ def _kill_and_resume(tmp_path: Path, kills: int, seed: int, extra: tuple[str, ..
     partial = 0
     for i in range(kills):
         proc = _start(config, *extra)
-        if i % 2 == 0:  # between writes: right after the k-th change in the folder
-            _wait_for_changes(proc, out, rng.randint(1, 3))
-            time.sleep(rng.uniform(0.0, 0.02))
+        if i % 2 == 0:  # between writes: right after the first new final file, or the second
+            _wait_for_changes(proc, out, rng.randint(1, 2))
+            time.sleep(rng.uniform(0.0, 0.005))
         else:  # anywhere: start-up, reading, refitting or writing
             time.sleep(rng.uniform(0.1, duration))
         _kill_group(proc)
