@@ -20,6 +20,11 @@ from refit_pipeline.errors import OutputError
 
 log = logging.getLogger(__name__)
 
+#: fault injection for tests (tests/test_fault_injection.py): SIGKILL this process at the N-th
+#: write step, a step being "temporary written" or "replaced into place". Never set it otherwise.
+KILL_AT_ENV = "REFIT_PIPELINE_KILL_AT_WRITE_STEP"
+_write_steps = 0
+
 __all__ = ["write_text_atomic", "ensure_dir", "check_writable", "output_error", "directory_lock",
            "sweep_stale_temporaries", "temp_token", "TEMP_NAME"]
 
@@ -31,6 +36,23 @@ HOST = re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname()) or "localhost"
 def temp_token(pid: int | None = None) -> str:
     """``<pid>@<host>``: who writes a temporary file (part of its name)."""
     return f"{os.getpid() if pid is None else pid}@{HOST}"
+
+
+def write_step() -> None:
+    """Mark a write step; with ``REFIT_PIPELINE_KILL_AT_WRITE_STEP=N`` the N-th one is a SIGKILL.
+
+    A real kill of the real process at a known point (e.g. a temporary written, not yet
+    replaced), so tests can prove a re-run repairs every such state.
+    """
+    global _write_steps
+    at = os.environ.get(KILL_AT_ENV)
+    if not at:
+        return
+    _write_steps += 1
+    if _write_steps == int(at):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def output_error(path: str | os.PathLike, exc: OSError) -> OutputError:
@@ -84,7 +106,9 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     tmp = path.with_name(f"{path.name}.{temp_token()}.tmp")
     try:
         tmp.write_text(text, encoding="utf-8")
+        write_step()
         os.replace(tmp, path)
+        write_step()
     except OSError as exc:
         remove_quietly(tmp)
         raise output_error(path, exc) from None

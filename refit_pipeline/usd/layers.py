@@ -25,7 +25,7 @@ import numpy as np
 from pxr import Sdf, Vt
 
 from refit_pipeline.errors import OutputError
-from refit_pipeline.files import ensure_dir, output_error, remove_quietly, temp_token
+from refit_pipeline.files import ensure_dir, output_error, remove_quietly, temp_token, write_step
 
 
 @dataclass(frozen=True)
@@ -186,7 +186,9 @@ def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
         if not ok:
             raise OutputError(f"cannot write {path}: USD export failed"
                               + (f": {problems[0]}" if problems else ""))
+        write_step()
         os.replace(tmp, path)
+        write_step()
     except OutputError:
         remove_quietly(tmp)
         raise
