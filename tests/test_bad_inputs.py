@@ -1,10 +1,18 @@
 """The bad-input corpus (tests/bad_inputs/cases.py) through the real CLI, one subprocess per case.
 
 For every case: the documented exit code; exactly one non-empty error line (``-q``: no
-progress or info lines) that matches the case's regex and names the culprit; no
-traceback; nothing that claims a refit left behind (no task files, no temporaries,
-no manifest entry, no target variant in an assembly); every source file byte-identical
-with an unchanged mtime.
+progress or info lines; for the two ``validate`` cases, one ``FAIL`` line of the report
+on stdout) that matches the case's regex and names the culprit; no traceback; nothing
+that claims a refit left behind (no task files, no temporaries, no manifest entry, no
+target variant in an assembly, no other file); every source file byte-identical with an
+unchanged mtime.
+
+Environment faults are real, and work on a plain Linux CI box: a full disk is
+``RLIMIT_FSIZE`` set in the child (SIGXFSZ ignored, so the write fails with EFBIG as it
+would with ENOSPC); a read-only output folder is mode 0555, and under root the child
+first drops the capabilities that bypass permission bits; a file where the output
+folder's parent should be needs nothing special. Concurrent runs are in
+test_concurrent_runs.py, kills in test_fault_injection.py.
 """
 
 from __future__ import annotations

@@ -1,8 +1,11 @@
 """Fault injection: SIGKILL a real ``run`` at random moments, then re-run to completion.
 
 The run is a real CLI subprocess in its own process group (so ``--workers`` children
-die with it, as when a farm pre-empts a job); the kill moments are drawn from a seeded
-generator over the duration of an uninterrupted run. After every kill, every file in
+die with it, as when a farm pre-empts a job). Kill moments come from a seeded generator:
+every other kill is at a random write step (the run SIGKILLs itself right after its N-th
+temporary file is written, or right after it is replaced into place:
+``REFIT_PIPELINE_KILL_AT_WRITE_STEP``, refit_pipeline/files.py), the others at a random
+moment of the run (``os.killpg`` from the test), wherever that falls. After every kill, every file in
 the output folder must be either absent or byte-identical to the uninterrupted run's
 (writes are atomic), and every manifest entry must describe files that are there with
 those bytes. After the final, uninterrupted re-run, the folder must be byte-identical
@@ -22,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from refit_pipeline.files import temp_token
+from refit_pipeline.files import KILL_AT_ENV, temp_token
 
 from conftest import tree_hashes
 from synthetic_stages import write_sample_like_set
@@ -51,8 +54,11 @@ def _project(root: Path) -> Path:
     return config
 
 
-def _start(config: Path, *extra: str) -> subprocess.Popen:
+def _start(config: Path, *extra: str, kill_at_write_step: int | None = None) -> subprocess.Popen:
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    env.pop(KILL_AT_ENV, None)
+    if kill_at_write_step is not None:
+        env[KILL_AT_ENV] = str(kill_at_write_step)
     return subprocess.Popen([sys.executable, "-m", "refit_pipeline", "-q", "run", str(config), "--progress", "none",
                              *extra], env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)  # own process group: workers are killed with it
@@ -84,28 +90,6 @@ def _run_to_completion(config: Path, *extra: str) -> tuple[float, float]:
     return (first if first is not None else total), total
 
 
-def _snapshot(out: Path) -> dict[str, int]:
-    """{final file: mtime} (temporaries left out: they come and go within one write)."""
-    if not out.is_dir():
-        return {}
-    return {str(p): p.stat().st_mtime_ns for p in out.rglob("*")
-            if p.is_file() and ".tmp" not in p.name and ".probe" not in p.name}
-
-
-def _wait_for_changes(proc: subprocess.Popen, out: Path, changes: int) -> None:
-    """Return once ``changes`` final files appeared or were replaced in the output folder."""
-    seen = _snapshot(out)
-    while proc.poll() is None and changes > 0:
-        try:
-            now = _snapshot(out)
-        except FileNotFoundError:  # a temporary vanished while listing
-            continue
-        if now != seen:
-            changes -= 1
-            seen = now
-        time.sleep(0.002)
-
-
 def _assert_consistent(out: Path, reference: dict[str, str]) -> None:
     """Whatever a killed run left is either absent or exactly the finished bytes."""
     if not out.is_dir():
@@ -124,8 +108,7 @@ def _assert_consistent(out: Path, reference: dict[str, str]) -> None:
                 assert now.get(rel) == reference[rel] == digest, f"manifest records {rel} wrongly"
 
 
-def _kill_and_resume(tmp_path: Path, kills: int, seed: int, extra: tuple[str, ...] = (),
-                     require_partial: bool = True) -> None:
+def _kill_and_resume(tmp_path: Path, kills: int, seed: int, extra: tuple[str, ...] = ()) -> None:
     reference_config = _project(tmp_path / "reference")
     _, duration = _run_to_completion(reference_config, *extra)
     reference = tree_hashes(tmp_path / "reference/out")
@@ -133,20 +116,28 @@ def _kill_and_resume(tmp_path: Path, kills: int, seed: int, extra: tuple[str, ..
     out = tmp_path / "killed/out"
     rng = random.Random(seed)
     partial = 0
+    history = []  # task files after each kill, for the failure message
     for i in range(kills):
-        proc = _start(config, *extra)
-        if i % 2 == 0:  # between writes: right after the first new final file, or the second
-            _wait_for_changes(proc, out, rng.randint(1, 2))
-            time.sleep(rng.uniform(0.0, 0.005))
-        else:  # anywhere: start-up, reading, refitting or writing
+        if i % 2 == 0:
+            # at a write step: the run SIGKILLs itself when its N-th temporary is written
+            # (odd N) or replaced into place (even N). A full run has 16 steps: 4 task files,
+            # the manifest after each of the 2 units, 2 assemblies; steps 2-9 fall between
+            # the first and the last task file
+            step = rng.randint(2, 9) if i == 0 else rng.randint(1, 16)
+            proc = _start(config, *extra, kill_at_write_step=step)
+            proc.wait(timeout=600)
+            assert proc.returncode == -signal.SIGKILL or (i > 0 and proc.returncode == 0), \
+                f"kill {i} at write step {step}: exit code {proc.returncode}: {proc.stderr.read().decode()}"
+        else:  # at a random moment: start-up, reading, refitting or writing
+            proc = _start(config, *extra)
             time.sleep(rng.uniform(0.1, duration))
-        _kill_group(proc)
+        _kill_group(proc)  # and any worker processes it left
         _assert_consistent(out, reference)
         task_files = {r for r in tree_hashes(out) if r.startswith("tasks/")} if out.is_dir() else set()
         partial += 0 < len(task_files) < sum(r.startswith("tasks/") for r in reference)
-    # serial runs write one unit's files ~0.1 s after the other's: a kill lands in between;
-    # parallel units finish together, so there it depends on timing and is not required
-    assert partial or not require_partial, "no kill landed between two units' task files"
+        history.append(sorted(task_files))
+    # the first kill is at write step 2..9 of a full run: some task files are there, not all
+    assert partial, f"no kill landed between two task files: {history}"
     _run_to_completion(config, *extra)
     assert tree_hashes(out) == reference  # same files, same bytes, no leftovers
 
@@ -162,7 +153,7 @@ def test_killed_runs_resume_to_identical_outputs_many(tmp_path):
 
 @pytest.mark.slow
 def test_killed_parallel_runs_resume_to_identical_outputs(tmp_path):
-    _kill_and_resume(tmp_path, kills=6, seed=2009, extra=("--workers", "2"), require_partial=False)
+    _kill_and_resume(tmp_path, kills=6, seed=2009, extra=("--workers", "2"))
 
 
 def test_leftover_temporaries_of_a_killed_run_are_swept(tmp_path):
