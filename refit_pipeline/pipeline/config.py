@@ -232,7 +232,13 @@ class _Marks(dict):
 
 
 def _compose(text: str, filename: str) -> tuple[Any, _Marks]:
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)
+    except yaml.reader.ReaderError as exc:  # a control character: checked before parsing starts
+        line = text.count("\n", 0, exc.position) + 1
+        col = exc.position - (text.rfind("\n", 0, exc.position) + 1) + 1
+        raise ConfigError(f"{filename}:{line}:{col}: invalid YAML: unacceptable character "
+                          f"#x{exc.character:04x}") from None
     marks = _Marks()
     try:
         node = loader.get_single_node()
@@ -366,6 +372,10 @@ def load_config(path: str | Path) -> LoadedConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{display}: cannot read config: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        line = exc.object[:exc.start].count(b"\n") + 1
+        raise ConfigError(f"{display}:{line}: cannot read config: not UTF-8 text "
+                          f"(byte 0x{exc.object[exc.start]:02x})") from None
     data, marks = _compose(text, display)
     if not isinstance(data, dict):
         raise ConfigError(f"{display}:1:1: the config must be a mapping of keys")

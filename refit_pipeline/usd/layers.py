@@ -11,7 +11,7 @@ Layout (see docs/CLI.md):
   to the asset (LIVRPS), so selecting a variant shows the refit points.
 
 All authoring is Sdf-level inside ``Sdf.ChangeBlock`` on an anonymous layer, then
-:func:`export_atomic` writes it to ``name.<pid>.tmp.<ext>`` and ``os.replace`` s it into
+:func:`export_atomic` writes it to ``name.<pid>@<host>.tmp.<ext>`` and ``os.replace`` s it into
 place, so readers never see a half-written file and a re-run writes identical bytes.
 """
 
@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Vt
 
-from refit_pipeline.errors import RefitError
+from refit_pipeline.errors import OutputError
+from refit_pipeline.files import ensure_dir, output_error, remove_quietly, temp_token, write_step
 
 
 @dataclass(frozen=True)
@@ -39,8 +40,7 @@ class LayerMetadata:
     end_time_code: float | None = None
 
 
-class OutputWriteError(RefitError):
-    """Writing an output file failed."""
+OutputWriteError = OutputError  # the name this module used before errors.OutputError
 
 
 # {prim path: {time code or None (default value): (n, 3) local-space points}}
@@ -168,18 +168,44 @@ def variant_selection_layer(root_path: str, variant_set: str, variant: str) -> S
 def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
     """Write ``layer`` to ``path`` atomically.
 
-    Exports to ``<stem>.<pid>.tmp<suffix>`` (a real extension so the right file format
+    Exports to ``<stem>.<pid>@<host>.tmp<suffix>`` (a real extension so the right file format
     is chosen) in the same directory, then ``os.replace`` s it over ``path``. On any
     failure the temporary file is removed and ``path`` is untouched.
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written (full disk, read-only folder, a directory in the
+        way); the message names ``path``.
     """
+    from pxr import Tf
+
+    from refit_pipeline.usd.stage import usd_error_text
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    ensure_dir(path.parent)
+    tmp = path.with_name(f"{path.stem}.{temp_token()}.tmp{path.suffix}")
     try:
-        if not layer.Export(str(tmp)):
-            raise OutputWriteError(f"{path}: USD export failed")
+        try:
+            with Tf.DiagnosticTrap() as trap:  # USD reports a failed write as errors, not an exception
+                ok = layer.Export(str(tmp))
+                problems = [usd_error_text(d.commentary) for d in trap.GetErrors()]
+                trap.Clear()
+        except Tf.ErrorException as exc:
+            ok, problems = False, [usd_error_text(exc)]
+        if not ok:
+            raise OutputError(f"cannot write {path}: USD export failed"
+                              + (f": {problems[0]}" if problems else ""))
+        write_step()
         os.replace(tmp, path)
+        write_step()
+    except OutputError:
+        remove_quietly(tmp)
+        raise
+    except OSError as exc:
+        remove_quietly(tmp)
+        raise output_error(path, exc) from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        remove_quietly(tmp)
         raise
     return path
