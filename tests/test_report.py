@@ -170,6 +170,19 @@ def test_missing_refits_are_shown_not_fatal(tmp_path):
     assert "not refit yet" in (out / "index.html").read_text()
 
 
+def test_unreadable_input_is_shown_in_the_page(tmp_path):
+    write_sample_like_set(tmp_path)
+    config = tmp_path / "config.yaml"
+    config.write_text(SYNTHETIC_CONFIG)
+    assert main(["-q", "run", str(config), "--progress", "none"]) == 0
+    (tmp_path / "garments" / "jacket.usda").write_text("#usda 1.0\n(\n  this is not usd\n")
+    out = tmp_path / "report"
+    assert main(["-q", "report", str(config), "-o", str(out)]) == 0
+    cells = [c for g in json.loads((out / "report.json").read_text())["garments"] for c in g["cells"]]
+    assert cells and all("jacket.usda" in c["problem"] for c in cells)  # the layer group cannot be compared
+    assert "cannot read the inputs" in (out / "index.html").read_text()
+
+
 def test_no_outputs_is_one_clear_error(tmp_path, capsys):
     write_sample_like_set(tmp_path)
     config = tmp_path / "config.yaml"

@@ -115,7 +115,14 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     images, render_s = 0, 0.0
     try:
         for unit, tasks in by_unit.items():
-            data = collect_unit(plan, unit, tasks)
+            try:
+                data = collect_unit(plan, unit, tasks)
+            except InputError as exc:  # an unreadable input: say so in the page, go on with the rest
+                log.warning("report: %s: %s", unit, exc)
+                for g in tasks[0].garments:
+                    sections.append(GarmentSection(g, plan.sources[unit], unit, ["?"], [
+                        Cell(g, t.target, "?", problem=f"cannot read the inputs: {exc}") for t in tasks]))
+                continue
             up_to_date = {t.target: plan.manifest.is_up_to_date(t) for t in tasks}
             for g in data.garments:
                 spec = cfg.model.garments[g]
