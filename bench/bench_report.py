@@ -99,6 +99,9 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     summary = build_report(CONFIG, args.report_dir)
     total = time.perf_counter() - t
+    t = time.perf_counter()
+    build_report(CONFIG, args.report_dir, workers=2)
+    total2 = time.perf_counter() - t
     out = Path(args.report_dir)
     size_mb = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 1e6
     data = json.loads((out / "report.json").read_text())
@@ -126,7 +129,8 @@ def main(argv=None) -> int:
         "| --- | ---: |",
         f"| refits pictured (garment x target x frame) | {summary.refits} |",
         f"| images written (tile, sheet, strip per refit) | {summary.images} |",
-        f"| report wall time | {total:.1f} s |",
+        f"| report wall time, 1 worker | {total:.1f} s |",
+        f"| report wall time, `--workers 2` (same bytes) | {total2:.1f} s |",
         f"| of which rendering + PNG encoding | {summary.render_seconds:.1f} s "
         f"({summary.render_seconds / max(summary.refits, 1):.2f} s per refit) |",
         f"| of which reading USD + quality metrics | {total - summary.render_seconds:.1f} s |",

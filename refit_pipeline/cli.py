@@ -289,7 +289,9 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
 @click.option("--worst", type=click.IntRange(0), default=6, show_default=True, help="Worst refits shown large at the top.")
 @click.option("--tile-width", type=click.IntRange(32, 2000), default=140, show_default=True,
               help="Pixels per view on the grid tiles (height is twice that).")
-def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, worst, tile_width) -> int:
+@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="Processes rendering side by side (same bytes as one).")
+def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, worst, tile_width, workers) -> int:
     """Render every refit of CONFIG's outputs and write an offline HTML report.
 
     Per garment: a grid of targets x frames (source fit, refit and heat map side by side,
@@ -299,7 +301,8 @@ def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, 
     from refit_pipeline.report import build_report
 
     summary = build_report(config, report_dir, garments=list(garments) or None, targets=list(targets) or None,
-                           frames=frames, refits_dir=refits_dir, heat=heat, worst=worst, tile_width=tile_width)
+                           frames=frames, refits_dir=refits_dir, heat=heat, worst=worst, tile_width=tile_width,
+                           workers=workers)
     logging.getLogger("refit_pipeline").info(
         "wrote %s: %d refits, %d over a quality gate, %d missing; %d images in %.1f s (rendering %.1f s)",
         summary.path, summary.refits, summary.failed, summary.missing, summary.images, summary.seconds,

@@ -123,6 +123,13 @@ def test_rebuilt_report_is_byte_identical(refit_run, report):
     assert tree_hashes(report) == before
 
 
+def test_workers_give_the_same_bytes(refit_run, report, tmp_path):
+    _, config = refit_run
+    before = tree_hashes(report)
+    assert main(["-q", "report", str(config), "-o", str(report), "--workers", "2"]) == 0
+    assert tree_hashes(report) == before
+
+
 def test_report_replaces_an_earlier_report_and_nothing_else(refit_run, tmp_path):
     _, config = refit_run
     out = tmp_path / "r"

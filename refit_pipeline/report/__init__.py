@@ -63,7 +63,8 @@ def _replace_dir(tmp: Path, final: Path) -> None:
 
 def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments: list[str] | None = None,
                  targets: list[str] | None = None, frames: str | None = None, refits_dir: str | None = None,
-                 heat: str = "distortion", worst: int = 6, tile_width: int = 140, detail_width: int = 200) -> ReportSummary:
+                 heat: str = "distortion", worst: int = 6, tile_width: int = 140, detail_width: int = 200,
+                 workers: int = 1) -> ReportSummary:
     """Render every refit of ``config``'s outputs and write the report folder ``out``.
 
     Parameters
@@ -75,6 +76,8 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     heat : {'gap', 'distortion'}, the heat map shown on the grid tiles.
     worst : number of worst refits shown large at the top.
     tile_width, detail_width : pixels per view (heights are twice that).
+    workers : processes rendering (garment unit x target) items side by side; the output
+        is byte-identical to ``workers=1``.
 
     Raises
     ------
@@ -87,10 +90,9 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     from refit_pipeline.files import write_text_atomic
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
-    from refit_pipeline.render import save_png
-    from refit_pipeline.report.collect import collect_unit, unit_tasks
-    from refit_pipeline.report.page import METRICS, Cell, GarmentSection, write_page
-    from refit_pipeline.report.pictures import GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet, strip, tile
+    from refit_pipeline.report.collect import unit_tasks
+    from refit_pipeline.report.page import write_page
+    from refit_pipeline.report.pictures import HEAT_METRICS
 
     if heat not in HEAT_METRICS:
         raise ValueError(f"heat must be one of {', '.join(HEAT_METRICS)}")
@@ -109,72 +111,33 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "img").mkdir(parents=True)
-    tile_h, detail_h = 2 * tile_width, 2 * detail_width
-    garment_order = list(cfg.model.garments)
-    sections: list[GarmentSection] = []
-    images, render_s = 0, 0.0
+    job = _Job(str(config), garments, targets, frames, refits_dir, str(out), str(tmp), heat, tile_width,
+               detail_width)
+    # one item per unit (its source pictures shared by every target), or per unit x target to
+    # keep several workers busy
+    items = ([(unit, (t.target,)) for unit, tasks in by_unit.items() for t in tasks] if workers > 1 else
+             [(unit, tuple(t.target for t in tasks)) for unit, tasks in by_unit.items()])
     try:
-        for unit, tasks in by_unit.items():
-            try:
-                data = collect_unit(plan, unit, tasks)
-            except InputError as exc:  # an unreadable input: say so in the page, go on with the rest
-                log.warning("report: %s: %s", unit, exc)
-                for g in tasks[0].garments:
-                    sections.append(GarmentSection(g, plan.sources[unit], unit, ["?"], [
-                        Cell(g, t.target, "?", problem=f"cannot read the inputs: {exc}") for t in tasks]))
-                continue
-            up_to_date = {t.target: plan.manifest.is_up_to_date(t) for t in tasks}
-            for g in data.garments:
-                spec = cfg.model.garments[g]
-                limits = {k: getattr(spec.quality, k) for k in METRICS}
-                heat_max = {m: limits[gate] for m, (_, gate) in HEAT_METRICS.items()}
-                color = GARMENT_COLORS[garment_order.index(g) % len(GARMENT_COLORS)]
-                (tmp / "img" / g).mkdir(exist_ok=True)
-                mine = [r for r in data.refits if r.garment == g]
-                src0 = data.sources[(g, data.times[0])]
-                section = GarmentSection(g, data.source, unit, [_frame_label(t) for t in data.times], [],
-                                         vertices=len(src0.points))
-                src_small, src_large = {}, {}  # per frame: the source pictures, shared by every target
-                for r in mine:
-                    label = _frame_label(r.frame)
-                    links = {"assembly": os.path.relpath(plan.assembly_file(g), out),
-                             "task file": os.path.relpath(plan.task_file(g, r.target), out)}
-                    cell = Cell(g, r.target, label, limits=limits, links=links, problem=r.problem)
-                    if not r.problem:
-                        cell.values = r.quality.summary()
-                        cell.state = "up to date" if up_to_date[r.target] else "stale: inputs changed since"
-                        src = data.sources[(g, r.frame)]
-                        stem = f"img/{g}/{r.target}_f{label}"
-                        tr = time.perf_counter()
-                        if r.frame not in src_small:
-                            scene = GarmentScene(src.body_points, data.body_triangles, src.points, src.triangles, color)
-                            src_small[r.frame] = scene.shot("shaded", "front", tile_width, tile_h)
-                            src_large[r.frame] = {v: scene.shot("shaded", v, detail_width, detail_h) for v in VIEWS}
-                        scene = GarmentScene(r.body_points, data.body_triangles, r.points, src.triangles, color,
-                                             quality=r.quality, heat_max=heat_max)
-                        save_png(tile(src_small[r.frame], scene.shot("shaded", "front", tile_width, tile_h),
-                                      scene.shot(heat, "front", tile_width, tile_h)),
-                                 str(tmp / f"{stem}_tile.png"), optimize=False)
-                        save_png(detail_sheet(src_large[r.frame], scene, views=VIEWS, width=detail_width,
-                                              height=detail_h, source_name=data.source, target=r.target),
-                                 str(tmp / f"{stem}.png"), optimize=False)
-                        save_png(strip(src_large[r.frame]["front"], scene, width=detail_width, height=detail_h),
-                                 str(tmp / f"{stem}_strip.png"), optimize=False)
-                        render_s += time.perf_counter() - tr
-                        images += 3
-                        cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"
-                    section.cells.append(cell)
-                    log.info("report: %s on %s frame %s%s", g, r.target, label,
-                             f": {r.problem}" if r.problem else "")
-                sections.append(section)
-            del data
+        if workers > 1 and len(items) > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn: pxr and Embree hold threads that fork does not copy safely
+            with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=mp.get_context("spawn"),
+                                     initializer=_worker_init, initargs=(log.getEffectiveLevel(),)) as pool:
+                parts = list(pool.map(_report_item, [job] * len(items), items))
+        else:
+            parts = [_report_item(job, item, plan) for item in items]
+        sections = _merge_sections(parts)
+        images = sum(p[1] for p in parts)
+        render_s = sum(p[2] for p in parts)
         sections.sort(key=lambda s: -s.severity)
         cells = [c for s in sections for c in s.cells]
         worst_cells = sorted((c for c in cells if c.severity > 0), key=lambda c: -c.severity)[:worst]
         title = f"Refit report: {Path(config).stem}"
         write_page(tmp / "index.html", title=title, config=str(config), refits_dir=os.path.relpath(plan.out_dir, out),
                    sections=sections, worst=worst_cells, heat=heat, heat_label=HEAT_METRICS[heat][0],
-                   tile_size=(3 * tile_width + 4, tile_h), strip_width=900, version=__version__)
+                   tile_size=(3 * tile_width + 4, 2 * tile_width), strip_width=900, version=__version__)
         write_text_atomic(tmp / "report.json", json.dumps({
             "config": str(config), "refits_dir": str(plan.out_dir), "heat": heat,
             "garments": [{"name": s.name, "source": s.source, "unit": s.unit, "frames": s.frames,
@@ -188,6 +151,112 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
         raise
     return ReportSummary(out / "index.html", len(cells), sum(bool(c.failed) for c in cells),
                          sum(bool(c.problem) for c in cells), images, time.perf_counter() - t0, render_s)
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What every work item needs (plain data: it crosses to spawned workers)."""
+
+    config: str
+    garments: list[str] | None
+    targets: list[str] | None
+    frames: str | None
+    refits_dir: str | None
+    out: str
+    tmp: str
+    heat: str
+    tile_width: int
+    detail_width: int
+
+
+def _worker_init(level: int) -> None:
+    logging.basicConfig(level=level, format="%(levelname)s %(message)s")
+
+
+def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
+    """Pictures and cells of one unit's targets: ([GarmentSection], images, render seconds)."""
+    from refit_pipeline.pipeline.config import load_config
+    from refit_pipeline.pipeline.plan import make_plan
+    from refit_pipeline.render import save_png
+    from refit_pipeline.report.collect import collect_unit, unit_tasks
+    from refit_pipeline.report.page import METRICS, Cell, GarmentSection
+    from refit_pipeline.report.pictures import GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet, strip, tile
+
+    if plan is None:  # in a worker process
+        plan = make_plan(load_config(job.config), garments=job.garments, targets=job.targets, frames=job.frames,
+                         out_dir=job.refits_dir)
+    unit, targets = item
+    tasks = [t for t in unit_tasks(plan)[unit] if t.target in targets]
+    cfg = plan.config
+    out, tmp = Path(job.out), Path(job.tmp)
+    tw, tile_h = job.tile_width, 2 * job.tile_width
+    dw, detail_h = job.detail_width, 2 * job.detail_width
+    try:
+        data = collect_unit(plan, unit, tasks)
+    except InputError as exc:  # an unreadable input: say so in the page, go on with the rest
+        log.warning("report: %s: %s", unit, exc)
+        return [GarmentSection(g, plan.sources[unit], unit, ["?"], [
+            Cell(g, t.target, "?", problem=f"cannot read the inputs: {exc}") for t in tasks])
+            for g in tasks[0].garments], 0, 0.0
+    up_to_date = {t.target: plan.manifest.is_up_to_date(t) for t in tasks}
+    garment_order = list(cfg.model.garments)
+    sections, images, render_s = [], 0, 0.0
+    for g in data.garments:
+        spec = cfg.model.garments[g]
+        limits = {k: getattr(spec.quality, k) for k in METRICS}
+        heat_max = {m: limits[gate] for m, (_, gate) in HEAT_METRICS.items()}
+        color = GARMENT_COLORS[garment_order.index(g) % len(GARMENT_COLORS)]
+        (tmp / "img" / g).mkdir(parents=True, exist_ok=True)
+        section = GarmentSection(g, data.source, unit, [_frame_label(t) for t in data.times], [],
+                                 vertices=len(data.sources[(g, data.times[0])].points))
+        source_shots: dict = {}  # frame -> (tile view, {view: sheet view}), shared by every target
+        for r in (r for r in data.refits if r.garment == g):
+            label = _frame_label(r.frame)
+            links = {"assembly": os.path.relpath(plan.assembly_file(g), out),
+                     "task file": os.path.relpath(plan.task_file(g, r.target), out)}
+            cell = Cell(g, r.target, label, limits=limits, links=links, problem=r.problem)
+            if not r.problem:
+                cell.values = r.quality.summary()
+                cell.state = "up to date" if up_to_date[r.target] else "stale: inputs changed since"
+                src = data.sources[(g, r.frame)]
+                stem = f"img/{g}/{r.target}_f{label}"
+                tr = time.perf_counter()
+                if r.frame not in source_shots:
+                    source = GarmentScene(src.body_points, data.body_triangles, src.points, src.triangles, color)
+                    source_shots[r.frame] = (source.shot("shaded", "front", tw, tile_h),
+                                             {v: source.shot("shaded", v, dw, detail_h) for v in VIEWS})
+                src_small, src_large = source_shots[r.frame]
+                scene = GarmentScene(r.body_points, data.body_triangles, r.points, src.triangles, color,
+                                     quality=r.quality, heat_max=heat_max)
+                save_png(tile(src_small, scene.shot("shaded", "front", tw, tile_h),
+                              scene.shot(job.heat, "front", tw, tile_h)), str(tmp / f"{stem}_tile.png"), optimize=False)
+                save_png(detail_sheet(src_large, scene, views=VIEWS, width=dw, height=detail_h,
+                                      source_name=data.source, target=r.target), str(tmp / f"{stem}.png"),
+                         optimize=False)
+                save_png(strip(src_large["front"], scene, width=dw, height=detail_h), str(tmp / f"{stem}_strip.png"),
+                         optimize=False)
+                render_s += time.perf_counter() - tr
+                images += 3
+                cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"
+            section.cells.append(cell)
+            log.info("report: %s on %s frame %s%s", g, r.target, label, f": {r.problem}" if r.problem else "")
+        sections.append(section)
+    return sections, images, render_s
+
+
+def _merge_sections(parts) -> list:
+    """One section per garment, cells of every target in plan order."""
+    merged: dict = {}
+    for sections, _, _ in parts:
+        for s in sections:
+            if s.name not in merged:
+                merged[s.name] = s
+            else:
+                known = merged[s.name]
+                if known.frames == ["?"] and s.frames != ["?"]:  # a readable item knows the frames
+                    known.frames, known.vertices = s.frames, s.vertices
+                known.cells.extend(s.cells)
+    return list(merged.values())
 
 
 def _json_default(o):
