@@ -99,3 +99,23 @@ def test_seam_subsets_span_the_set_and_load_every_member_evenly():
     # small sets: everyone gets everyone
     r, c = spread_subsets(points, members[:5], 16)
     assert set(zip(r, c)) == {(a, b) for a in members[:5] for b in members[:5]}
+
+
+def test_diagonal_update_equals_a_fresh_factorisation():
+    """Woodbury solves with a factor of A match factoring A + diag(d) anew, as the set grows."""
+    from refit_pipeline.geometry.solver import DiagonalUpdate
+
+    rng = np.random.default_rng(3)
+    n = 300
+    r = sp.random(n, n, density=0.02, random_state=4)
+    a = (r @ r.T + sp.eye(n) * 0.5).tocsr()
+    update = DiagonalUpdate(SPDSolver(a))
+    rhs = rng.normal(size=(n, 3))
+    pinned = np.array([], dtype=np.int64)
+    for _ in range(3):
+        pinned = np.union1d(pinned, rng.choice(n, 15, replace=False))
+        d = 1e3 * rng.uniform(0.5, 2.0, pinned.size)
+        direct = SPDSolver((a + sp.diags(np.bincount(pinned, d, minlength=n))).tocsr()).solve(rhs)
+        np.testing.assert_allclose(update.solve(pinned, d, rhs), direct, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(update.solve(np.array([], dtype=np.int64), np.array([]), rhs[:, 0]),
+                               SPDSolver(a).solve(rhs[:, 0]))

@@ -12,9 +12,12 @@ our open replacement. Each round:
    is pulled to stay put, and the change spreads through the same energy the refit
    minimises, so the garment stays smooth instead of getting a per-vertex snap.
 
-The modified system L + diag(w), w boosted on the pinned vertices, is factored once per
-round (CHOLMOD, ~0.1 s for 10k vertices): conjugate gradients preconditioned with the
-refit's own factor needed too many iterations at the boost that pins vertices.
+The modified system L + diag(w), w boosted on the pinned vertices, differs from the
+refit's own matrix only on the pinned diagonal, so it is solved with the refit's factor
+through the Woodbury identity (:class:`.solver.DiagonalUpdate`: one back-substitution per
+newly pinned vertex, kept across rounds); above ``MAX_LOW_RANK`` pinned vertices it is
+factored anew. Conjugate gradients preconditioned with the refit's factor needed too many
+iterations at the boost that pins vertices.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ import scipy.sparse as sp
 from .binding import BodyProximity
 from .mesh import Mesh
 from .rays import BodyRays
-from .solver import SPDSolver
+from .solver import DiagonalUpdate, SPDSolver
+
+MAX_LOW_RANK = 1500  # pinned vertices solved through the refit's factor; more: refactor
 
 __all__ = ["IntersectionReport", "resolve_intersections"]
 
@@ -128,6 +133,7 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
     m = refitter.mass
     pinned = np.zeros(len(x), dtype=bool)
     push = np.zeros_like(x)
+    update = DiagonalUpdate(refitter.solver)
     before = after = layer_before = layer_after = None
     done = 0
     for _ in range(rounds + 1):
@@ -174,8 +180,11 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         w[pinned] *= boost
         goal = np.where(moved_now[:, None], push, 0.0)
 
-        solver = SPDSolver((lap + sp.diags(w)).tocsr(), refitter.options.solver)
-        delta = solver.solve(w[:, None] * goal)
+        pin = np.flatnonzero(pinned)
+        if pin.size <= MAX_LOW_RANK:
+            delta = update.solve(pin, w[pin] - m[pin], w[:, None] * goal)
+        else:
+            delta = SPDSolver((lap + sp.diags(w)).tocsr(), refitter.options.solver).solve(w[:, None] * goal)
         x = x + delta
     report = IntersectionReport(before, after, layer_before, layer_after, done, int(pinned.sum()))
     return x, report

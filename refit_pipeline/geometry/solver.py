@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SPDSolver", "BACKENDS"]
+__all__ = [
+    "DiagonalUpdate", "SPDSolver", "BACKENDS"]
 
 BACKENDS = ("cvxopt", "cholespy", "scipy")
 
@@ -110,3 +111,64 @@ class SPDSolver:
             self._chol.solve(b, x)
             return x
         return self._lu.solve(b)
+
+
+class DiagonalUpdate:
+    """Solves with ``A + diag(d)``, ``d`` nonzero on a few vertices, reusing A's factor.
+
+    Woodbury identity with U = the columns of the identity at the updated vertices:
+    ``(A + U D Uᵀ)⁻¹ b = x₀ - Z (D⁻¹ + Uᵀ Z)⁻¹ Uᵀ x₀`` where ``x₀ = A⁻¹ b`` and
+    ``Z = A⁻¹ U``. ``Z``'s columns are solved once per vertex and kept, so a set of
+    updated vertices that grows round by round costs one back-substitution per new
+    vertex instead of a new factorisation (the post-pass pins more vertices every round).
+
+    Parameters
+    ----------
+    solver : SPDSolver
+        The factor of A (n × n).
+    """
+
+    def __init__(self, solver: SPDSolver):
+        self.solver = solver
+        self._cols: dict[int, int] = {}  # vertex -> column of Z
+        self._z = np.zeros((solver.n, 0))
+
+    def _columns(self, idx: np.ndarray) -> np.ndarray:
+        new = [int(i) for i in idx if int(i) not in self._cols]
+        if new:
+            e = np.zeros((self.solver.n, len(new)))
+            e[new, np.arange(len(new))] = 1.0
+            z = self.solver.solve(e).reshape(self.solver.n, len(new))
+            for i in new:
+                self._cols[i] = len(self._cols)
+            self._z = np.hstack([self._z, z])
+        return self._z[:, [self._cols[int(i)] for i in idx]]
+
+    def solve(self, idx: np.ndarray, d: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Solve ``(A + diag(d at idx)) x = rhs``.
+
+        Parameters
+        ----------
+        idx : (k,) int
+            Updated vertices (distinct).
+        d : (k,) float
+            Their added diagonal weights, > 0.
+        rhs : (n,) or (n, m) float
+
+        Returns
+        -------
+        Same shape as ``rhs``.
+        """
+        from scipy.linalg import cho_factor, cho_solve  # noqa: PLC0415
+
+        x0 = self.solver.solve(rhs)
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.size == 0:
+            return x0
+        z = self._columns(idx)
+        s = z[idx, :] + np.diag(1.0 / np.asarray(d, dtype=np.float64))
+        s = 0.5 * (s + s.T)
+        c = cho_factor(s)
+        x0_2d = x0.reshape(self.solver.n, -1)
+        x = x0_2d - z @ cho_solve(c, x0_2d[idx])
+        return x.reshape(x0.shape)
