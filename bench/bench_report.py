@@ -107,10 +107,7 @@ def main(argv=None) -> int:
     data = json.loads((out / "report.json").read_text())
     cells = [(g["name"], c) for g in data["garments"] for c in g["cells"] if not c["problem"]]
 
-    def sev(c):
-        return max(c["values"][k] / c["limits"][k] for k in c["values"])
-
-    worst_g, worst = max(cells, key=lambda gc: sev(gc[1]))
+    worst_g, worst = max(cells, key=lambda gc: gc[1]["severity"])
     if not args.no_pictures:
         from PIL import Image
 

@@ -15,6 +15,7 @@ import os
 import re
 import socket
 from pathlib import Path
+from typing import Iterator
 
 from refit_pipeline.errors import OutputError
 
@@ -25,7 +26,7 @@ log = logging.getLogger(__name__)
 KILL_AT_ENV = "REFIT_PIPELINE_KILL_AT_WRITE_STEP"
 _write_steps = 0
 
-__all__ = ["write_text_atomic", "ensure_dir", "check_writable", "output_error", "directory_lock",
+__all__ = ["atomic_file", "write_text_atomic", "ensure_dir", "check_writable", "output_error", "directory_lock",
            "sweep_stale_temporaries", "temp_token", "TEMP_NAME"]
 
 #: temporary files of :func:`write_text_atomic`, ``export_atomic`` and the assembly probe
@@ -90,32 +91,47 @@ def check_writable(directory: str | os.PathLike) -> None:
     probe.unlink(missing_ok=True)
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` so readers never see a half file.
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; when the block ends, ``os.replace`` it over ``path``.
 
-    Writes ``<name>.<pid>@<host>.tmp`` next to ``path`` (creating the folder) and ``os.replace`` s
-    it over ``path``; the temporary file is removed on any failure.
-
-    Raises
-    ------
-    OutputError
-        The file cannot be written (full disk, read-only folder, ...); ``path`` is untouched.
+    The temporary is ``<name>.<pid>@<host>.tmp`` (``<stem>.<pid>@<host>.tmp<suffix>`` with
+    ``keep_suffix``, for writers that pick the format from the extension), so
+    :func:`sweep_stale_temporaries` recognises it if the process is killed. On any failure it
+    is removed and ``path`` is untouched; an ``OSError`` becomes an :class:`OutputError`
+    naming ``path``.
     """
     path = Path(path)
     ensure_dir(path.parent)
-    tmp = path.with_name(f"{path.name}.{temp_token()}.tmp")
+    token = temp_token()
+    tmp = path.with_name(f"{path.stem}.{token}.tmp{path.suffix}" if keep_suffix else f"{path.name}.{token}.tmp")
     try:
-        tmp.write_text(text, encoding="utf-8")
+        yield tmp
         write_step()
         os.replace(tmp, path)
         write_step()
+    except OutputError:
+        remove_quietly(tmp)
+        raise
     except OSError as exc:
         remove_quietly(tmp)
         raise output_error(path, exc) from None
     except BaseException:
         remove_quietly(tmp)
         raise
-    return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` so readers never see a half file (see :func:`atomic_file`).
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written (full disk, read-only folder, ...); ``path`` is untouched.
+    """
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
 
 
 def remove_quietly(path: Path) -> None:

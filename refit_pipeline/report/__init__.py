@@ -142,7 +142,7 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
             "config": str(config), "refits_dir": str(plan.out_dir), "heat": heat,
             "garments": [{"name": s.name, "source": s.source, "unit": s.unit, "frames": s.frames,
                           "cells": [{"target": c.target, "frame": c.frame, "values": c.values, "limits": c.limits,
-                                     "failed": c.failed, "problem": c.problem, "state": c.state, "tile": c.tile,
+                                     "failed": c.failed, "severity": None if c.problem else c.severity, "problem": c.problem, "state": c.state, "tile": c.tile,
                                      "detail": c.detail, "strip": c.strip, "links": c.links} for c in s.cells]}
                          for s in sections]}, indent=2, default=_json_default) + "\n")
         _replace_dir(tmp, out)

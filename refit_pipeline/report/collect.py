@@ -85,18 +85,16 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
     vset = root_prim.GetVariantSets().GetVariantSet(variant_set) if root_prim else None
     if not vset or variant not in vset.GetVariantNames():
         return {}, f"no variant {variant_set}={variant} in {assembly.name} (not refit yet)"
-    out = {}
-    for t in times:
-        parts = []
-        for p in prims:
-            prim = stage.GetPrimAtPath(p)
-            if not prim:
-                return {}, f"{assembly.name}: no prim {p}"
-            if t is not None and not any(np.isclose(points_time_samples(prim), t)):
-                return {}, f"{assembly.name}: {p} has no refit sample at frame {t:g}"
-            parts.append(world_points(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)))
-        out[t] = np.concatenate(parts)
-    return out, ""
+    found = [stage.GetPrimAtPath(p) for p in prims]
+    for p, prim in zip(prims, found):
+        if not prim:
+            return {}, f"{assembly.name}: no prim {p}"
+        samples = points_time_samples(prim)
+        missing = [t for t in times if t is not None and not np.isclose(samples, t).any()]
+        if missing:
+            return {}, f"{assembly.name}: {p} has no refit sample at frame {missing[0]:g}"
+    return {t: np.concatenate([world_points(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t))
+                               for prim in found]) for t in times}, ""
 
 
 def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
@@ -133,7 +131,10 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
     prox = None
     for t in data.times:
         body = source.mesh(t)
-        prox = BodyProximity(body) if prox is None else (prox.update(body) or prox)
+        if prox is None:
+            prox = BodyProximity(body)
+        else:
+            prox.update(body)  # same connectivity every frame: refit the BVH, keep the index
         for g in names:
             pts = np.concatenate([p.world_points(data.usd_time(t)) for p in data.pieces[g]])
             result.sources[(g, t)] = GarmentFrame(pts, info[g][1], body.points, body.triangles,
@@ -151,7 +152,10 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
         tprox = None
         for t in data.times:
             body = target.mesh(t)
-            tprox = BodyProximity(body) if tprox is None else (tprox.update(body) or tprox)
+            if tprox is None:
+                tprox = BodyProximity(body)
+            else:
+                tprox.update(body)
             for g in names:
                 frames, problem = read[g]
                 if problem:

@@ -25,7 +25,7 @@ import numpy as np
 from pxr import Sdf, Vt
 
 from refit_pipeline.errors import OutputError
-from refit_pipeline.files import ensure_dir, output_error, remove_quietly, temp_token, write_step
+from refit_pipeline.files import atomic_file
 
 
 @dataclass(frozen=True)
@@ -183,9 +183,7 @@ def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
     from refit_pipeline.usd.stage import usd_error_text
 
     path = Path(path)
-    ensure_dir(path.parent)
-    tmp = path.with_name(f"{path.stem}.{temp_token()}.tmp{path.suffix}")
-    try:
+    with atomic_file(path, keep_suffix=True) as tmp:
         try:
             with Tf.DiagnosticTrap() as trap:  # USD reports a failed write as errors, not an exception
                 ok = layer.Export(str(tmp))
@@ -196,16 +194,4 @@ def export_atomic(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
         if not ok:
             raise OutputError(f"cannot write {path}: USD export failed"
                               + (f": {problems[0]}" if problems else ""))
-        write_step()
-        os.replace(tmp, path)
-        write_step()
-    except OutputError:
-        remove_quietly(tmp)
-        raise
-    except OSError as exc:
-        remove_quietly(tmp)
-        raise output_error(path, exc) from None
-    except BaseException:
-        remove_quietly(tmp)
-        raise
     return path

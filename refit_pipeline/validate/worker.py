@@ -489,9 +489,9 @@ def main(argv: list[str] | None = None) -> int:
         out = run(job)
     except Exception as exc:  # noqa: BLE001 - reported as one failure by the runner
         out = {"error": f"{type(exc).__name__}: {_one_line(exc)}", "traceback": traceback.format_exc()}
-    tmp = Path(args[1] + ".tmp")
-    tmp.write_text(json.dumps(out))
-    os.replace(tmp, args[1])
+    from refit_pipeline.files import write_text_atomic
+
+    write_text_atomic(args[1], json.dumps(out))
     return 0
 
 
