@@ -31,7 +31,7 @@ import numpy as np
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
-from refit_pipeline.geometry.stencils import build_stencils
+from refit_pipeline.geometry.stencils import one_ring_stencils
 from refit_pipeline.geometry.subdivision import subdivide
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,7 +62,7 @@ def run(garments, targets, levels, frame, options=None):
             t0 = time.perf_counter()
             refitter = GarmentRefitter(g, src, options or RefitOptions(), tightness=w)
             prep = time.perf_counter() - t0
-            ring = build_stencils(g, seams=False)
+            ring = one_ring_stencils(g)
             for t, body in tgts.items():
                 t1 = time.perf_counter()
                 r = refitter.refit(body)

@@ -41,7 +41,7 @@ from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
 from refit_pipeline.geometry.rays import points_inside
-from refit_pipeline.geometry.stencils import build_stencils
+from refit_pipeline.geometry.stencils import one_ring_stencils
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = ROOT / "sample_assets"
@@ -117,7 +117,7 @@ def main(argv=None):
             meshes, weights = [p[0] for p in parts], [p[1] for p in parts]
             merged = Mesh.concatenate(meshes) if len(meshes) > 1 else meshes[0]
             src = body(source, frame)
-            ring = build_stencils(merged, seams=False)
+            ring = one_ring_stencils(merged)
             gap_src = closest_points(src, merged.points).distance
             inside_src = points_inside(src, merged.points)
             cuff_pairs = stacked_cuff_pairs(merged, src) if label == "jeans" else None

@@ -65,7 +65,7 @@ def test_seam_sets_and_clusters_reach_the_stencils():
     g = band_garment(n_around=24, n_down=6, panels=2)
     sets = panel_boundary_sets(g)
     assert len(sets) == 2
-    ring = build_stencils(g, seams=False)
+    ring = one_ring_stencils(g)
     seams = build_stencils(g, seams=True, max_set_size=8)
     v = sets[0][0]
     assert seams.sizes[v] > ring.sizes[v]

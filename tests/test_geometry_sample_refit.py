@@ -13,7 +13,7 @@ from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
 from refit_pipeline.geometry.metrics import laplacian_growth, signed_gaps, stacked_pairs
-from refit_pipeline.geometry.stencils import build_stencils
+from refit_pipeline.geometry.stencils import one_ring_stencils
 
 ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
 pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists(),
@@ -42,7 +42,7 @@ def test_sample_refits_converge_and_beat_the_warp(garment, source, frame, target
     g, w = _garment(garment, frame)
     src = _body(source, frame)
     refitter = GarmentRefitter(g, src, RefitOptions(), tightness=w)
-    ring = build_stencils(g, seams=False)
+    ring = one_ring_stencils(g)
     gap_src = closest_points(src, g.points).distance
     for name in targets:
         tgt = _body(name, frame)

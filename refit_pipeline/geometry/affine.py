@@ -13,16 +13,26 @@ the energy is tr(Xᵀ L X) with L = Σ_v S_vᵀ W_v S_v (S_v: n_v×N difference 
 
 Assembly is vectorised by stencil size: vertices with equal n_v are processed as one
 batch of small eigen-decompositions and one block of COO triplets.
+
+Resolution independence. ||E_vᵀ W_v||² is the non-affine residual of a ring of k_v
+members at rms distance r_v, about k_v r_v⁴ |D²φ|² (a second-order Taylor term), so it
+shrinks like h⁴ with the edge length h. :func:`ring_weights` weighs ring v by
+area_v / (k_v r_v⁴): the sum becomes a quadrature of ∫ |D²φ|² dA, the same energy at any
+density. Whole vertex sets (seam outlines, layer clusters) are separate terms with their
+own affine fit (:func:`affine_set_terms`), weighted as quadratures of their own integrals.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from .stencils import Stencils
 
-__all__ = ["affine_projectors", "affine_laplacian", "affine_residuals", "stencil_rms"]
+__all__ = ["affine_projectors", "affine_laplacian", "affine_residuals", "stencil_rms", "ring_weights",
+           "SetTerms", "affine_set_terms"]
 
 #: eigenvalues of Ē_vᵀĒ_v below this fraction of the largest are treated as zero, so
 #: flat (planar) and collinear stencils still get a proper projector
@@ -116,6 +126,125 @@ def stencil_rms(rest_points: np.ndarray, stencils: Stencils) -> np.ndarray:
     sq = np.sum((rest_points[stencils.indices] - rest_points[owner]) ** 2, axis=1)
     tot = np.bincount(owner, weights=sq, minlength=rest_points.shape[0])
     return np.sqrt(tot / np.maximum(sizes, 1))
+
+
+def ring_weights(rest_points: np.ndarray, stencils: Stencils, areas: np.ndarray) -> np.ndarray:
+    """Per-ring energy weights area_v / (k_v r_v⁴): the rings' sum approximates ∫ |D²φ|² dA.
+
+    Parameters
+    ----------
+    rest_points : (n,3) float
+    stencils : Stencils
+        One-ring stencils.
+    areas : (n,) float
+        Vertex areas (positive).
+
+    Returns
+    -------
+    (n,) float, 0 for empty or collapsed stencils.
+    """
+    r = stencil_rms(rest_points, stencils)
+    k = stencils.sizes
+    ok = (k > 0) & (r > 0)
+    w = np.zeros(rest_points.shape[0])
+    w[ok] = areas[ok] / (k[ok] * r[ok] ** 4)
+    return w
+
+
+@dataclass
+class SetTerms:
+    """Affine-fit energies of whole vertex sets, as a sparse block of the system.
+
+    The energy of set s is min over affine maps T_s of Σ_{i∈s} α_i ||x_i − T_s(x̄_i)||².
+    With U_s an α-orthonormal basis of the affine functions on the set (Uᵀ diag(α) U = I),
+    it is xᵀ (D − C Cᵀ) x with D = diag(α) and C = diag(√α) Ũ_s, where Ũ_s = diag(√α) U_s
+    has orthonormal columns. C Cᵀ is dense on the set, so it enters the system through
+    auxiliary unknowns t (one per basis function, the affine map's coefficients):
+
+        [[B + D, −C], [−Cᵀ, I]] [x; t] = [b; 0]   ⇔   (B + D − C Cᵀ) x = b,
+
+    which keeps a set of any size at O(set size) non-zeros and no fill.
+
+    Attributes
+    ----------
+    diagonal : (n,) float
+        D: Σ α_i over the sets holding vertex i.
+    coupling : (n, a) scipy.sparse.csr_matrix
+        C, one column per auxiliary unknown.
+    """
+
+    diagonal: np.ndarray
+    coupling: sp.csr_matrix
+
+    @property
+    def n_aux(self) -> int:
+        return self.coupling.shape[1]
+
+    def system(self, base: sp.spmatrix) -> sp.csr_matrix:
+        """The augmented (n + a) square system for a base matrix B (n × n)."""
+        a = self.n_aux
+        if a == 0:
+            return sp.csr_matrix(base + sp.diags(self.diagonal))
+        return sp.bmat([[base + sp.diags(self.diagonal), -self.coupling],
+                        [-self.coupling.T, sp.identity(a)]], format="csr")
+
+    def energy(self, points: np.ndarray) -> float:
+        """Σ_s min_T Σ α ||x − T(x̄)||² at ``points`` (n,3)."""
+        ct = self.coupling.T @ points
+        return float(np.sum(self.diagonal[:, None] * points * points) - np.sum(ct * ct))
+
+
+def affine_set_terms(rest_points: np.ndarray, sets: list[np.ndarray], weights: list[np.ndarray],
+                     cutoff: float = 1e-8) -> SetTerms:
+    """The affine-fit energy of every set (see :class:`SetTerms`).
+
+    Parameters
+    ----------
+    rest_points : (n,3) float
+    sets : list of (b_s,) int
+        Member vertices of each set (distinct within a set; sets may overlap).
+    weights : list of (b_s,) float
+        α of each member, > 0.
+    cutoff : float
+        Basis directions with a singular value below this fraction of the largest are
+        dropped (planar or collinear sets fit a smaller affine family).
+
+    Returns
+    -------
+    SetTerms
+    """
+    n = rest_points.shape[0]
+    diag = np.zeros(n)
+    rows, cols, vals = [], [], []
+    n_aux = 0
+    by_size: dict[int, list[int]] = {}
+    for k, members in enumerate(sets):
+        if len(members) >= 5:  # four points or fewer always fit an affine map
+            by_size.setdefault(len(members), []).append(k)
+    for b, ks in sorted(by_size.items()):
+        idx = np.stack([np.asarray(sets[k], dtype=np.int64) for k in ks])          # (g,b)
+        alpha = np.stack([np.asarray(weights[k], dtype=np.float64) for k in ks])   # (g,b)
+        p = rest_points[idx]
+        centre = np.einsum("gb,gbi->gi", alpha, p) / alpha.sum(1, keepdims=True)
+        q = p - centre[:, None, :]
+        scale = np.sqrt(np.einsum("gb,gbi->g", alpha, q * q) / alpha.sum(1))
+        q /= np.maximum(scale, np.finfo(float).tiny)[:, None, None]  # well-conditioned basis
+        basis = np.concatenate([np.ones(idx.shape + (1,)), q], axis=2)            # (g,b,4)
+        sqrt_a = np.sqrt(alpha)
+        u, sv, _ = np.linalg.svd(sqrt_a[:, :, None] * basis, full_matrices=False)
+        keep = sv > cutoff * sv[:, :1]                                             # (g,4)
+        g_idx, j_idx = np.nonzero(keep)
+        aux = n_aux + np.arange(g_idx.size)
+        n_aux += g_idx.size
+        rows.append(idx[g_idx].reshape(-1))
+        cols.append(np.repeat(aux, b))
+        vals.append((sqrt_a[g_idx] * u[g_idx, :, j_idx]).reshape(-1))
+        np.add.at(diag, idx.reshape(-1), alpha.reshape(-1))
+    if n_aux == 0:
+        return SetTerms(diag, sp.csr_matrix((n, 0)))
+    coupling = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(n, n_aux))
+    return SetTerms(diag, coupling)
 
 
 def affine_residuals(rest_points: np.ndarray, points: np.ndarray, stencils: Stencils) -> np.ndarray:

@@ -26,12 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import scipy.sparse as sp
-
 from .binding import BodyProximity
 from .mesh import Mesh
 from .rays import BodyRays
-from .solver import DiagonalUpdate, SPDSolver
+from .solver import DiagonalUpdate
 
 MAX_LOW_RANK = 1500  # pinned vertices solved through the refit's factor; more: refactor
 
@@ -129,7 +127,6 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
     proximity = proximity or BodyProximity(target_body)
     rays = BodyRays(target_body)
     tri_normals = target_body.triangle_normals()
-    lap = refitter.laplacian
     m = refitter.mass
     pinned = np.zeros(len(x), dtype=bool)
     push = np.zeros_like(x)
@@ -184,7 +181,7 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         if pin.size <= MAX_LOW_RANK:
             delta = update.solve(pin, w[pin] - m[pin], w[:, None] * goal)
         else:
-            delta = SPDSolver((lap + sp.diags(w)).tocsr(), refitter.options.solver).solve(w[:, None] * goal)
+            delta = refitter.factor(w).solve(w[:, None] * goal)
         x = x + delta
     report = IntersectionReport(before, after, layer_before, layer_after, done, int(pinned.sum()))
     return x, report

@@ -14,6 +14,12 @@ Per target:
    new point through the body frame field; Z = new point + displacement;
 4. repeat 2-3 until the largest point change falls below ``tolerance`` × the garment's
    bounding-box diagonal, or ``max_iterations``.
+
+Weights (resolution independent, see :mod:`.affine`): ring v weighs area_v / (k_v r_v⁴),
+tightness m_v = w_v area_v / ℓ⁴ with ℓ = ``relax_length`` × the source body's bounding-box
+diagonal, so the energy approximates ∫ |D²φ|² + (w / ℓ⁴) |φ − z|² dA and the relaxation
+reaches about ℓ · w^(-1/4) at any mesh density. Seam outlines and layer clusters are
+whole-set terms with their own affine fit.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from .affine import affine_laplacian, stencil_rms
+from .affine import SetTerms, affine_laplacian, affine_set_terms, ring_weights
 from .binding import BodyProximity, SurfacePoints
 from .frames import (
     apply_rotations,
@@ -39,8 +45,8 @@ from .frames import (
     vertex_rotations,
 )
 from .mesh import Mesh, check_same_connectivity
-from .solver import SPDSolver
-from .stencils import Stencils, build_stencils
+from .solver import SchurSolver
+from .stencils import Stencils, layer_clusters, one_ring_stencils, panel_outlines
 
 __all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "tightness_weights"]
 
@@ -67,9 +73,12 @@ class RefitOptions:
         Stop when the largest point change is below ``tolerance`` × the garment's
         bounding-box diagonal (1e-4 = 0.01 %).
     tightness : float
-        Default per-vertex tightness weight where none is given.
-    max_set_size, max_cluster_size : int
-        Cost bounds for seam sets and clusters (see :mod:`.stencils`).
+        Default per-vertex tightness weight where none is given. The relaxation's reach
+        is about ``relax_length`` × w^(-1/4): tightness 16 halves it, 1/16 doubles it.
+    relax_length : float
+        ℓ, the length over which the relaxation smooths the warp at tightness 1, as a
+        fraction of the source body's bounding-box diagonal (0.02: about 4 cm on a
+        1.8 m character). The same at every mesh density.
     max_twist_deg : float
         Largest frame-field twist accepted per transport step before falling back to the
         smallest rotation between normals.
@@ -89,8 +98,11 @@ class RefitOptions:
         One-ring averaging rounds of the target's normals used for transport (see
         :func:`.frames.smooth_normals`); 0 uses the raw vertex normals.
     set_weight : float
-        Weight of stencils enlarged by seam sets or clusters, relative to a one-ring
-        stencil of the same vertex after scale normalisation (see ``_stencil_weights``).
+        Stiffness of each seam outline's affine fit, relative to the bending energy of
+        its panel (see ``_vertex_sets``).
+    cluster_weight : float
+        Stiffness of each layer cluster's affine fit, relative to the bending energy of
+        the garment area it covers.
     resolve_intersections : bool
         Run the intersection post-pass (:mod:`.collisions`) after the loop: vertices
         inside the target body (that were outside the source) move out smoothly, outer
@@ -115,8 +127,7 @@ class RefitOptions:
     max_iterations: int = 25
     tolerance: float = 1e-4
     tightness: float = 1.0
-    max_set_size: int = 16
-    max_cluster_size: int = 8
+    relax_length: float = 0.02
     max_twist_deg: float = 30.0
     frame_field: str = "source"
     resolve_intersections: bool = False
@@ -129,6 +140,7 @@ class RefitOptions:
     anneal_rate: float = 0.75
     normal_smoothing: int = 4
     set_weight: float = 1.0
+    cluster_weight: float = 1.0
     solver: str = "auto"
 
     def __post_init__(self):
@@ -144,6 +156,10 @@ class RefitOptions:
             raise ValueError("RefitOptions.frame_field must be 'source' or 'target'")
         if not self.anchor >= 0:
             raise ValueError("RefitOptions.anchor must be >= 0")
+        if not self.relax_length > 0:
+            raise ValueError("RefitOptions.relax_length must be > 0")
+        if not (self.set_weight >= 0 and self.cluster_weight >= 0):
+            raise ValueError("RefitOptions.set_weight and cluster_weight must be >= 0")
 
     @property
     def use_seams(self) -> bool:
@@ -168,9 +184,21 @@ class RefitResult:
     iterations : int
         Relaxation/rebinding rounds run.
     converged : bool
-        Whether the tolerance was met within ``max_iterations`` (True for ``"warp"``).
+        Whether the refit is a fixed point of relax-and-rebind within the tolerance:
+        ``residual < tolerance`` (True for ``"warp"``). A loop stopped by the annealing
+        cap or the round cap with a larger residual is not converged.
     max_step : list of float
-        Largest point change of every round, in scene units.
+        Largest point change of every round (with damping and annealing), scene units.
+    residual : float
+        Fixed-point residual: the largest point change that one more round would make
+        WITHOUT damping or the annealing cap (rebind the final points, relax), scene units.
+    rebind_residual : float
+        The largest change of a rebinding target (binding point + displacement) in that
+        round, scene units.
+    tolerance : float
+        The tolerance in scene units (``options.tolerance`` × the garment's bbox diagonal).
+    refused : int
+        Rebindings refused over all rounds (vertex × round: jumps, sharp turns, flips).
     warp_points : (n,3) float64
         The initial warp (the ``"warp"`` baseline), for comparisons.
     timings : dict
@@ -190,29 +218,63 @@ class RefitResult:
     timings: dict = field(default_factory=dict)
     transport_fallbacks: int = 0
     intersections: object = None
+    residual: float = 0.0
+    rebind_residual: float = 0.0
+    tolerance: float = 0.0
+    refused: int = 0
+
+    def convergence(self) -> dict:
+        """What happened, as plain JSON-able values (recorded per frame in task layers).
+
+        Keys: ``converged``, ``rounds``, ``residual``, ``rebind_residual``, ``tolerance``
+        (scene units), ``residual_ratio`` (residual / tolerance), ``refused_rebindings``,
+        ``transport_fallbacks``.
+        """
+        return {
+            "converged": bool(self.converged),
+            "rounds": int(self.iterations),
+            "residual": float(self.residual),
+            "rebind_residual": float(self.rebind_residual),
+            "tolerance": float(self.tolerance),
+            "residual_ratio": float(self.residual / self.tolerance) if self.tolerance > 0 else 0.0,
+            "refused_rebindings": int(self.refused),
+            "transport_fallbacks": int(self.transport_fallbacks),
+        }
 
 
-def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0) -> np.ndarray:
-    """Per-vertex tightness m_v = w_v × (vertex area / mean vertex area).
+def _vertex_areas(garment: Mesh) -> np.ndarray:
+    """(n,) float vertex areas, floored so no vertex drops out of the system.
 
-    Normalising by the mean area makes the system's conditioning independent of units
-    and resolution. Vertices in no face get the mean area so A stays positive definite.
+    Vertices in no face get the mean area; sliver corners get at least 1e-6 of it.
+    """
+    area = garment.vertex_areas()
+    used = area > 0
+    mean = area[used].mean() if used.any() else 1.0
+    return np.maximum(np.where(used, area, mean), 1e-6 * mean)
+
+
+def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0,
+                      length: float = 1.0) -> np.ndarray:
+    """Per-vertex tightness m_v = w_v × vertex area / ℓ⁴.
+
+    With the rings weighted as ∫ |D²φ|² dA (:func:`.affine.ring_weights`), this makes the
+    tightness term ∫ w |φ − z|² dA / ℓ⁴: the balance of the two, and so the reach of the
+    relaxation (about ℓ · w^(-1/4)), is the same at any mesh density.
 
     Parameters
     ----------
     garment : Mesh
     user_weights : (n,) float, optional
         User tightness weights (1 = as tight as modelled); ``default`` where None.
+    default : float
+    length : float
+        ℓ in scene units.
 
     Returns
     -------
     (n,) float, positive.
     """
-    area = garment.vertex_areas()
-    used = area > 0
-    mean = area[used].mean() if used.any() else 1.0
-    area = np.where(used, area, mean) / mean
-    area = np.maximum(area, 1e-6)  # sliver corners must not make A singular
+    area = _vertex_areas(garment)
     if user_weights is None:
         w = np.full(garment.n_vertices, float(default))
     else:
@@ -221,7 +283,7 @@ def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, def
             raise InputError(f"{garment.name}: {w.size} tightness weights for {garment.n_vertices} vertices")
         if not np.all(np.isfinite(w)) or np.any(w <= 0):
             raise InputError(f"{garment.name}: tightness weights must be finite and > 0")
-    return w * area
+    return w * area / float(length) ** 4
 
 
 def _require_area(mesh: Mesh, role: str) -> None:
@@ -292,58 +354,60 @@ class GarmentRefitter:
         else:
             weights = np.broadcast_to(np.asarray(tightness, dtype=float), (self.garment.n_vertices,)) \
                 if np.ndim(tightness) == 0 else tightness
-        self.mass = tightness_weights(self.garment, weights, self.options.tightness)
+        self.relax_length = self.options.relax_length * source_body.bbox_diagonal()
+        self.mass = tightness_weights(self.garment, weights, self.options.tightness, self.relax_length)
 
-        # 3. stencils
-        heights = None
-        faces = None
-        if self.options.use_clusters:
-            faces = self.binding.face
-            n = interpolate_normals(self.binding, source_body, source_body.vertex_normals())
-            heights = np.sum(self.displacement * n, axis=1)
-        self.stencils: Stencils = build_stencils(
-            self.garment,
-            seams=self.options.use_seams,
-            binding_faces=faces,
-            heights=heights,
-            max_set_size=self.options.max_set_size,
-            max_cluster_size=self.options.max_cluster_size,
-        )
+        # 3. stencils: one-rings, plus whole seam outlines and layer clusters
+        self.stencils: Stencils = one_ring_stencils(self.garment)
+        self.sets = self._vertex_sets()
         t2 = time.perf_counter()
         self.timings["stencils"] = t2 - t1
 
-        # 4. affine-invariant Laplacian and system matrix (the warp baseline needs neither)
+        # 4. the energy and the system matrix, factored once (the warp baseline needs neither)
         self.laplacian = None
+        self.set_terms: SetTerms | None = None
         self.solver = None
         if self.options.mode != "warp":
-            self.laplacian = affine_laplacian(self.garment.points, self.stencils,
-                                              self._stencil_weights())
+            pts = self.garment.points
+            self.laplacian = affine_laplacian(pts, self.stencils,
+                                              ring_weights(pts, self.stencils, _vertex_areas(self.garment)))
+            self.set_terms = affine_set_terms(pts, [m for m, _ in self.sets], [a for _, a in self.sets])
             t3 = time.perf_counter()
             self.timings["assemble"] = t3 - t2
-            self.system = (self.laplacian + sp.diags(self.mass)).tocsr()
-            self.solver = SPDSolver(self.system, self.options.solver)
+            self.system = self.set_terms.system(self.laplacian + sp.diags(self.mass))
+            self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
         self.timings["prepare"] = time.perf_counter() - t0
 
-    def _stencil_weights(self) -> np.ndarray | None:
-        """Energy weight per stencil: (one-ring size / stencil size)², times the set weight.
+    def _vertex_sets(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Seam outlines and layer clusters with their members' weights α.
 
-        ||E_v W_v||² grows with the square of the stencil's extent, so a seam set spanning
-        a whole panel would outweigh the tightness term by orders of magnitude and pull the
-        garment off the body. Scaling each enlarged stencil back to its one-ring's size
-        makes its energy a relative (scale-free) measure, comparable to the one-ring's.
+        Each set's affine-fit residual is about R⁴ |D²φ|² per member (R: the set's rms
+        radius), so weights α_i = weight × (the set's quadrature weight of i) × A / R⁴
+        make a set's term comparable to the bending energy of the area A it spans, at any
+        density: a seam outline uses its vertices' share of the outline length (a line
+        integral, A the panel's area), a cluster its vertices' areas.
         """
-        ring = build_stencils(self.garment, seams=False)
-        if ring.indices.size == self.stencils.indices.size:
-            return None
-        r_ring = stencil_rms(self.garment.points, ring)
-        r_all = stencil_rms(self.garment.points, self.stencils)
-        enlarged = self.stencils.sizes > ring.sizes
-        w = np.ones(self.garment.n_vertices)
-        ok = enlarged & (r_all > 0)
-        w[ok] = (r_ring[ok] / r_all[ok]) ** 2 * self.options.set_weight
-        return w
+        opts, pts = self.options, self.garment.points
+        found: list[tuple[np.ndarray, np.ndarray, float]] = []  # (members, quadrature weights, A)
+        if opts.use_seams and opts.set_weight > 0:
+            for verts, share, area in panel_outlines(self.garment):
+                found.append((verts, opts.set_weight * share / share.sum(), area))
+        if opts.use_clusters and opts.cluster_weight > 0:
+            areas = _vertex_areas(self.garment)
+            for members in layer_clusters(self.garment, self.source.topology, self.binding.face):
+                a = areas[members]
+                found.append((members, opts.cluster_weight * a / a.sum(), float(a.sum())))
+        sets = []
+        for members, q, area in found:
+            if members.size < 5 or not q.sum() > 0:
+                continue
+            c = q @ pts[members] / q.sum()
+            r2 = q @ np.sum((pts[members] - c) ** 2, axis=1) / q.sum()
+            if r2 > 0:
+                sets.append((members, q * area / r2 ** 2))
+        return sets
 
     def inside_source(self) -> np.ndarray:
         """(n,) bool: garment vertices inside the source body (tucked in), cached."""
@@ -395,86 +459,32 @@ class GarmentRefitter:
         z, d = self.warp(target_body, rotations)
         warp_points = z.copy()
         timings = {"warp": time.perf_counter() - t0}
+        tol = opts.tolerance * self.bbox_diagonal
         if opts.mode == "warp" or opts.max_iterations == 0:
-            return RefitResult(z, self.split(z), 0, True, [], warp_points, timings)
+            return RefitResult(z, self.split(z), 0, True, [], warp_points, timings, tolerance=tol)
 
         t1 = time.perf_counter()
-        proximity = BodyProximity(target_body)
-        normals = smooth_normals(target_body, opts.normal_smoothing)
-        if opts.frame_field == "target":
-            field = direction_field(target_body)  # the target's own smoothest field
-        else:
-            # the source body's smooth field carried over by the per-vertex body rotations
-            # (smooth, corresponds to the source's, and computed once per source pose)
-            field = apply_rotations(rotations, direction_field(self.source))
-        field -= np.sum(field * normals, axis=1)[:, None] * normals
-        field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
-        anchor_points = z - d
-        surface = SurfacePoints(self.binding.triangle, self.binding.bary, anchor_points,
-                                np.zeros(len(z)), self.binding.face)
-        frames, ok = frames_at(surface, target_body, normals, field)
+        rebinder = _Rebinder(self, target_body, rotations, z, d)
         timings["frames"] = time.perf_counter() - t1
 
-        tol = opts.tolerance * self.bbox_diagonal
-        x_prev = z
-        steps: list[float] = []
-        fallbacks = 0
-        converged = False
-        t_solve = t_rebind = 0.0
         m = self.mass[:, None]
+        steps: list[float] = []
+        t_solve = t_rebind = 0.0
+        x_prev = z
         # per-vertex damping of the rebinding target: a vertex whose target reverses
         # direction between rounds (a two-state cycle over a body crease) takes half steps
         gain = np.ones(len(z))
-        last_query = anchor_points
-        jump_floor = 1e-3 * self.bbox_diagonal
-        face_before = surface.face.copy()
-        cos_max_turn = np.cos(np.radians(opts.max_turn_deg))
-        # loose vertices far from the body (a skirt hem) hang on a long lever arm: a small
-        # slide of their closest point swings them by centimetres, so they hold on to their
-        # warp binding more firmly than tight ones
-        scale = opts.gap_scale * target_body.bbox_diagonal()
-        anchor_w = (opts.anchor * (1.0 + np.linalg.norm(d, axis=1) / max(scale, 1e-300)))[:, None]
         last_dz = np.zeros_like(z)
         for it in range(opts.max_iterations):
             ta = time.perf_counter()
             x = self.solver.solve(m * z)
             tb = time.perf_counter()
-            step = float(np.max(np.linalg.norm(x - x_prev, axis=1)))
-            steps.append(step)
-            x_prev = x
             t_solve += tb - ta
-            if step < tol:
-                converged = True
-                t_rebind += time.perf_counter() - tb
+            steps.append(float(np.max(np.linalg.norm(x - x_prev, axis=1))))
+            x_prev = x
+            if steps[-1] < tol:
                 break
-            # rebind: closest point on the target, displacement carried to the new point;
-            # (x - d) is where the binding point belongs for the current displacement
-            query = (x - d + anchor_w * anchor_points) / (1.0 + anchor_w)
-            new_surface = proximity.query(query)
-            new_frames, new_ok = frames_at(new_surface, target_body, normals, field)
-            new_d, fb = transport(d, frames, ok, new_frames, new_ok, opts.max_twist_deg)
-            # refuse rebindings that cross a feature: a closest point that jumps much
-            # farther than its query moved (across the body's medial axis, a hood between
-            # head and shoulder), or one that turns the displacement sharply (over an ear)
-            moved = np.linalg.norm(query - last_query, axis=1)
-            jump = np.linalg.norm(new_surface.point - surface.point, axis=1)
-            cos_turn = np.sum(new_d * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300)
-            stay = (jump > opts.max_jump_ratio * moved + jump_floor) | (cos_turn < cos_max_turn)
-            # a binding flipping back to the face it had two rounds ago is a two-state
-            # cycle (a vertex midway between two body parts): it keeps its current face
-            flip = (new_surface.face == face_before) & (new_surface.face != surface.face)
-            stay |= flip
-            face_before = surface.face.copy()
-            if stay.any():
-                for name in ("triangle", "bary", "point", "face"):
-                    getattr(new_surface, name)[stay] = getattr(surface, name)[stay]
-                new_frames[stay], new_ok[stay], new_d[stay] = frames[stay], ok[stay], d[stay]
-            fb &= ~stay
-            last_query = query
-            d = new_d
-            fallbacks += int(fb.sum())
-            frames, ok, surface = new_frames, new_ok, new_surface
-            dz = new_surface.point + d - z
+            dz = rebinder.commit(rebinder.propose(x)) - z
             reversed_ = np.sum(dz * last_dz, axis=1) < 0
             gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
             # past `anneal_after` rounds, rebinding settles: targets move less every round
@@ -483,6 +493,13 @@ class GarmentRefitter:
             z = z + dz
             last_dz = dz
             t_rebind += time.perf_counter() - tb
+        # the honest record: one more round without damping or annealing
+        tc = time.perf_counter()
+        z_free = rebinder.target(rebinder.propose(x))
+        x_free = self.solver.solve(m * z_free)
+        residual = float(np.max(np.linalg.norm(x_free - x, axis=1)))
+        rebind_residual = float(np.max(np.linalg.norm(z_free - z, axis=1)))
+        timings["residual"] = time.perf_counter() - tc
         timings["solve"] = t_solve
         timings["rebind"] = t_rebind
         report = None
@@ -491,13 +508,114 @@ class GarmentRefitter:
 
             tc = time.perf_counter()
             x, report = resolve_intersections(self, x, target_body, clearance=opts.clearance,
-                                              proximity=proximity)
+                                              proximity=rebinder.proximity)
             timings["intersections"] = time.perf_counter() - tc
         timings["total"] = time.perf_counter() - t0
         if not np.all(np.isfinite(x)):  # pragma: no cover - would be a solver bug
             raise FloatingPointError("refit produced non-finite points")
-        return RefitResult(x, self.split(x), len(steps), converged, steps, warp_points, timings, fallbacks,
-                           report)
+        return RefitResult(x, self.split(x), len(steps), residual < tol, steps, warp_points, timings,
+                           rebinder.fallbacks, report, residual=residual, rebind_residual=rebind_residual,
+                           tolerance=tol, refused=rebinder.refused)
+
+    def factor(self, diagonal: np.ndarray) -> SchurSolver:
+        """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.
+
+        The intersection post-pass uses it when too many vertices are pinned for low-rank
+        updates of the refit's own factor.
+        """
+        return SchurSolver(self.set_terms.system(self.laplacian + sp.diags(diagonal)),
+                           self.garment.n_vertices, self.options.solver)
+
+
+@dataclass
+class _Proposal:
+    surface: SurfacePoints
+    frames: np.ndarray
+    ok: np.ndarray
+    d: np.ndarray
+    stay: np.ndarray
+    fallback: np.ndarray
+    query: np.ndarray
+
+
+class _Rebinder:
+    """The rebinding of one refit: closest point on the target, displacement transported.
+
+    Holds the binding state (surface points, frames, displacements) between rounds.
+    :meth:`propose` computes a rebinding of given points without changing the state,
+    :meth:`commit` makes it the state; :meth:`target` is a proposal's target z.
+    """
+
+    def __init__(self, refitter: GarmentRefitter, target_body: Mesh, rotations: np.ndarray,
+                 warp: np.ndarray, d: np.ndarray):
+        opts = refitter.options
+        self.opts = opts
+        self.body = target_body
+        self.proximity = BodyProximity(target_body)
+        self.normals = smooth_normals(target_body, opts.normal_smoothing)
+        if opts.frame_field == "target":
+            field = direction_field(target_body)  # the target's own smoothest field
+        else:
+            # the source body's smooth field carried over by the per-vertex body rotations
+            # (smooth, corresponds to the source's, and computed once per source pose)
+            field = apply_rotations(rotations, direction_field(refitter.source))
+        field -= np.sum(field * self.normals, axis=1)[:, None] * self.normals
+        field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
+        self.field = field
+        self.anchor_points = warp - d
+        b = refitter.binding
+        self.surface = SurfacePoints(b.triangle, b.bary, self.anchor_points, np.zeros(len(warp)), b.face)
+        self.frames, self.ok = frames_at(self.surface, target_body, self.normals, field)
+        self.d = d
+        self.last_query = self.anchor_points
+        self.face_before = self.surface.face.copy()
+        self.jump_floor = 1e-3 * refitter.bbox_diagonal
+        self.cos_max_turn = np.cos(np.radians(opts.max_turn_deg))
+        # loose vertices far from the body (a skirt hem) hang on a long lever arm: a small
+        # slide of their closest point swings them by centimetres, so they hold on to their
+        # warp binding more firmly than tight ones
+        scale = opts.gap_scale * target_body.bbox_diagonal()
+        self.anchor_w = (opts.anchor * (1.0 + np.linalg.norm(d, axis=1) / max(scale, 1e-300)))[:, None]
+        self.fallbacks = 0
+        self.refused = 0
+
+    def propose(self, x: np.ndarray) -> _Proposal:
+        """Rebind points ``x`` (n,3): new surface points and displacements (state unchanged)."""
+        opts, d, surface = self.opts, self.d, self.surface
+        # (x - d) is where the binding point belongs for the current displacement
+        query = (x - d + self.anchor_w * self.anchor_points) / (1.0 + self.anchor_w)
+        new = self.proximity.query(query)
+        frames, ok = frames_at(new, self.body, self.normals, self.field)
+        new_d, fb = transport(d, self.frames, self.ok, frames, ok, opts.max_twist_deg)
+        # refuse rebindings that cross a feature: a closest point that jumps much
+        # farther than its query moved (across the body's medial axis, a hood between
+        # head and shoulder), or one that turns the displacement sharply (over an ear)
+        moved = np.linalg.norm(query - self.last_query, axis=1)
+        jump = np.linalg.norm(new.point - surface.point, axis=1)
+        cos_turn = np.sum(new_d * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300)
+        stay = (jump > opts.max_jump_ratio * moved + self.jump_floor) | (cos_turn < self.cos_max_turn)
+        # a binding flipping back to the face it had two rounds ago is a two-state
+        # cycle (a vertex midway between two body parts): it keeps its current face
+        stay |= (new.face == self.face_before) & (new.face != surface.face)
+        if stay.any():
+            for name in ("triangle", "bary", "point", "face"):
+                getattr(new, name)[stay] = getattr(surface, name)[stay]
+            frames[stay], ok[stay], new_d[stay] = self.frames[stay], self.ok[stay], d[stay]
+        return _Proposal(new, frames, ok, new_d, stay, fb & ~stay, query)
+
+    @staticmethod
+    def target(p: _Proposal) -> np.ndarray:
+        """(n,3) the proposal's rebinding target z = binding point + displacement."""
+        return p.surface.point + p.d
+
+    def commit(self, p: _Proposal) -> np.ndarray:
+        """Make a proposal the binding state; returns its target."""
+        self.face_before = self.surface.face.copy()
+        self.surface, self.frames, self.ok, self.d = p.surface, p.frames, p.ok, p.d
+        self.last_query = p.query
+        self.fallbacks += int(p.fallback.sum())
+        self.refused += int(p.stay.sum())
+        return self.target(p)
 
 
 def refit(garment: Mesh | Sequence[Mesh], source_body: Mesh, target_body: Mesh,

@@ -17,8 +17,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = [
-    "DiagonalUpdate", "SPDSolver", "BACKENDS"]
+__all__ = ["DiagonalUpdate", "SPDSolver", "SchurSolver", "BACKENDS"]
 
 BACKENDS = ("cvxopt", "cholespy", "scipy")
 
@@ -111,6 +110,39 @@ class SPDSolver:
             self._chol.solve(b, x)
             return x
         return self._lu.solve(b)
+
+
+class SchurSolver:
+    """Solves on the first ``n`` unknowns of an augmented SPD system.
+
+    For K = [[A, B], [Bᵀ, E]] and a right-hand side that is zero on the last rows,
+    the first n rows of K⁻¹ [b; 0] are S⁻¹ b with S = A − B E⁻¹ Bᵀ. The refit's seam and
+    layer sets enter its system this way (:class:`.affine.SetTerms`): S is dense on every
+    set, K stays sparse, and K's factor serves every solve with S.
+
+    Parameters
+    ----------
+    matrix : (N,N) scipy.sparse matrix
+        K, symmetric positive definite.
+    n : int
+        Unknowns of interest (n <= N).
+    backend : str
+        As :class:`SPDSolver`.
+    """
+
+    def __init__(self, matrix: sp.spmatrix, n: int, backend: str = "auto"):
+        self._full = SPDSolver(matrix, backend)
+        self.n = int(n)
+        self.backend = self._full.backend
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """Solve S x = rhs; ``rhs`` (n,) or (n,k) float, same shape returned."""
+        b = np.asarray(rhs, dtype=np.float64)
+        if self._full.n == self.n:
+            return self._full.solve(b)
+        full = np.zeros((self._full.n,) + b.shape[1:])
+        full[:self.n] = b
+        return self._full.solve(full)[:self.n]
 
 
 class DiagonalUpdate:

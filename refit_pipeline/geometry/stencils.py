@@ -1,28 +1,21 @@
-"""Stencils: which vertices each garment vertex is kept affinely consistent with.
+"""Stencils and vertex sets: which garment vertices are kept affinely consistent.
 
-A stencil N_v is a set of other garment vertices. The relaxation keeps the shape of
-every stencil up to an affine map, so the stencil choice decides what is preserved:
+Two kinds of terms keep the garment's shape, each up to an affine map:
 
-- one-ring: vertices sharing a face with v (local shape, edge spans);
-- seam sets: every vertex on a sewing panel's boundary gets that boundary (panels keep
-  their outline up to an affine map, so seams stay straight and matched);
-- clusters: garment vertices bound to the same body face get each other (layers and
-  fold-overs keep their stacking order and spacing). Only body faces covered by two or
-  more garment sheets form clusters: on a single sheet the one-rings already hold those
-  vertices together, and skipping them keeps the matrix as sparse as the one-ring.
+- one-ring stencils N_v (:func:`one_ring_stencils`): the vertices sharing a face with v
+  (local shape, edge spans); one term per vertex;
+- whole vertex sets, each ONE term with its own affine fit (:mod:`.affine`,
+  :func:`~.affine.affine_set_terms`), never folded into a vertex's one-ring:
 
-Cost bound: a set of B members appended to each of its members makes a dense B×B block
-in the system matrix (and a stencil of size ~B per member, which costs (B+1)² matrix
-entries). Sets larger than the bound are therefore thinned:
+  - seam sets (:func:`panel_outlines`): the boundary of every sewing panel (UV island),
+    so panels keep their outline up to an affine map and seams stay matched;
+  - layer clusters (:func:`layer_clusters`): the garment vertices bound near one body
+    vertex, where two or more garment sheets cover it (layers, both sides of a
+    fold-over), so stacked sheets keep their order and spacing.
 
-- seam sets (``max_set_size``): the outline is split into that many regions and every
-  member takes one vertex of each region, in turn (:func:`spread_subsets`), so each
-  member is still tied to the whole outline and every member carries the same load. A
-  fixed subset shared by all members pinned those few vertices to the panel's affine map
-  and kinked the garment around them (the sample tshirt on the elder: 12 spikes of up to
-  4.75 edge lengths, none after).
-- clusters (``max_cluster_size``): height quantiles, so every stacked layer is
-  represented; every member gets the subset.
+A set of B members costs O(B) matrix entries (its affine fit enters the system as a few
+auxiliary unknowns), so no set is thinned: a 2k-vertex and a 200k-vertex version of a
+garment have the same sets over the same surface.
 """
 
 from __future__ import annotations
@@ -39,12 +32,12 @@ from .mesh import Mesh
 __all__ = [
     "Stencils",
     "one_ring_pattern",
+    "one_ring_stencils",
     "panel_boundary_sets",
+    "panel_outlines",
     "cluster_sets",
     "sheet_labels",
-    "build_stencils",
-    "farthest_point_subset",
-    "spread_subsets",
+    "layer_clusters",
 ]
 
 
@@ -84,44 +77,16 @@ def one_ring_pattern(mesh: Mesh) -> sp.csr_matrix:
     return mesh.topology.vertex_adjacency
 
 
-def farthest_point_subset(points: np.ndarray, k: int) -> np.ndarray:
-    """Indices of ``k`` farthest-point samples of ``points`` (deterministic).
-
-    Parameters
-    ----------
-    points : (b,3) float
-    k : int
-
-    Returns
-    -------
-    (min(k,b),) int, sorted.
-    """
-    b = points.shape[0]
-    if b <= k:
-        return np.arange(b)
-    chosen = np.empty(k, dtype=np.int64)
-    # start from the point farthest from the centroid so the result is order-independent
-    chosen[0] = int(np.argmax(np.linalg.norm(points - points.mean(0), axis=1)))
-    d = np.linalg.norm(points - points[chosen[0]], axis=1)
-    for i in range(1, k):
-        chosen[i] = int(np.argmax(d))
-        d = np.minimum(d, np.linalg.norm(points - points[chosen[i]], axis=1))
-    return np.sort(chosen)
-
-
-def panel_boundary_sets(mesh: Mesh) -> list[np.ndarray]:
-    """Boundary vertices of every UV island (sewing panel).
+def _panel_boundary_edges(mesh: Mesh):
+    """Boundary edges of every UV island: (islands, island of each edge, lo, hi), by island.
 
     A panel's boundary is made of the mesh edges that only one face of the panel uses:
     seams (where the neighbour face belongs to another panel) and open borders (hems).
-
-    Returns
-    -------
-    list of (b_i,) int arrays, one per panel with a boundary; empty without UVs.
+    Returns None without UVs.
     """
     islands = mesh.uv_islands()
     if islands is None:
-        return []
+        return None
     t = mesh.topology
     a = t.face_vertex_indices
     b = t.face_vertex_indices[t.corner_next]
@@ -131,16 +96,45 @@ def panel_boundary_sets(mesh: Mesh) -> list[np.ndarray]:
     # count each (island, edge) pair; count 1 means boundary of that island
     key = (isl * n + lo) * n + hi
     uniq, counts = np.unique(key, return_counts=True)
-    bnd = uniq[counts == 1]
+    bnd = uniq[counts == 1]  # sorted, so grouped by island
     b_isl, rest = np.divmod(bnd, n * n)
     b_lo, b_hi = np.divmod(rest, n)
-    sets = []
-    order = np.argsort(b_isl, kind="stable")
-    b_isl, b_lo, b_hi = b_isl[order], b_lo[order], b_hi[order]
+    return islands, b_isl, b_lo, b_hi
+
+
+def panel_boundary_sets(mesh: Mesh) -> list[np.ndarray]:
+    """Boundary vertices of every UV island (sewing panel).
+
+    Returns
+    -------
+    list of (b_i,) int arrays, one per panel with a boundary; empty without UVs.
+    """
+    return [v for v, _, _ in panel_outlines(mesh)]
+
+
+def panel_outlines(mesh: Mesh) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Every sewing panel's outline, with the quadrature weights of a line integral.
+
+    Returns
+    -------
+    list of (vertices, lengths, area), one per panel with a boundary (empty without UVs):
+    vertices (b,) int the outline's vertices, lengths (b,) float each vertex's share of
+    the outline (half its outline edges' lengths), area the panel's area.
+    """
+    edges = _panel_boundary_edges(mesh)
+    if edges is None:
+        return []
+    islands, b_isl, b_lo, b_hi = edges
+    face_area = np.bincount(islands, weights=mesh.face_areas())
+    length = np.linalg.norm(mesh.points[b_lo] - mesh.points[b_hi], axis=1)
+    out = []
     cut = np.flatnonzero(np.diff(b_isl)) + 1
-    for lo_i, hi_i in zip(np.split(b_lo, cut), np.split(b_hi, cut)):
-        sets.append(np.unique(np.concatenate([lo_i, hi_i])))
-    return sets
+    for isl, lo_i, hi_i, len_i in zip(np.split(b_isl, cut), np.split(b_lo, cut), np.split(b_hi, cut),
+                                      np.split(length, cut)):
+        verts, inv = np.unique(np.concatenate([lo_i, hi_i]), return_inverse=True)
+        share = np.bincount(inv, weights=np.concatenate([len_i, len_i]) * 0.5, minlength=verts.size)
+        out.append((verts, share, float(face_area[isl[0]])))
+    return out
 
 
 def sheet_labels(mesh: Mesh, binding_faces: np.ndarray) -> np.ndarray:
@@ -189,100 +183,51 @@ def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None,
     return [g for g in np.split(order, cut) if g.size >= 2]
 
 
-def spread_subsets(points: np.ndarray, members: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Give every member of a large set one vertex from each of ``k`` regions of the set.
-
-    The set is split into ``k`` regions (farthest-point centres, nearest-centre
-    assignment); member ``j`` takes the ``j``-th vertex of every region in turn. Each
-    member's stencil still spans the whole set, and the load is even: every member is
-    picked about ``k`` times. One subset shared by all members instead pins those few
-    vertices to the set's affine map (hundreds of stencils each) and kinks the surface
-    around them. The price is fill: the picks link the whole outline, so the Cholesky
-    factor of a garment with seams is 2-3.5x slower to compute (0.6 -> 1.9 s at 50k
-    vertices, 1.7 -> 6-7 s for the sample tshirt + hoodie); fewer, steadier rounds make
-    the refit itself about as fast.
-
-    Parameters
-    ----------
-    points : (n, 3) float
-    members : (b,) int
-        The set's vertex indices.
-    k : int
-        Regions (stencil members taken from the set per vertex).
-
-    Returns
-    -------
-    rows, cols : (b * min(k, b),) int
-        Pairs (member, appended vertex); a member may meet itself (stencils drop v).
-    """
-    members = np.asarray(members, dtype=np.int64)
-    b = members.size
-    if b <= k:
-        return np.repeat(members, b), np.tile(members, b)
-    p = points[members]
-    centres = farthest_point_subset(p, k)
-    dist = np.linalg.norm(p[:, None, :] - p[centres][None, :, :], axis=2)
-    region = np.argmin(dist, axis=1)
-    j = np.arange(b)
-    cols = []
-    for c in range(len(centres)):
-        grp = members[region == c]  # never empty: holds its centre
-        cols.append(grp[j % grp.size])
-    return np.tile(members, len(centres)), np.concatenate(cols)
 
 
-def _set_subset_ordered(members: np.ndarray, k: int) -> np.ndarray:
-    """Evenly spaced members of an ordered set (height quantiles), at most k."""
-    if members.size <= k:
-        return members
-    return members[np.round(np.linspace(0, members.size - 1, k)).astype(np.int64)]
+def one_ring_stencils(mesh: Mesh) -> Stencils:
+    """One-ring stencils of every vertex: all vertices sharing a face with it."""
+    return Stencils.from_pattern(one_ring_pattern(mesh))
 
 
-def _append_sets(rows: list, cols: list, members: np.ndarray, subset: np.ndarray):
-    r = np.repeat(members, subset.size)
-    c = np.tile(subset, members.size)
-    rows.append(r)
-    cols.append(c)
+def layer_clusters(mesh: Mesh, body_topology, binding_faces: np.ndarray) -> list[np.ndarray]:
+    """Garment vertices bound around one body vertex, where several sheets cover it.
 
-
-def build_stencils(
-    mesh: Mesh,
-    *,
-    seams: bool = True,
-    binding_faces: np.ndarray | None = None,
-    heights: np.ndarray | None = None,
-    max_set_size: int = 24,
-    max_cluster_size: int = 8,
-) -> Stencils:
-    """Stencils of every garment vertex: one-ring, plus seam sets and clusters if asked.
+    A body face is covered by several sheets when its bound garment vertices fall into two
+    or more patches (:func:`sheet_labels`): stacked layers or both sides of a fold-over.
+    Each body vertex of such a face gives one cluster: every garment vertex bound to a
+    face around that body vertex. Clusters over a vertex's faces rather than one face
+    keep enough members for an affine fit on a coarse garment, and their extent is the
+    body's, so it does not shrink as the garment gets denser.
 
     Parameters
     ----------
     mesh : Mesh
-        The garment (several garments concatenated for a layer group).
-    seams : bool
-        Append panel boundary sets (needs UVs; silently none without).
-    binding_faces : (n,) int, optional
-        Body face per garment vertex; when given, same-face clusters are appended.
-    heights : (n,) float, optional
-        Signed height above the body, to pick cluster subsets across layers.
-    max_set_size, max_cluster_size : int
-        Cost bounds (see module notes).
+        The garment (a layer group concatenated).
+    body_topology : Topology
+        Connectivity of the body the garment is bound to.
+    binding_faces : (n,) int
+        Body face of every garment vertex.
+
+    Returns
+    -------
+    list of (c_i,) int arrays with c_i >= 5 (fewer points always fit an affine map).
     """
-    pattern = one_ring_pattern(mesh).tocoo()
-    rows, cols = [pattern.row.astype(np.int64)], [pattern.col.astype(np.int64)]
-    if seams:
-        for members in panel_boundary_sets(mesh):
-            r, c = spread_subsets(mesh.points, members, max_set_size)
-            rows.append(r)
-            cols.append(c)
-    if binding_faces is not None:
-        binding_faces = np.asarray(binding_faces)
-        sheets = sheet_labels(mesh, binding_faces)
-        for members in cluster_sets(binding_faces, heights, sheets):
-            _append_sets(rows, cols, members, _set_subset_ordered(members, max_cluster_size))
-    r = np.concatenate(rows)
-    c = np.concatenate(cols)
+    binding_faces = np.asarray(binding_faces, dtype=np.int64)
+    sheets = sheet_labels(mesh, binding_faces)
+    pair = np.unique(np.stack([binding_faces, sheets], 1), axis=0)
+    faces, n_sheets = np.unique(pair[:, 0], return_counts=True)
+    multi = faces[n_sheets >= 2]
+    if multi.size == 0:
+        return []
+    t = body_topology
+    face_vertex = sp.csr_matrix((np.ones(t.face_vertex_indices.size), (t.corner_face, t.face_vertex_indices)),
+                                shape=(t.n_faces, t.n_vertices))
+    hubs = np.unique(face_vertex[multi].indices)  # body vertices of multi-sheet faces
     n = mesh.n_vertices
-    m = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
-    return Stencils.from_pattern(m)
+    bound = sp.csr_matrix((np.ones(n), (binding_faces, np.arange(n))), shape=(t.n_faces, n))
+    members = (face_vertex[:, hubs].T @ bound).tocsr()  # (hubs, n): garment vertices around each hub
+    members.sort_indices()
+    sizes = np.diff(members.indptr)
+    return [members.indices[members.indptr[k]:members.indptr[k + 1]].astype(np.int64)
+            for k in np.flatnonzero(sizes >= 5)]
