@@ -130,6 +130,14 @@ def plot(info, path) -> None:
     fig.savefig(path)
 
 
+def _parse_option(name: str, text: str):
+    """A RefitOptions field's value from the command line, typed like its default."""
+    default = getattr(RefitOptions(), name)
+    if isinstance(default, bool):
+        return text.lower() in ("1", "true", "yes", "on")
+    return type(default)(text)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--garments", default="skirt,jeans,tshirt")
@@ -139,9 +147,12 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--benchmarks", default=None, help="update the '## Resolution independence' section")
     ap.add_argument("--plot", default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                    help="a RefitOptions field, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
+    extra = {k: _parse_option(k, v) for k, v in (kv.split("=", 1) for kv in args.set)}
     rows = run(args.garments.split(","), args.targets.split(","), [int(x) for x in args.levels.split(",")],
-               args.frame)
+               args.frame, RefitOptions(**extra))
     info = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "frame": args.frame, "rows": rows}
     text = table(info)

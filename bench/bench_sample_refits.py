@@ -99,6 +99,14 @@ def fold_swapped(tgt: Mesh, points: np.ndarray, cuff_pairs) -> float:
     return float((g[pairs[:, 1]] <= g[pairs[:, 0]]).mean() * 100)
 
 
+def _parse_option(name: str, text: str):
+    """A RefitOptions field's value from the command line, typed like its default."""
+    default = getattr(RefitOptions(), name)
+    if isinstance(default, bool):
+        return text.lower() in ("1", "true", "yes", "on")
+    return type(default)(text)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", default="1,2,3,4")
@@ -107,7 +115,12 @@ def main(argv=None):
     ap.add_argument("--benchmarks", default=None, help="update the '## Refit quality' section of this file")
     ap.add_argument("--plot", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--modes", default=",".join(MODES), help="comma list of " + ", ".join(MODES))
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                    help="a RefitOptions field for every method, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
+    modes = args.modes.split(",")
+    extra_opts = {k: _parse_option(k, v) for k, v in (kv.split("=", 1) for kv in args.set)}
     frames = [int(f) for f in args.frames.split(",")]
     rows = []
     for label, names, source in GROUPS:
@@ -121,9 +134,10 @@ def main(argv=None):
             gap_src = closest_points(src, merged.points).distance
             inside_src = points_inside(src, merged.points)
             cuff_pairs = stacked_cuff_pairs(merged, src) if label == "jeans" else None
-            for mode in MODES:
+            for mode in modes:
                 t0 = time.perf_counter()
-                opts = RefitOptions(mode="full", resolve_intersections=True) if mode == "full+post" else RefitOptions(mode=mode)
+                opts = RefitOptions(mode="full", resolve_intersections=True, **extra_opts) if mode == "full+post" \
+                    else RefitOptions(mode=mode, **extra_opts)
                 refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src,
                                            opts, tightness=weights if len(meshes) > 1 else weights[0])
                 prep = time.perf_counter() - t0
@@ -153,6 +167,8 @@ def main(argv=None):
                     rows.append({
                         "garment": label, "frame": frame, "target": target, "mode": mode,
                         "vertices": merged.n_vertices, "rounds": r.iterations, "converged": bool(r.converged),
+                        "residual_ratio": r.residual / r.tolerance if r.tolerance > 0 else 0.0,
+                        "refused": r.refused,
                         "prepare_s": round(prep, 3), "refit_s": round(secs, 3),
                         "nonaffine_mean": float(res.mean()), "nonaffine_p95": float(np.percentile(res, 95)),
                         "gap_err_mean": float(gap_err.mean()), "gap_err_p95": float(np.percentile(gap_err, 95)),
@@ -163,7 +179,8 @@ def main(argv=None):
                           f"{'conv' if r.converged else 'CAP '} {secs:5.2f}s  nonaff {res.mean():.4f}/{np.percentile(res, 95):.4f}"
                           f"  gap {gap_err.mean():.3f}/{np.percentile(gap_err, 95):.3f} cm"
                           f"  new inside {rows[-1]['new_inside_pct']:.2f}%", flush=True)
-    info = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores", "rows": rows}
+    info = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "options": extra_opts, "rows": rows}
     table = summary_table(info)
     print(table)
     if args.markdown:

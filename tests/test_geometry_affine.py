@@ -1,10 +1,12 @@
 import numpy as np
 import scipy.sparse as sp
 
-from refit_pipeline.geometry.affine import affine_laplacian, affine_projectors, affine_residuals
+from refit_pipeline.geometry.affine import (affine_laplacian, affine_projectors, affine_residuals,
+                                            affine_set_terms, ring_weights)
 from refit_pipeline.geometry.refitter import tightness_weights
-from refit_pipeline.geometry.solver import SPDSolver
-from refit_pipeline.geometry.stencils import build_stencils, cluster_sets, panel_boundary_sets, spread_subsets
+from refit_pipeline.geometry.solver import SchurSolver, SPDSolver
+from refit_pipeline.geometry.stencils import (cluster_sets, layer_clusters, one_ring_stencils, panel_boundary_sets,
+                                              panel_outlines)
 
 from geometry_fixtures import band_garment
 
@@ -24,21 +26,18 @@ def test_projectors_annihilate_rest_edges_including_flat_and_collinear():
 
 def _garment_and_stencils():
     g = band_garment(n_around=30, n_down=8)
-    rng = np.random.default_rng(3)
-    faces = rng.integers(0, 40, size=g.n_vertices)  # fake body faces, for clusters
-    st = build_stencils(g, seams=True, binding_faces=faces, max_set_size=10, max_cluster_size=5)
-    return g, st
+    return g, one_ring_stencils(g)
 
 
 def test_laplacian_annihilates_affine_functions_and_is_psd():
     g, st = _garment_and_stencils()
-    lap = affine_laplacian(g.points, st)
+    lap = affine_laplacian(g.points, st, ring_weights(g.points, st, g.vertex_areas()))
     rng = np.random.default_rng(1)
     affine = g.points @ rng.normal(size=(3, 3)) + rng.normal(size=3)
     assert np.abs(lap @ affine).max() < 1e-9 * np.abs(lap).max() * np.abs(affine).max() * 100
     assert abs(lap - lap.T).max() < 1e-12
     ev = np.linalg.eigvalsh(lap.toarray())
-    assert ev.min() > -1e-9
+    assert ev.min() > -1e-9 * ev.max()
     # and the system matrix with tightness is SPD: Cholesky-factorable, solves accurately
     a = (lap + sp.diags(tightness_weights(g))).tocsr()
     assert np.linalg.eigvalsh(a.toarray()).min() > 0
@@ -52,53 +51,85 @@ def test_laplacian_annihilates_affine_functions_and_is_psd():
     np.testing.assert_allclose(solver.solve(b[:, 0]), solver.solve(b)[:, 0], atol=1e-12)
 
 
-def test_affine_residual_zero_for_affine_maps_positive_for_bending():
-    g, st = _garment_and_stencils()
-    rng = np.random.default_rng(2)
-    a = np.eye(3) + 0.3 * rng.normal(size=(3, 3))
-    assert affine_residuals(g.points, g.points @ a.T + 1.0, st).max() < 1e-9
-    noisy = g.points + rng.normal(scale=0.02, size=g.points.shape)
-    assert affine_residuals(g.points, noisy, st).mean() > 1e-3
+def test_ring_weights_make_the_bending_energy_density_independent():
+    """∑ α_v ||E_v W_v||² of a smooth bend is about the same on a grid and on its 4x refinement."""
+    from refit_pipeline import Mesh
+    from refit_pipeline.geometry.subdivision import subdivide
+
+    def sheet(n):
+        u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+        idx = np.arange(n * n).reshape(n, n)
+        quads = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1)
+        return Mesh(np.c_[u.ravel(), v.ravel(), np.zeros(n * n)], np.full((n - 1) ** 2, 4), quads)
+
+    energies = []
+    for level in range(3):
+        g, _ = subdivide(sheet(9), level)
+        st = one_ring_stencils(g)
+        lap = affine_laplacian(g.points, st, ring_weights(g.points, st, g.vertex_areas()))
+        x, y = g.points[:, 0], g.points[:, 1]
+        bent = np.c_[x, y, 0.3 * (x * x + 0.5 * y * y)]  # constant Hessian: ∫|D²φ|² is the same for all
+        energies.append(float(np.sum(bent * (lap @ bent))))
+    assert 0.8 < energies[1] / energies[0] < 1.25 and 0.8 < energies[2] / energies[0] < 1.25, energies
 
 
-def test_seam_sets_and_clusters_reach_the_stencils():
+def test_set_terms_are_the_weighted_affine_fit_residual_of_each_set():
+    """The augmented system's Schur complement on x is Σ_s min_T Σ α ||x − T(x̄)||², exactly."""
+    rng = np.random.default_rng(5)
+    rest = rng.normal(size=(40, 3))
+    rest[30:, 2] = 0.0  # a planar set: a smaller affine family, still exact
+    sets = [np.arange(0, 12), np.arange(8, 25), np.arange(30, 40), np.arange(0, 4)]  # the last fits always
+    weights = [rng.uniform(0.5, 2.0, len(m)) for m in sets]
+    terms = affine_set_terms(rest, sets, weights)
+    x = rest + rng.normal(scale=0.3, size=rest.shape)
+    expect = 0.0
+    for m, a in zip(sets, weights):
+        basis = np.c_[np.ones(len(m)), rest[m]]
+        sw = np.sqrt(a)[:, None]
+        t, *_ = np.linalg.lstsq(sw * basis, sw * x[m], rcond=None)
+        expect += float(np.sum(a[:, None] * (x[m] - basis @ t) ** 2))
+    assert np.isclose(terms.energy(x), expect, rtol=1e-9)
+    # affine maps of the rest shape cost nothing
+    assert abs(terms.energy(rest @ rng.normal(size=(3, 3)) + 2.0)) < 1e-9
+    # and solving through the augmented factor equals solving with the dense Schur complement
+    base = sp.diags(rng.uniform(0.1, 1.0, 40))
+    dense = base.toarray() + np.diag(terms.diagonal) - (terms.coupling @ terms.coupling.T).toarray()
+    b = rng.normal(size=(40, 3))
+    np.testing.assert_allclose(SchurSolver(terms.system(base), 40).solve(b), np.linalg.solve(dense, b), atol=1e-9)
+
+
+def test_seam_outlines_and_layer_clusters():
     g = band_garment(n_around=24, n_down=6, panels=2)
-    sets = panel_boundary_sets(g)
-    assert len(sets) == 2
-    ring = one_ring_stencils(g)
-    seams = build_stencils(g, seams=True, max_set_size=8)
-    v = sets[0][0]
-    assert seams.sizes[v] > ring.sizes[v]
-    # the cost bound holds: no stencil exceeds one-ring + bound
-    assert (seams.sizes - ring.sizes).max() <= 8 * 2
+    outlines = panel_outlines(g)
+    assert len(outlines) == 2 == len(panel_boundary_sets(g))
+    for verts, share, area in outlines:
+        # each panel: two seams and two hems; shares add up to the outline's length
+        assert share.sum() > 0 and area > 0
+    total = sum(o[1].sum() for o in outlines)
+    ring_len = 2 * np.pi * 1.05  # hem circumference (two hems), plus 4 seams of the band height
+    assert 1.5 * ring_len < total < 3.0 * ring_len
     faces = np.zeros(g.n_vertices, dtype=int)
     faces[:5] = 7
     groups = cluster_sets(faces)
     assert any(set(grp) == set(range(5)) for grp in groups)
 
 
-def test_seam_subsets_span_the_set_and_load_every_member_evenly():
-    """Each member is tied to every region of its panel outline, and no member is a pin.
+def test_layer_clusters_only_where_two_sheets_cover_the_body():
+    from geometry_fixtures import body_sphere
+    from refit_pipeline import Mesh
+    from refit_pipeline.geometry.binding import closest_points
 
-    (A fixed subset appended to every member made those few vertices members of hundreds
-    of stencils: the sample tshirt showed spikes there, up to 4.75 edge lengths.)"""
-    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
-    pts = np.c_[np.cos(t), np.sin(t), np.zeros_like(t)] * 10  # a panel outline: a ring
-    members = np.arange(200) * 3  # set vertices are some of the mesh's
-    points = np.zeros((600, 3))
-    points[members] = pts
-    rows, cols = spread_subsets(points, members, 16)
-    assert len(rows) == len(cols) == 200 * 16
-    load = np.bincount(cols, minlength=600)[members]
-    assert load.min() >= 8 and load.max() <= 32  # about k = 16 each (a fixed subset: 0 or 200)
-    for v in members[::37]:
-        picked = points[cols[rows == v]]
-        angles = np.sort(np.arctan2(picked[:, 1], picked[:, 0]))
-        gaps = np.diff(np.r_[angles, angles[0] + 2 * np.pi])
-        assert gaps.max() < np.pi / 2  # spread around the whole outline
-    # small sets: everyone gets everyone
-    r, c = spread_subsets(points, members[:5], 16)
-    assert set(zip(r, c)) == {(a, b) for a in members[:5] for b in members[:5]}
+    body = body_sphere(24, 12)
+    inner = band_garment(gap=0.03, n_around=40, n_down=8, y_range=(-0.3, 0.3))
+    outer = band_garment(gap=0.08, n_around=40, n_down=8, y_range=(-0.1, 0.45))
+    both = Mesh.concatenate([inner, outer])
+    clusters = layer_clusters(both, body.topology, closest_points(body, both.points).face)
+    assert clusters
+    n_in = inner.n_vertices
+    for c in clusters:  # every cluster holds both sheets
+        assert (c < n_in).any() and (c >= n_in).any()
+    single = layer_clusters(inner, body.topology, closest_points(body, inner.points).face)
+    assert single == []
 
 
 def test_diagonal_update_equals_a_fresh_factorisation():

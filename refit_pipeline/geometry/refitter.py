@@ -77,7 +77,7 @@ class RefitOptions:
         is about ``relax_length`` × w^(-1/4): tightness 16 halves it, 1/16 doubles it.
     relax_length : float
         ℓ, the length over which the relaxation smooths the warp at tightness 1, as a
-        fraction of the source body's bounding-box diagonal (0.02: about 4 cm on a
+        fraction of the source body's bounding-box diagonal (0.015: about 3 cm on a
         1.8 m character). The same at every mesh density.
     max_twist_deg : float
         Largest frame-field twist accepted per transport step before falling back to the
@@ -94,6 +94,14 @@ class RefitOptions:
         After ``anneal_after`` rounds the rebinding update of every vertex is capped at
         ``anneal_rate ** (round - anneal_after)``, so small residual cycles (a hood edge
         hesitating between two bindings) die out instead of running to the cap.
+    damping : bool
+        Halve the rebinding step of a vertex whose target reversed direction.
+    refuse_flips : bool
+        Refuse a rebinding back to the face a vertex had two rounds ago.
+    stall_ratio : float
+        The loop stops when the residual is below the tolerance (converged), or when a
+        damped or annealed round moves no point by more than ``stall_ratio`` × the
+        tolerance (stalled; not converged unless the residual is below it too).
     normal_smoothing : int
         One-ring averaging rounds of the target's normals used for transport (see
         :func:`.frames.smooth_normals`); 0 uses the raw vertex normals.
@@ -127,7 +135,7 @@ class RefitOptions:
     max_iterations: int = 25
     tolerance: float = 1e-4
     tightness: float = 1.0
-    relax_length: float = 0.02
+    relax_length: float = 0.015
     max_twist_deg: float = 30.0
     frame_field: str = "source"
     resolve_intersections: bool = False
@@ -138,7 +146,10 @@ class RefitOptions:
     max_turn_deg: float = 20.0
     anneal_after: int = 6
     anneal_rate: float = 0.75
+    stall_ratio: float = 0.1
     normal_smoothing: int = 4
+    damping: bool = True
+    refuse_flips: bool = True
     set_weight: float = 1.0
     cluster_weight: float = 1.0
     solver: str = "auto"
@@ -468,38 +479,51 @@ class GarmentRefitter:
         timings["frames"] = time.perf_counter() - t1
 
         m = self.mass[:, None]
-        steps: list[float] = []
         t_solve = t_rebind = 0.0
-        x_prev = z
+
+        def relax(targets):
+            nonlocal t_solve
+            ta = time.perf_counter()
+            out = self.solver.solve(m * targets)
+            t_solve += time.perf_counter() - ta
+            return out
+
+        def free_round(x, z):
+            """One round without damping or annealing: (proposal, its target, relaxed points, residual)."""
+            nonlocal t_rebind
+            tb = time.perf_counter()
+            proposal = rebinder.propose(x)
+            t_rebind += time.perf_counter() - tb
+            z_free = rebinder.target(proposal)
+            x_free = relax(z_free)
+            return proposal, z_free, x_free, float(np.max(np.linalg.norm(x_free - x, axis=1)))
+
+        x = relax(z)
+        steps = [float(np.max(np.linalg.norm(x - z, axis=1)))]
         # per-vertex damping of the rebinding target: a vertex whose target reverses
         # direction between rounds (a two-state cycle over a body crease) takes half steps
         gain = np.ones(len(z))
         last_dz = np.zeros_like(z)
-        for it in range(opts.max_iterations):
-            ta = time.perf_counter()
-            x = self.solver.solve(m * z)
-            tb = time.perf_counter()
-            t_solve += tb - ta
-            steps.append(float(np.max(np.linalg.norm(x - x_prev, axis=1))))
-            x_prev = x
-            if steps[-1] < tol:
-                break
-            dz = rebinder.commit(rebinder.propose(x)) - z
-            reversed_ = np.sum(dz * last_dz, axis=1) < 0
-            gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
+        proposal, z_free, x_free, residual = free_round(x, z)
+        while residual >= tol and len(steps) < opts.max_iterations:
+            rebinder.commit(proposal)
+            dz = z_free - z
+            if opts.damping:
+                reversed_ = np.sum(dz * last_dz, axis=1) < 0
+                gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
             # past `anneal_after` rounds, rebinding settles: targets move less every round
-            gain = np.minimum(gain, opts.anneal_rate ** max(0, it + 1 - opts.anneal_after))
+            gain = np.minimum(gain, opts.anneal_rate ** max(0, len(steps) - opts.anneal_after))
+            damped = not np.all(gain == 1.0)
             dz *= gain[:, None]
             z = z + dz
             last_dz = dz
-            t_rebind += time.perf_counter() - tb
-        # the honest record: one more round without damping or annealing
-        tc = time.perf_counter()
-        z_free = rebinder.target(rebinder.propose(x))
-        x_free = self.solver.solve(m * z_free)
-        residual = float(np.max(np.linalg.norm(x_free - x, axis=1)))
+            x_new = relax(z) if damped else x_free
+            steps.append(float(np.max(np.linalg.norm(x_new - x, axis=1))))
+            x = x_new
+            proposal, z_free, x_free, residual = free_round(x, z)
+            if steps[-1] < opts.stall_ratio * tol:
+                break  # stalled by damping or annealing: converged only if the residual says so
         rebind_residual = float(np.max(np.linalg.norm(z_free - z, axis=1)))
-        timings["residual"] = time.perf_counter() - tc
         timings["solve"] = t_solve
         timings["rebind"] = t_rebind
         report = None
@@ -596,7 +620,8 @@ class _Rebinder:
         stay = (jump > opts.max_jump_ratio * moved + self.jump_floor) | (cos_turn < self.cos_max_turn)
         # a binding flipping back to the face it had two rounds ago is a two-state
         # cycle (a vertex midway between two body parts): it keeps its current face
-        stay |= (new.face == self.face_before) & (new.face != surface.face)
+        if opts.refuse_flips:
+            stay |= (new.face == self.face_before) & (new.face != surface.face)
         if stay.any():
             for name in ("triangle", "bary", "point", "face"):
                 getattr(new, name)[stay] = getattr(surface, name)[stay]
