@@ -4,8 +4,9 @@ Where things happen:
 
 - :mod:`.mesh`      polygon meshes in USD layout, areas, normals, UV islands
 - :mod:`.binding`   closest-point binding to the body (Embree BVH + exact float64)
-- :mod:`.stencils`  one-ring, seam sets, same-face clusters
-- :mod:`.affine`    affine-invariant coordinates W_v and the Laplacian L
+- :mod:`.stencils`  one-rings, seam outlines, layer clusters
+- :mod:`.affine`    affine-invariant coordinates W_v, the Laplacian L, whole-set terms
+- :mod:`.subdivision` midpoint subdivision (resolution checks)
 - :mod:`.solver`    sparse Cholesky, factored once
 - :mod:`.frames`    body rotations, frame field, parallel transport
 - :mod:`.refitter`  the loop: warp, relax, rebind (GarmentRefitter, refit)
