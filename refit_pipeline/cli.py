@@ -358,7 +358,12 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))
     finally:
         progress.close()
-    logging.getLogger("refit_pipeline").info("wrote %s (%d frames)", info["output"], info["frames"])
+    conv = info["convergence"]
+    logging.getLogger("refit_pipeline").info(
+        "wrote %s (%d frames; converged %d/%d, worst residual %.3gx tolerance%s, %d refused rebindings)",
+        info["output"], info["frames"], conv["frames"] - len(conv["not_converged"]), conv["frames"],
+        conv["worst_residual_ratio"], f" at frame {conv['worst_frame']}" if conv["worst_frame"] else "",
+        conv["refused_rebindings"])
     return EXIT_OK
 
 

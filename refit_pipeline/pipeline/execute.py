@@ -51,10 +51,13 @@ class JobResult:
     """What a job computed; the main process merges chunks and writes the files.
 
     ``samples[target][garment][prim path][time]`` is a (n, 3) float32 array of local points.
+    ``convergence[target][time]`` is the engine's ``RefitResult.convergence()`` dict of the
+    unit's refit to that target at that frame (one record for all of the unit's garments).
     """
 
     unit: str
     samples: dict = field(default_factory=dict)
+    convergence: dict = field(default_factory=dict)
     failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
     meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
     frames: int = 0
@@ -181,17 +184,22 @@ def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> 
 
 
 def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: dict, policy: str,
-               progress: Callable[[str, float], None] | None = None):
+               progress: Callable[[str, float], None] | None = None, unit: str | None = None):
     """Refit every garment piece of ``data`` to every target, frame by frame.
 
     ``progress(target, delta)`` is called after each frame of each target with the
     fraction of that target's task it completed (1 / number of the unit's frames).
+    In mode ``"full"`` every refit that did not converge is logged as a warning naming
+    ``unit`` (default: the garment names joined by ``+``), the target and the frame.
 
     Returns
     -------
     results : {target name: {piece prim path per garment: {time: (n, 3) float32 local points}}}
         keyed as results[target][garment][prim path][time].
     failed : {target name: (kind, message)}
+    convergence : {target name: {time: dict}}
+        The engine's ``RefitResult.convergence()`` per target and frame (time None: a
+        static garment's default value).
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
 
@@ -236,6 +244,8 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
+    convergence: dict[str, dict] = {name: {} for name in bodies}
+    unit_name = unit or "+".join(data.pieces)
     n_frames = len(data.all_times)
     for t in data.times:
         tc = data.usd_time(t)
@@ -247,13 +257,13 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 res = refitter.refit(bodies[name].mesh(t))
             except InputError as exc:
                 failed[name] = (type(exc).__name__, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
-                del bodies[name], results[name]
+                del bodies[name], results[name], convergence[name]
                 continue
             parts = res.garment_points if len(pieces) > 1 else [res.points]
             if not all(np.isfinite(w).all() for w in parts):  # never write a corrupt output
                 failed[name] = ("InputError", f"frame {'default' if t is None else f'{t:g}'}: the refit to "
                                 f"{bodies[name].ref.stage} gave non-finite points (degenerate input geometry)")
-                del bodies[name], results[name]
+                del bodies[name], results[name], convergence[name]
                 continue
             for (g, p), world in zip(owner, parts):
                 local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
@@ -262,12 +272,15 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                     # the asset's default value is unrefit; readers at the default time code
                     # get the refit of the first frame instead
                     results[name][g][p.path][None] = local
-            if not res.converged and solver["mode"] == "full":
-                log.debug("%s -> %s frame %s: not converged after %d iterations", source.name, name, t,
-                          res.iterations)
+            record = convergence[name][t] = res.convergence()
+            if not record["converged"] and solver["mode"] == "full":
+                log.warning("%s -> %s frame %s: not converged (%d rounds, residual %.3g vs tolerance %.3g = "
+                            "%.2fx, %d refused rebindings)", unit_name, name, "default" if t is None else f"{t:g}",
+                            record["rounds"], record["residual"], record["tolerance"], record["residual_ratio"],
+                            record["refused_rebindings"])
             if progress:
                 progress(name, 1.0 / n_frames)
-    return results, failed
+    return results, failed, convergence
 
 
 def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
@@ -284,7 +297,8 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         data = UnitData(spec.garments, spec.frames, spec.times)
         cb = (lambda target, delta: progress(f"{spec.unit}__{target}{spec.task_suffix}",
                                              delta * spec.progress_scale)) if progress else None
-        result.samples, failed = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb)
+        result.samples, failed, result.convergence = refit_unit(data, spec.source, spec.targets, spec.solver,
+                                                                spec.units_policy, cb, unit=spec.unit)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
@@ -304,6 +318,8 @@ def merge_results(into: JobResult, other: JobResult) -> None:
     into.meta = into.meta or other.meta
     into.frames += other.frames
     into.seconds += other.seconds
+    for target, records in other.convergence.items():
+        into.convergence.setdefault(target, {}).update(records)
     for target, garments in other.samples.items():
         tgt = into.samples.setdefault(target, {})
         for g, prims in garments.items():
@@ -327,7 +343,8 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
             continue
         try:
             for g, samples in result.samples[target].items():
-                export_atomic(build_task_layer(samples, result.meta, task_format), outputs[target][g])
+                export_atomic(build_task_layer(samples, result.meta, task_format,
+                                               convergence=result.convergence.get(target)), outputs[target][g])
         except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
             log.debug("writing %s -> %s failed", result.unit, target, exc_info=True)
             failed[target] = (type(exc).__name__, _describe(exc))
@@ -385,11 +402,15 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     """One-off refit without a config: write ``out`` holding the garment at its own prim
     path (the asset referenced) with the refit points for every selected frame over it.
 
+    The output's mesh prims carry the convergence record per frame in their customData,
+    as task files do.
+
     Returns
     -------
-    dict with ``frames`` (count) and ``output`` (path).
+    dict with ``frames`` (count), ``output`` (path) and ``convergence`` (the summary of
+    :func:`~refit_pipeline.pipeline.plan.convergence_summary`).
     """
-    from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
+    from refit_pipeline.pipeline.plan import BodyRef, GarmentJob, convergence_summary
     from refit_pipeline.usd.layers import build_refit_layer, export_atomic
 
     solver = solver or {"mode": "full", "clusters": True, "max_iterations": 25, "tolerance": 1e-4}
@@ -408,13 +429,16 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     src = BodyRef("source", source[0], source[1])
     tgt = BodyRef("target", target[0], target[1])
     cb = (lambda _t, frac: progress(frac)) if progress else None
-    results, failed = refit_unit(data, src, [tgt], solver, units_policy, cb)
+    results, failed, convergence = refit_unit(data, src, [tgt], solver, units_policy, cb,
+                                              unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}")
     if failed:
         kind, msg = failed["target"]
         from refit_pipeline import errors
 
         raise getattr(errors, kind, InputError)(msg)
     layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
-                              samples=results["target"]["garment"], meta=data.meta)
+                              samples=results["target"]["garment"], meta=data.meta,
+                              convergence=convergence["target"])
     export_atomic(layer, out_path)
-    return {"frames": len(data.times), "output": str(out_path)}
+    return {"frames": len(data.times), "output": str(out_path),
+            "convergence": convergence_summary(convergence["target"])}

@@ -10,7 +10,8 @@ a file:
 
 - ``tasks/<garment>/<target>.<frames>.<ext>``: the chunk's refit points (``over`` specs);
 - ``records/<unit>/<target>.<frames>.json``: the chunk's key and output SHA-256s, which
-  make the task idempotent (a retry whose inputs did not change does nothing).
+  make the task idempotent (a retry whose inputs did not change does nothing), and the
+  chunk's convergence summary (:func:`~refit_pipeline.pipeline.plan.convergence_summary`).
 
 ``assemble`` then writes the assembly layers: a target whose frames come from several
 chunks gets a variant that joins them with USD value clips (one clip per chunk file,
@@ -30,7 +31,7 @@ from refit_pipeline.errors import ConfigError
 from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
 from refit_pipeline.pipeline.frames import format_frames, parse_frames
-from refit_pipeline.pipeline.plan import Plan, Task, sha256_of
+from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary, sha256_of
 from refit_pipeline.pipeline.progress import Progress
 from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir
 
@@ -224,13 +225,18 @@ def _rel(plan: Plan, p: str | Path) -> str:
     return Path(os.path.relpath(p, plan.out_dir)).as_posix()
 
 
-def write_record(plan: Plan, ft: FarmTask, target: str) -> None:
-    """Atomically record a finished chunk (written only by that chunk's task)."""
+def write_record(plan: Plan, ft: FarmTask, target: str, convergence: dict | None = None) -> None:
+    """Atomically record a finished chunk (written only by that chunk's task).
+
+    ``convergence`` ({time: record}, the chunk's frames) is stored as its summary.
+    """
     task = ft.base[target]
     path = record_file(plan, ft.unit, target, ft.label)
     data = {"version": 1, "unit": ft.unit, "target": target, "key": chunk_key(task, ft.times),
             "times": [None if t is None else float(t) for t in ft.times],
             "outputs": {_rel(plan, p): sha256_of(p) for p in chunk_outputs(plan, ft, target).values()}}
+    if convergence is not None:
+        data["convergence"] = convergence_summary(convergence)
     text = json.dumps(data, indent=2, sort_keys=True) + "\n"
     if path.is_file() and path.read_text() == text:
         return
@@ -282,7 +288,7 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)
         for target in done:
-            write_record(plan, ft, target)
+            write_record(plan, ft, target, result.convergence.get(target, {}))
             tid = ids[(ft.unit, ft.label, target)]
             summary.ran.append(tid)
             progress.update(tid, 1.0)

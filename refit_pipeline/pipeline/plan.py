@@ -150,10 +150,43 @@ def _cached_layer_files(stage_path: str) -> tuple[str, ...]:
     return tuple(layer_files(stage_path))
 
 
+# -- convergence -------------------------------------------------------------------------------
+
+def convergence_summary(records: dict) -> dict[str, Any]:
+    """What happened over a task's frames, from the per-frame convergence records.
+
+    Parameters
+    ----------
+    records : {time code or None: dict}
+        ``RefitResult.convergence()`` per frame (the values written to the task files).
+
+    Returns
+    -------
+    dict with ``frames`` (number of frames refit), ``not_converged`` (their frame keys,
+    ``"1"``, ``"default"``, in time order), ``worst_residual_ratio`` (largest residual /
+    tolerance), ``worst_frame`` (its frame key, None without frames), ``refused_rebindings``
+    and ``transport_fallbacks`` (totals over the frames). Floats are rounded like the
+    task files' records, so the manifest stays byte-identical between re-runs.
+    """
+    from refit_pipeline.usd.layers import frame_key, rounded_record
+
+    times = sorted(records, key=lambda t: float("-inf") if t is None else t)
+    recs = [rounded_record(records[t]) for t in times]
+    worst = max(range(len(recs)), key=lambda i: recs[i]["residual_ratio"], default=None)
+    return {
+        "frames": len(recs),
+        "not_converged": [frame_key(t) for t, r in zip(times, recs) if not r["converged"]],
+        "worst_residual_ratio": recs[worst]["residual_ratio"] if worst is not None else 0.0,
+        "worst_frame": frame_key(times[worst]) if worst is not None else None,
+        "refused_rebindings": sum(r["refused_rebindings"] for r in recs),
+        "transport_fallbacks": sum(r["transport_fallbacks"] for r in recs),
+    }
+
+
 # -- manifest ----------------------------------------------------------------------------------
 
 class Manifest:
-    """``<output>/manifest.json``: per task id, its key and output hashes.
+    """``<output>/manifest.json``: per task id, its key, output hashes and convergence summary.
 
     Written atomically after every finished task, with sorted keys and no timestamps,
     so an unchanged re-run leaves it byte-identical. Several ``run`` processes may share
@@ -191,13 +224,23 @@ class Manifest:
                 return False
         return True
 
-    def record(self, task: Task) -> None:
-        self.tasks[task.id] = {
+    def record(self, task: Task, convergence: dict | None = None) -> None:
+        """Record a finished task.
+
+        Parameters
+        ----------
+        convergence : {time: convergence record}, optional
+            The task's per-frame records; stored as :func:`convergence_summary`.
+        """
+        entry = {
             "key": task.key,
             "unit": task.unit,
             "target": task.target,
             "outputs": {self._rel(p): sha256_of(p) for p in task.outputs.values()},
         }
+        if convergence is not None:
+            entry["convergence"] = convergence_summary(convergence)
+        self.tasks[task.id] = entry
         self._dirty.add(task.id)
 
     def forget(self, task: Task) -> None:

@@ -177,7 +177,7 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
         result.failed.update(write_failed)
         for target in done:
             task = tasks_by_id[f"{unit}__{target}"]
-            plan.manifest.record(task)
+            plan.manifest.record(task, result.convergence.get(target, {}))
             summary.ran.append(task.id)
             progress.update(task.id, 1.0)
             progress.status(f"done: {task.id} ({result.frames} frames)")

@@ -3,7 +3,8 @@
 Layout (see docs/CLI.md):
 
 - a *task file* per garment x target holding only ``over`` specs with ``points`` and
-  ``extent`` time samples, in the garment prim's local space;
+  ``extent`` time samples, in the garment prim's local space, and the refit's
+  convergence record per frame in each prim's ``customData`` (:func:`convergence_custom_data`);
 - an *assembly layer* per garment that references (or payloads) the untouched
   garment asset and carries a variant set, one variant per character. The source
   character's variant is empty (the original); every other variant references its
@@ -46,6 +47,53 @@ OutputWriteError = OutputError  # the name this module used before errors.Output
 # {prim path: {time code or None (default value): (n, 3) local-space points}}
 PointSamples = dict[str, dict[float | None, np.ndarray]]
 
+# {time code or None (a static garment's default value): RefitResult.convergence() dict}
+ConvergenceRecords = dict[float | None, dict]
+
+#: customData key path of the convergence record (``prim.GetCustomDataByKey(CONVERGENCE_KEY)``);
+#: USD splits key paths at ":", so it is stored as customData["refit"]["convergence"]
+CONVERGENCE_KEY = "refit:convergence"
+#: significant digits floats of the record are rounded to (stable bytes, readable usda)
+CONVERGENCE_DIGITS = 6
+
+
+def frame_key(time: float | None) -> str:
+    """A time code as a dictionary key: ``"1"``, ``"2.5"``, ``"default"`` (None)."""
+    if time is None:
+        return "default"
+    t = float(time)
+    return str(int(t)) if t.is_integer() else repr(t)
+
+
+def rounded_record(record: dict) -> dict:
+    """A convergence record with floats rounded to :data:`CONVERGENCE_DIGITS` significant digits.
+
+    Rounding keeps the bytes identical between re-runs even if the last bits of a
+    residual differed, and the values readable in usda.
+    """
+    out = {}
+    for k, v in record.items():
+        if isinstance(v, bool):
+            out[k] = v
+        elif isinstance(v, (int, np.integer)):
+            out[k] = int(v)
+        else:
+            out[k] = float(f"{float(v):.{CONVERGENCE_DIGITS}g}")
+    return out
+
+
+def convergence_custom_data(records: ConvergenceRecords) -> dict[str, dict]:
+    """``{frame key: rounded record}`` for every frame of ``records``.
+
+    Parameters
+    ----------
+    records : {time code or None: dict}
+        Per frame the engine's ``RefitResult.convergence()``: ``converged`` (bool),
+        ``rounds``, ``refused_rebindings``, ``transport_fallbacks`` (int), ``residual``,
+        ``rebind_residual``, ``tolerance`` (scene units), ``residual_ratio`` (float).
+    """
+    return {frame_key(t): rounded_record(rec) for t, rec in records.items()}
+
 
 def _new_layer(ext: str, meta: LayerMetadata) -> Sdf.Layer:
     layer = Sdf.Layer.CreateAnonymous(f"refit.{ext}")
@@ -65,10 +113,19 @@ def _extent(points: np.ndarray) -> Vt.Vec3fArray:
     return Vt.Vec3fArray.FromNumpy(np.stack([p.min(axis=0), p.max(axis=0)]))
 
 
-def _author_point_overs(layer: Sdf.Layer, samples: PointSamples) -> None:
-    """``over`` specs with points + extent for every prim in ``samples`` (inside a ChangeBlock)."""
+def _author_point_overs(layer: Sdf.Layer, samples: PointSamples,
+                        convergence: ConvergenceRecords | None = None) -> None:
+    """``over`` specs with points + extent for every prim in ``samples`` (inside a ChangeBlock).
+
+    With ``convergence``, every prim also gets ``customData["refit"]["convergence"]``:
+    all prims of one refit (the pieces of a garment, the garments of a layer group)
+    share the record, since they were solved together.
+    """
+    custom = {"refit": {"convergence": convergence_custom_data(convergence)}} if convergence else None
     for prim_path in sorted(samples):
         spec = Sdf.CreatePrimInLayer(layer, Sdf.Path(prim_path))
+        if custom is not None:
+            spec.SetInfo("customData", custom)
         points_attr = Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
         extent_attr = Sdf.AttributeSpec(spec, "extent", Sdf.ValueTypeNames.Float3Array)
         for time in sorted(samples[prim_path], key=lambda t: -np.inf if t is None else t):
@@ -82,12 +139,33 @@ def _author_point_overs(layer: Sdf.Layer, samples: PointSamples) -> None:
                 layer.SetTimeSample(extent_attr.path, float(time), _extent(pts))
 
 
-def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usdc") -> Sdf.Layer:
-    """An anonymous layer with only ``over`` specs holding the refit points and extents."""
+def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usdc",
+                     convergence: ConvergenceRecords | None = None) -> Sdf.Layer:
+    """An anonymous layer with only ``over`` specs holding the refit points and extents.
+
+    Parameters
+    ----------
+    samples : {prim path: {time: (n, 3) float32 local points}}
+    meta : stage metadata copied from the garment.
+    ext : file format of the layer (``"usdc"`` or ``"usda"``).
+    convergence : {time: convergence record}, optional
+        Recorded as each prim's ``customData["refit"]["convergence"][frame key]``
+        (:func:`convergence_custom_data`); None writes no record.
+    """
     layer = _new_layer(ext, meta)
     with Sdf.ChangeBlock():
-        _author_point_overs(layer, samples)
+        _author_point_overs(layer, samples, convergence)
     return layer
+
+
+def read_convergence(spec_or_prim) -> dict[str, dict]:
+    """``{frame key: record}`` stored on a prim spec (Sdf) or composed prim (Usd); {} if none."""
+    if isinstance(spec_or_prim, Sdf.PrimSpec):
+        data = spec_or_prim.customData.get("refit", {})
+        data = data.get("convergence") if isinstance(data, dict) else None
+    else:
+        data = spec_or_prim.GetCustomDataByKey(CONVERGENCE_KEY)
+    return {str(k): dict(v) for k, v in data.items() if isinstance(v, dict)} if isinstance(data, dict) else {}
 
 
 def asset_path_from(layer_file: Path, target: Path) -> str:
@@ -141,15 +219,16 @@ def build_assembly_layer(out_file: Path, *, root_path: str, garment_file: Path, 
 
 
 def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, samples: PointSamples,
-                      meta: LayerMetadata) -> Sdf.Layer:
-    """One-off output: the garment asset referenced at its own path, refit points authored over it."""
+                      meta: LayerMetadata, convergence: ConvergenceRecords | None = None) -> Sdf.Layer:
+    """One-off output: the garment asset referenced at its own path, refit points authored over it
+    (with the convergence record per frame in each mesh prim's customData, as in task files)."""
     layer = _new_layer(out_file.suffix.lstrip(".") or "usda", meta)
     path = Sdf.Path(root_path)
     with Sdf.ChangeBlock():
         prim = Sdf.CreatePrimInLayer(layer, path)
         prim.specifier = Sdf.SpecifierDef
         prim.referenceList.Prepend(Sdf.Reference(asset_path_from(out_file, garment_file), path))
-        _author_point_overs(layer, samples)
+        _author_point_overs(layer, samples, convergence)
         if len(path.GetPrefixes()) == 1:
             layer.defaultPrim = path.name
     return layer
