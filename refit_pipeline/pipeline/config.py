@@ -138,6 +138,10 @@ class SolverSpec(_Strict):
     clearance: Optional[float] = Field(
         None, gt=0, description="Clearance of that post-pass in scene units (default 0.15% of the target "
         "body's bounding-box diagonal, about 3 mm on a 1.8 m character).")
+    relax_length: Optional[float] = Field(
+        None, gt=0, description="Length over which the relaxation smooths the warp at tightness 1, as a "
+        "fraction of the source body's bounding-box diagonal (default: the engine's, "
+        "RefitOptions.relax_length).")
 
 
 class OutputSpec(_Strict):

@@ -203,11 +203,14 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
 
+    extra = {}
+    if solver.get("relax_length") is not None:  # None: keep the engine's default
+        extra["relax_length"] = solver["relax_length"]
     opts = RefitOptions(mode=solver["mode"], seams=any(p.uv is not None for p in data.flat_pieces()),
                         clusters=solver["clusters"], max_iterations=solver["max_iterations"],
                         tolerance=solver["tolerance"],
                         resolve_intersections=solver.get("resolve_intersections", False),
-                        clearance=solver.get("clearance"))
+                        clearance=solver.get("clearance"), **extra)
     src = open_body(source, data.units, data.tcps, policy)
     bodies: dict[str, _Body] = {}
     failed: dict[str, tuple[str, str]] = {}
