@@ -17,7 +17,8 @@ from dataclasses import asdict, dataclass, field
 from refit_pipeline.files import write_text_atomic
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
-_RANK = {PASS: 0, WARN: 1, FAIL: 2}
+SKIP = "skip"  # the check could not run and that is not a finding (e.g. an output with no record)
+_RANK = {SKIP: -1, PASS: 0, WARN: 1, FAIL: 2}
 
 
 @dataclass
@@ -27,7 +28,7 @@ class CheckResult:
     Attributes
     ----------
     check : validator or gate name, e.g. ``refitPipeline:DegenerateFaces``
-    status : "pass", "warn" or "fail"
+    status : "pass", "warn", "fail" or "skip" (not checked, said why: never a failure)
     subject : what the check is about, e.g. ``inputs.garment.tshirt``, ``outputs.tshirt.child``
     asset : the file checked
     prim : prim path ("" for the stage as a whole)
@@ -87,7 +88,7 @@ class Report:
         return list(out.values())
 
     def counts(self) -> dict[str, int]:
-        c = {PASS: 0, WARN: 0, FAIL: 0}
+        c = {PASS: 0, WARN: 0, FAIL: 0, SKIP: 0}
         for r in self.merged():
             c[r.status] += 1
         return c
@@ -103,14 +104,14 @@ class Report:
     # -- writers ------------------------------------------------------------------------
 
     def summary(self, limit: int = 40) -> str:
-        """A few lines: every failure and warning (up to ``limit``), then the totals."""
+        """A few lines: every failure, warning and skip (up to ``limit``), then the totals."""
         lines = []
         problems = [r for r in self.merged() if r.status != PASS]
         problems.sort(key=lambda r: -_RANK[r.status])
         for r in problems[:limit]:
             where = f"{r.asset}:{r.prim}" if r.prim else r.asset
             frame = f" frame {r.frame}" if r.frame else ""
-            tag = "FAIL" if self.failed(r) else "warn"
+            tag = "FAIL" if self.failed(r) else ("info" if r.status == SKIP else "warn")
             lines.append(f"{tag} [{r.subject}] {r.check} {where}{frame}: {r.message}")
         if len(problems) > limit:
             lines.append(f"... and {len(problems) - limit} more (see --json / --junit)")
@@ -118,7 +119,7 @@ class Report:
         verdict = "FAILED" if self.exit_code else "ok"
         lines.append(f"validate {self.target}: {verdict}: {sum(c.values())} checks, {c[FAIL]} failed, "
                      f"{c[WARN]} warnings{' (strict: warnings fail)' if self.strict else ''}, "
-                     f"{self.seconds:.1f} s")
+                     + (f"{c[SKIP]} skipped, " if c[SKIP] else "") + f"{self.seconds:.1f} s")
         return "\n".join(lines)
 
     def to_json(self) -> dict:
@@ -134,11 +135,13 @@ class Report:
             suites.setdefault(r.subject, []).append(r)
         total_fail = sum(self.failed(r) for r in merged)
         root = ET.Element("testsuites", name="refit-pipeline validate", tests=str(len(merged)),
-                          failures=str(total_fail), errors="0", time=f"{self.seconds:.3f}")
+                          failures=str(total_fail), errors="0", skipped=str(sum(r.status == SKIP for r in merged)),
+                          time=f"{self.seconds:.3f}")
         for subject, results in suites.items():
             fails = sum(self.failed(r) for r in results)
+            skips = sum(r.status == SKIP for r in results)
             suite = ET.SubElement(root, "testsuite", name=subject, tests=str(len(results)),
-                                  failures=str(fails), errors="0", skipped="0")
+                                  failures=str(fails), errors="0", skipped=str(skips))
             seen: set[str] = set()
             for r in results:
                 name = r.test_name()
@@ -152,6 +155,8 @@ class Report:
                     f.text = _detail(r)
                 elif r.status == WARN:
                     ET.SubElement(case, "system-out").text = "warning: " + _detail(r)
+                elif r.status == SKIP:
+                    ET.SubElement(case, "skipped", message=r.message[:500]).text = _detail(r)
         ET.indent(root)
         return ET.ElementTree(root)
 

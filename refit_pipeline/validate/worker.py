@@ -8,7 +8,7 @@ few facts (units, connectivity fingerprints, frames) the runner compares across 
 
 Job kinds: ``stage`` (built-in + project validators on one stage), ``fit`` (a garment's
 distance to its source body), ``output`` (a refit garment on every target: variants,
-frames, finiteness and quality gates).
+frames, finiteness, quality gates and the refit's recorded convergence).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from refit_pipeline.validate.report import FAIL, PASS, WARN, CheckResult
+from refit_pipeline.validate.report import FAIL, PASS, SKIP, WARN, CheckResult
 
 # checks the worker runs itself (not single-stage validators)
 OPEN = "refitPipeline:OpenStage"
@@ -33,6 +33,7 @@ OUTPUT_FRAME = "refitPipeline:OutputFrame"
 EDGE_DISTORTION = "refitPipeline:EdgeDistortion"
 INSIDE_BODY = "refitPipeline:InsideBody"
 TIGHTNESS = "refitPipeline:TightnessDeviation"
+CONVERGENCE = "refitPipeline:Convergence"
 
 
 def _fmt_time(t: float | None) -> str:
@@ -331,6 +332,60 @@ def fit_job(job: dict) -> tuple[list[CheckResult], dict]:
 
 # -- outputs: refit garment on every target ------------------------------------------------------
 
+def _recorded_convergence(a_stage, root: str, mesh_paths: list[str]) -> dict[str, dict]:
+    """{frame key: convergence record} of the refit the selected variant shows.
+
+    Read from the composed mesh prims' customData (the task file the variant references),
+    plus, for farm chunks joined with value clips, from each clip file: clips carry time
+    samples only, so the other chunks' customData never composes.
+    """
+    from pxr import Sdf, Usd
+
+    from refit_pipeline.usd.layers import read_convergence
+
+    records: dict[str, dict] = {}
+    for p in mesh_paths:
+        prim = a_stage.GetPrimAtPath(p)
+        if prim:
+            for k, v in read_convergence(prim).items():
+                records.setdefault(k, v)
+    clips = Usd.ClipsAPI(a_stage.GetPrimAtPath(root)) if a_stage.GetPrimAtPath(root) else None
+    sets = sorted(clips.GetClips()) if clips else []  # {clip set name: its metadata}
+    for asset in [a for name in sets for a in clips.ComputeClipAssetPaths(name)]:
+        layer = Sdf.Layer.FindOrOpen(asset.resolvedPath) if asset.resolvedPath else None
+        for p in mesh_paths if layer else []:
+            spec = layer.GetPrimAtPath(p)
+            if spec:
+                for k, v in read_convergence(spec).items():
+                    records.setdefault(k, v)
+    return records
+
+
+def _convergence_check(ctx: _Ctx, records: dict[str, dict], root: str, frames: list) -> None:
+    """The convergence gate: per frame, the refit's recorded fixed-point residual.
+
+    Not converged warns (fails with ``--strict``); an output without any record (written
+    before records existed) is one skip, not a failure.
+    """
+    from refit_pipeline.usd.layers import frame_key
+
+    if not records:
+        ctx.add(CONVERGENCE, SKIP, prim=root, message="no convergence record in the output (written before "
+                "refit_pipeline recorded convergence; a re-run records it)")
+        return
+    for t in frames:
+        rec = records.get(frame_key(t))
+        if not isinstance(rec, dict) or not isinstance(rec.get("converged"), bool):
+            ctx.add(CONVERGENCE, SKIP, prim=root, frame=_fmt_time(t), message="no convergence record for this frame")
+            continue
+        ratio = float(rec.get("residual_ratio", 0.0))
+        detail = (f"{rec.get('rounds', '?')} rounds, residual {float(rec.get('residual', 0.0)):.3g} = {ratio:.3g}x "
+                  f"the tolerance {float(rec.get('tolerance', 0.0)):.3g}, {rec.get('refused_rebindings', 0)} "
+                  f"refused rebindings, {rec.get('transport_fallbacks', 0)} transport fallbacks")
+        ctx.add(CONVERGENCE, PASS if rec["converged"] else WARN, prim=root, frame=_fmt_time(t),
+                message=("converged: " if rec["converged"] else "not converged: ") + detail, value=ratio, limit=1.0)
+
+
 def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     """Every target's variant and frames present and finite, and the quality gates, per frame."""
     from refit_pipeline.errors import InputError
@@ -390,6 +445,8 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
             results.extend(results_target)
             continue
         ctx.add(VARIANT, PASS, prim=root, message=f"variant {job['variant_set']}={name}")
+        _convergence_check(ctx, _recorded_convergence(a_stage, root, [str(m.GetPath()) for m in meshes]), root,
+                           frames)
         body = _body(target, units, tcps, ctx)
         for t in frames:
             frame = _fmt_time(t)
