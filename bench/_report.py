@@ -22,3 +22,16 @@ def update_section(path: Path, heading: str, body: str) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(text)
     tmp.replace(path)
+
+
+def parse_refit_options(pairs: list[str]) -> dict:
+    """``OPTION=VALUE`` strings from a bench's ``--set`` flags, typed like RefitOptions' defaults."""
+    from refit_pipeline import RefitOptions  # noqa: PLC0415
+
+    defaults = RefitOptions()
+    out = {}
+    for pair in pairs:
+        name, text = pair.split("=", 1)
+        default = getattr(defaults, name)
+        out[name] = text.lower() in ("1", "true", "yes", "on") if isinstance(default, bool) else type(default)(text)
+    return out

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _report import parse_refit_options
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
@@ -130,14 +131,6 @@ def plot(info, path) -> None:
     fig.savefig(path)
 
 
-def _parse_option(name: str, text: str):
-    """A RefitOptions field's value from the command line, typed like its default."""
-    default = getattr(RefitOptions(), name)
-    if isinstance(default, bool):
-        return text.lower() in ("1", "true", "yes", "on")
-    return type(default)(text)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--garments", default="skirt,jeans,tshirt")
@@ -150,7 +143,7 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                     help="a RefitOptions field, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
-    extra = {k: _parse_option(k, v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    extra = parse_refit_options(args.set)
     rows = run(args.garments.split(","), args.targets.split(","), [int(x) for x in args.levels.split(",")],
                args.frame, RefitOptions(**extra))
     info = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",

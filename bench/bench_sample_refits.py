@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _report import parse_refit_options
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
@@ -99,14 +100,6 @@ def fold_swapped(tgt: Mesh, points: np.ndarray, cuff_pairs) -> float:
     return float((g[pairs[:, 1]] <= g[pairs[:, 0]]).mean() * 100)
 
 
-def _parse_option(name: str, text: str):
-    """A RefitOptions field's value from the command line, typed like its default."""
-    default = getattr(RefitOptions(), name)
-    if isinstance(default, bool):
-        return text.lower() in ("1", "true", "yes", "on")
-    return type(default)(text)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", default="1,2,3,4")
@@ -120,7 +113,7 @@ def main(argv=None):
                     help="a RefitOptions field for every method, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
     modes = args.modes.split(",")
-    extra_opts = {k: _parse_option(k, v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    extra_opts = parse_refit_options(args.set)
     frames = [int(f) for f in args.frames.split(",")]
     rows = []
     for label, names, source in GROUPS:
