@@ -40,6 +40,7 @@ from .frames import (
     direction_field,
     frames_at,
     interpolate_normals,
+    rotation_between,
     smooth_normals,
     transport,
     vertex_rotations,
@@ -98,6 +99,9 @@ class RefitOptions:
         Halve the rebinding step of a vertex whose target reversed direction.
     refuse_flips : bool
         Refuse a rebinding back to the face a vertex had two rounds ago.
+    lock_after : int
+        A vertex whose rebinding target reversed direction this many times keeps its
+        binding for the rest of the refit (0: never). With damping.
     stall_ratio : float
         The loop stops when the residual is below the tolerance (converged), or when a
         damped or annealed round moves no point by more than ``stall_ratio`` × the
@@ -117,10 +121,12 @@ class RefitOptions:
         layers stay above inner ones.
     clearance : float, optional
         Clearance of that post-pass (default 0.15 % of the target's bbox diagonal).
-    frame_field : {"source", "target"}
+    frame_field : {"source", "target", "normals"}
         ``"source"``: the source body's smoothest direction field carried to the target by
         the per-vertex body rotations (computed once per source pose). ``"target"``: the
         target's own smoothest field (one field computation per target, ~1-2 s).
+        ``"normals"``: no field; displacements turn by the smallest rotation between the
+        old and new binding points' normals (no in-plane twist during rebinding).
     anchor : float
         Rebinding weight pulling each binding point back toward its initial-warp point
         (0 = the talk's plain closest point). Without it, a body with a near-symmetry
@@ -147,6 +153,7 @@ class RefitOptions:
     anneal_after: int = 6
     anneal_rate: float = 0.75
     stall_ratio: float = 0.1
+    lock_after: int = 3
     normal_smoothing: int = 4
     damping: bool = True
     refuse_flips: bool = True
@@ -163,8 +170,8 @@ class RefitOptions:
             raise ValueError("RefitOptions.tolerance must be > 0")
         if not self.tightness > 0:
             raise ValueError("RefitOptions.tightness must be > 0")
-        if self.frame_field not in ("source", "target"):
-            raise ValueError("RefitOptions.frame_field must be 'source' or 'target'")
+        if self.frame_field not in ("source", "target", "normals"):
+            raise ValueError("RefitOptions.frame_field must be 'source', 'target' or 'normals'")
         if not self.anchor >= 0:
             raise ValueError("RefitOptions.anchor must be >= 0")
         if not self.relax_length > 0:
@@ -503,6 +510,7 @@ class GarmentRefitter:
         # per-vertex damping of the rebinding target: a vertex whose target reverses
         # direction between rounds (a two-state cycle over a body crease) takes half steps
         gain = np.ones(len(z))
+        reversals = np.zeros(len(z), dtype=np.int64)
         last_dz = np.zeros_like(z)
         proposal, z_free, x_free, residual = free_round(x, z)
         while residual >= tol and len(steps) < opts.max_iterations:
@@ -511,6 +519,11 @@ class GarmentRefitter:
             if opts.damping:
                 reversed_ = np.sum(dz * last_dz, axis=1) < 0
                 gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
+                if opts.lock_after:
+                    # a vertex whose target keeps reversing has no fixed point nearby (a hem
+                    # vertex between two legs): it keeps its binding from now on
+                    reversals += reversed_
+                    rebinder.locked |= reversals >= opts.lock_after
             # past `anneal_after` rounds, rebinding settles: targets move less every round
             gain = np.minimum(gain, opts.anneal_rate ** max(0, len(steps) - opts.anneal_after))
             damped = not np.all(gain == 1.0)
@@ -577,19 +590,22 @@ class _Rebinder:
         self.body = target_body
         self.proximity = BodyProximity(target_body)
         self.normals = smooth_normals(target_body, opts.normal_smoothing)
-        if opts.frame_field == "target":
+        if opts.frame_field == "normals":
+            field = None  # transport by the smallest rotation between normals alone
+        elif opts.frame_field == "target":
             field = direction_field(target_body)  # the target's own smoothest field
         else:
             # the source body's smooth field carried over by the per-vertex body rotations
             # (smooth, corresponds to the source's, and computed once per source pose)
             field = apply_rotations(rotations, direction_field(refitter.source))
-        field -= np.sum(field * self.normals, axis=1)[:, None] * self.normals
-        field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
+        if field is not None:
+            field -= np.sum(field * self.normals, axis=1)[:, None] * self.normals
+            field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
         self.field = field
         self.anchor_points = warp - d
         b = refitter.binding
         self.surface = SurfacePoints(b.triangle, b.bary, self.anchor_points, np.zeros(len(warp)), b.face)
-        self.frames, self.ok = frames_at(self.surface, target_body, self.normals, field)
+        self.frames, self.ok = self._frames(self.surface)
         self.d = d
         self.last_query = self.anchor_points
         self.face_before = self.surface.face.copy()
@@ -602,6 +618,16 @@ class _Rebinder:
         self.anchor_w = (opts.anchor * (1.0 + np.linalg.norm(d, axis=1) / max(scale, 1e-300)))[:, None]
         self.fallbacks = 0
         self.refused = 0
+        self.locked = np.zeros(len(warp), dtype=bool)  # vertices that keep their binding
+
+    def _frames(self, surface: SurfacePoints):
+        """Frames at surface points (only their normal column without a field)."""
+        if self.field is None:
+            n = interpolate_normals(surface, self.body, self.normals)
+            frames = np.zeros((len(n), 3, 3))
+            frames[:, :, 2] = n
+            return frames, np.ones(len(n), dtype=bool)
+        return frames_at(surface, self.body, self.normals, self.field)
 
     def propose(self, x: np.ndarray) -> _Proposal:
         """Rebind points ``x`` (n,3): new surface points and displacements (state unchanged)."""
@@ -609,8 +635,12 @@ class _Rebinder:
         # (x - d) is where the binding point belongs for the current displacement
         query = (x - d + self.anchor_w * self.anchor_points) / (1.0 + self.anchor_w)
         new = self.proximity.query(query)
-        frames, ok = frames_at(new, self.body, self.normals, self.field)
-        new_d, fb = transport(d, self.frames, self.ok, frames, ok, opts.max_twist_deg)
+        frames, ok = self._frames(new)
+        if self.field is None:
+            new_d = apply_rotations(rotation_between(self.frames[:, :, 2], frames[:, :, 2]), d)
+            fb = np.zeros(len(d), dtype=bool)
+        else:
+            new_d, fb = transport(d, self.frames, self.ok, frames, ok, opts.max_twist_deg)
         # refuse rebindings that cross a feature: a closest point that jumps much
         # farther than its query moved (across the body's medial axis, a hood between
         # head and shoulder), or one that turns the displacement sharply (over an ear)
@@ -622,6 +652,7 @@ class _Rebinder:
         # cycle (a vertex midway between two body parts): it keeps its current face
         if opts.refuse_flips:
             stay |= (new.face == self.face_before) & (new.face != surface.face)
+        stay |= self.locked
         if stay.any():
             for name in ("triangle", "bary", "point", "face"):
                 getattr(new, name)[stay] = getattr(surface, name)[stay]
