@@ -94,7 +94,7 @@ def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
         assert crossing.mean() < 0.005, f"{name}: {crossing.mean():.2%} of hoodie vertices under the shirt"
 
 
-def test_jeans_cuffs_stay_folded_with_either_frame_field():
+def test_jeans_cuffs_stay_folded_with_any_transport():
     from refit_pipeline.usd.mesh import subset_vertices
     from refit_pipeline.usd.stage import open_stage
 
@@ -110,7 +110,7 @@ def test_jeans_cuffs_stay_folded_with_either_frame_field():
     assert len(pairs) > 200
     inner, outer = pairs.T
     tgt = _body("heavy_adult", frame)
-    for field in ("source", "target"):
+    for field in ("normals", "source", "target"):
         r = GarmentRefitter(jeans, src, RefitOptions(frame_field=field), tightness=w).refit(tgt)
         _assert_settled(r, 'refit')
         g1, _ = signed_gaps(tgt, r.points[cuff])

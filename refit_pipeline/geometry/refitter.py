@@ -121,12 +121,14 @@ class RefitOptions:
         layers stay above inner ones.
     clearance : float, optional
         Clearance of that post-pass (default 0.15 % of the target's bbox diagonal).
-    frame_field : {"source", "target", "normals"}
+    frame_field : {"normals", "source", "target"}
+        How rebinding carries a displacement to its new binding point. ``"normals"``
+        (default): the smallest rotation between the two points' normals, the discrete
+        parallel transport of a short step. On the sample refits it gives the same fits
+        as the frame fields and converges more often, without their 2-5 s per body pose.
         ``"source"``: the source body's smoothest direction field carried to the target by
         the per-vertex body rotations (computed once per source pose). ``"target"``: the
         target's own smoothest field (one field computation per target, ~1-2 s).
-        ``"normals"``: no field; displacements turn by the smallest rotation between the
-        old and new binding points' normals (no in-plane twist during rebinding).
     anchor : float
         Rebinding weight pulling each binding point back toward its initial-warp point
         (0 = the talk's plain closest point). Without it, a body with a near-symmetry
@@ -143,7 +145,7 @@ class RefitOptions:
     tightness: float = 1.0
     relax_length: float = 0.015
     max_twist_deg: float = 30.0
-    frame_field: str = "source"
+    frame_field: str = "normals"
     resolve_intersections: bool = False
     clearance: float | None = None
     anchor: float = 0.3
