@@ -106,7 +106,7 @@ def table(info) -> str:
     return "\n".join(out)
 
 
-def plot(info, path) -> None:
+def plot(info, path, before=None) -> None:
     import matplotlib  # noqa: PLC0415 - dev-only
 
     matplotlib.use("Agg")
@@ -119,6 +119,11 @@ def plot(info, path) -> None:
         x = [r["vertices"] for r in sel]
         axes[0].plot(x, [r["strength"] for r in sel], "o-", label=f"{g} -> {t}")
         axes[1].plot(x, [r["agreement"] for r in sel], "o-")
+    for g, t in sorted({(r["garment"], r["target"]) for r in (before or {}).get("rows", [])}):
+        sel = [r for r in before["rows"] if r["garment"] == g and r["target"] == t]
+        x = [r["vertices"] for r in sel]
+        axes[0].plot(x, [r["strength"] for r in sel], "x--", color="#888888", label=f"{g} -> {t}, before #14")
+        axes[1].plot(x, [r["agreement"] for r in sel], "x--", color="#888888")
     axes[0].axhspan(0.8, 1.25, color="#5cb85c", alpha=0.15)
     axes[1].axhspan(0, 0.3, color="#5cb85c", alpha=0.15)
     for ax, title in zip(axes, ["strength (relax / coarse relax)", "disagreement with the coarse refit"]):
@@ -140,9 +145,15 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--benchmarks", default=None, help="update the '## Resolution independence' section")
     ap.add_argument("--plot", default=None)
+    ap.add_argument("--before", default=None, help="a JSON of an earlier run to draw as dashed lines")
+    ap.add_argument("--replot", default=None, help="only redraw --plot from this JSON (no refits)")
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                     help="a RefitOptions field, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
+    before = json.loads(Path(args.before).read_text()) if args.before else None
+    if args.replot:
+        plot(json.loads(Path(args.replot).read_text()), args.plot, before)
+        return
     extra = parse_refit_options(args.set)
     rows = run(args.garments.split(","), args.targets.split(","), [int(x) for x in args.levels.split(",")],
                args.frame, RefitOptions(**extra))
@@ -153,7 +164,7 @@ def main(argv=None):
     if args.json:
         Path(args.json).write_text(json.dumps(info, indent=1))
     if args.plot:
-        plot(info, args.plot)
+        plot(info, args.plot, before)
     if args.benchmarks:
         from _report import update_section  # noqa: PLC0415
 
