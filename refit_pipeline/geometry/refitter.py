@@ -497,16 +497,6 @@ class GarmentRefitter:
             t_solve += time.perf_counter() - ta
             return out
 
-        def free_round(x, z):
-            """One round without damping or annealing: (proposal, its target, relaxed points, residual)."""
-            nonlocal t_rebind
-            tb = time.perf_counter()
-            proposal = rebinder.propose(x)
-            t_rebind += time.perf_counter() - tb
-            z_free = rebinder.target(proposal)
-            x_free = relax(z_free)
-            return proposal, z_free, x_free, float(np.max(np.linalg.norm(x_free - x, axis=1)))
-
         x = relax(z)
         steps = [float(np.max(np.linalg.norm(x - z, axis=1)))]
         # per-vertex damping of the rebinding target: a vertex whose target reverses
@@ -514,30 +504,45 @@ class GarmentRefitter:
         gain = np.ones(len(z))
         reversals = np.zeros(len(z), dtype=np.int64)
         last_dz = np.zeros_like(z)
-        proposal, z_free, x_free, residual = free_round(x, z)
-        while residual >= tol and len(steps) < opts.max_iterations:
-            rebinder.commit(proposal)
+        last_round = False
+        while True:
+            # one round without damping or annealing (the residual), and the damped round
+            # the loop would take, relaxed in one solve
+            tb = time.perf_counter()
+            proposal = rebinder.propose(x)
+            t_rebind += time.perf_counter() - tb
+            z_free = rebinder.target(proposal)
             dz = z_free - z
+            new_gain, reversed_ = gain, np.zeros(len(z), dtype=bool)
             if opts.damping:
                 reversed_ = np.sum(dz * last_dz, axis=1) < 0
-                gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
-                if opts.lock_after:
-                    # a vertex whose target keeps reversing has no fixed point nearby (a hem
-                    # vertex between two legs): it keeps its binding from now on
-                    reversals += reversed_
-                    rebinder.locked |= reversals >= opts.lock_after
+                new_gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
             # past `anneal_after` rounds, rebinding settles: targets move less every round
-            gain = np.minimum(gain, opts.anneal_rate ** max(0, len(steps) - opts.anneal_after))
-            damped = not np.all(gain == 1.0)
-            dz *= gain[:, None]
-            z = z + dz
-            last_dz = dz
-            x_new = relax(z) if damped else x_free
-            steps.append(float(np.max(np.linalg.norm(x_new - x, axis=1))))
-            x = x_new
-            proposal, z_free, x_free, residual = free_round(x, z)
-            if steps[-1] < opts.stall_ratio * tol:
-                break  # stalled by damping or annealing: converged only if the residual says so
+            new_gain = np.minimum(new_gain, opts.anneal_rate ** max(0, len(steps) - opts.anneal_after))
+            z_next = z + dz * new_gain[:, None]
+            final = last_round or len(steps) >= opts.max_iterations
+            if final or np.all(new_gain == 1.0):
+                x_free = x_next = relax(z_free)
+            else:
+                both = relax(np.hstack([z_free, z_next]))
+                x_free, x_next = both[:, :3], both[:, 3:]
+            residual = float(np.max(np.linalg.norm(x_free - x, axis=1)))
+            if residual < tol or final:
+                break
+            rebinder.commit(proposal)
+            gain = new_gain
+            if opts.damping and opts.lock_after:
+                # a vertex whose target keeps reversing has no fixed point nearby (a hem
+                # vertex between two legs): it keeps its binding from now on
+                reversals += reversed_
+                rebinder.locked |= reversals >= opts.lock_after
+            last_dz = z_next - z
+            z = z_next
+            steps.append(float(np.max(np.linalg.norm(x_next - x, axis=1))))
+            x = x_next
+            # stalled by damping or annealing: one more residual, then stop (converged
+            # only if that residual says so)
+            last_round = steps[-1] < opts.stall_ratio * tol
         rebind_residual = float(np.max(np.linalg.norm(z_free - z, axis=1)))
         timings["solve"] = t_solve
         timings["rebind"] = t_rebind
