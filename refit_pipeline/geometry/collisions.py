@@ -64,11 +64,11 @@ def _layer_offenders(refitter, points, proximity, normals_tri, clearance):
 
     Returns (indices, target heights above the body) for the offenders.
     """
-    from scipy.spatial import cKDTree  # noqa: PLC0415
-
-    parts = np.cumsum([0] + refitter.garment_sizes)
     if len(refitter.garment_sizes) < 2:
         return np.zeros(0, dtype=np.int64), np.zeros(0)
+    from scipy.spatial import cKDTree  # noqa: PLC0415 - 0.2 s to import; layer groups only
+
+    parts = np.cumsum([0] + refitter.garment_sizes)
     cp = proximity.query(points)
     n = normals_tri[cp.triangle]
     height = np.sum((points - cp.point) * n, axis=1)
