@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install browser test test-all demo report bench assets clean
+.PHONY: install browser test test-all demo report bench bench-blender assets clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -46,6 +46,14 @@ report: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/bench_engine.py
+
+# our refit against Blender's Surface Deform (bpy pins numpy < 2, so it gets a venv of its own)
+BENCH_VENV ?= .venv-bench
+bench-blender:
+	test -x $(BENCH_VENV)/bin/python || $(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/python -m pip install -q -e '.[bench,dev]'
+	$(BENCH_VENV)/bin/python bench/bench_vs_blender.py --json docs/bench_vs_blender.json \
+	  --benchmarks docs/BENCHMARKS.md --plot docs/bench_vs_blender.png
 
 assets: $(STAMP)
 	$(PY) sample_assets/generator/build_sample_assets.py

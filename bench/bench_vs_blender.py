@@ -2,8 +2,9 @@
 
 Blender is what many TDs would use instead: bind the garment to the source body with a
 Surface Deform modifier, move the body to the target shape, read the deformed garment.
-Both run here in one process (Blender through ``bpy``, the optional ``bench`` extra:
-``pip install -e '.[bench]'``) on the same sample meshes:
+Both run here in one process (Blender through ``bpy``, the optional ``bench`` extra; bpy
+5.0 pins numpy < 2, so ``make bench-blender`` installs it in a venv of its own,
+``.venv-bench``) on the same sample meshes:
 
 - ours: a one-off in-process ``refit()`` with the intersection post-pass (binding,
   factorisation, refit: everything a call does), and the cost of a further target for a
