@@ -274,7 +274,7 @@ def _vertex_areas(garment: Mesh) -> np.ndarray:
 
 
 def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0,
-                      length: float = 1.0) -> np.ndarray:
+                      length: float = 1.0, areas: np.ndarray | None = None) -> np.ndarray:
     """Per-vertex tightness m_v = w_v × vertex area / ℓ⁴.
 
     With the rings weighted as ∫ |D²φ|² dA (:func:`.affine.ring_weights`), this makes the
@@ -289,12 +289,14 @@ def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, def
     default : float
     length : float
         ℓ in scene units.
+    areas : (n,) float, optional
+        The garment's floored vertex areas, if the caller has them.
 
     Returns
     -------
     (n,) float, positive.
     """
-    area = _vertex_areas(garment)
+    area = _vertex_areas(garment) if areas is None else areas
     if user_weights is None:
         w = np.full(garment.n_vertices, float(default))
     else:
@@ -375,7 +377,8 @@ class GarmentRefitter:
             weights = np.broadcast_to(np.asarray(tightness, dtype=float), (self.garment.n_vertices,)) \
                 if np.ndim(tightness) == 0 else tightness
         self.relax_length = self.options.relax_length * source_body.bbox_diagonal()
-        self.mass = tightness_weights(self.garment, weights, self.options.tightness, self.relax_length)
+        self.areas = _vertex_areas(self.garment)
+        self.mass = tightness_weights(self.garment, weights, self.options.tightness, self.relax_length, self.areas)
 
         # 3. stencils: one-rings, plus whole seam outlines and layer clusters
         self.stencils: Stencils = one_ring_stencils(self.garment)
@@ -390,7 +393,7 @@ class GarmentRefitter:
         if self.options.mode != "warp":
             pts = self.garment.points
             self.laplacian = affine_laplacian(pts, self.stencils,
-                                              ring_weights(pts, self.stencils, _vertex_areas(self.garment)))
+                                              ring_weights(pts, self.stencils, self.areas))
             self.set_terms = affine_set_terms(pts, [m for m, _ in self.sets], [a for _, a in self.sets])
             t3 = time.perf_counter()
             self.timings["assemble"] = t3 - t2
@@ -415,7 +418,7 @@ class GarmentRefitter:
             for verts, share, area in panel_outlines(self.garment):
                 found.append((verts, opts.set_weight * share / share.sum(), area))
         if opts.use_clusters and opts.cluster_weight > 0:
-            areas = _vertex_areas(self.garment)
+            areas = self.areas
             for members in layer_clusters(self.garment, self.source.topology, self.binding.face):
                 a = areas[members]
                 found.append((members, opts.cluster_weight * a / a.sum(), float(a.sum())))
