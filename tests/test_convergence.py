@@ -28,7 +28,7 @@ PRIMS = {"shirt": "/Garment/Shirt", "jacket": "/Garment/Jacket"}
 TARGETS = ("wide", "tall")
 FRAMES = ("1", "2", "3")
 RECORD_KEYS = {"converged": bool, "rounds": int, "residual": float, "rebind_residual": float,
-               "tolerance": float, "residual_ratio": float, "refused_rebindings": int,
+               "tolerance": float, "residual_ratio": float, "refused_rebindings": int, "locked_vertices": int,
                "transport_fallbacks": int}
 SUMMARY_KEYS = {"frames", "not_converged", "worst_residual_ratio", "worst_frame", "refused_rebindings",
                 "transport_fallbacks"}

@@ -218,7 +218,10 @@ class RefitResult:
     tolerance : float
         The tolerance in scene units (``options.tolerance`` × the garment's bbox diagonal).
     refused : int
-        Rebindings refused over all rounds (vertex × round: jumps, sharp turns, flips).
+        Rebindings refused over all rounds (vertex × round: jumps, sharp turns, flips;
+        locked vertices are not counted again every round).
+    locked : int
+        Vertices whose target kept reversing and that kept their binding (``lock_after``).
     warp_points : (n,3) float64
         The initial warp (the ``"warp"`` baseline), for comparisons.
     timings : dict
@@ -242,12 +245,14 @@ class RefitResult:
     rebind_residual: float = 0.0
     tolerance: float = 0.0
     refused: int = 0
+    locked: int = 0
 
     def convergence(self) -> dict:
         """What happened, as plain JSON-able values (recorded per frame in task layers).
 
         Keys: ``converged``, ``rounds``, ``residual``, ``rebind_residual``, ``tolerance``
         (scene units), ``residual_ratio`` (residual / tolerance), ``refused_rebindings``,
+        ``locked_vertices``,
         ``transport_fallbacks``.
         """
         return {
@@ -258,6 +263,7 @@ class RefitResult:
             "tolerance": float(self.tolerance),
             "residual_ratio": float(self.residual / self.tolerance) if self.tolerance > 0 else 0.0,
             "refused_rebindings": int(self.refused),
+            "locked_vertices": int(self.locked),
             "transport_fallbacks": int(self.transport_fallbacks),
         }
 
@@ -562,7 +568,8 @@ class GarmentRefitter:
             raise FloatingPointError("refit produced non-finite points")
         return RefitResult(x, self.split(x), len(steps), residual < tol, steps, warp_points, timings,
                            rebinder.fallbacks, report, residual=residual, rebind_residual=rebind_residual,
-                           tolerance=tol, refused=rebinder.refused)
+                           tolerance=tol, refused=rebinder.refused,
+                           locked=int(rebinder.locked.sum()))
 
     def factor(self, diagonal: np.ndarray) -> SchurSolver:
         """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.
@@ -680,7 +687,7 @@ class _Rebinder:
         self.surface, self.frames, self.ok, self.d = p.surface, p.frames, p.ok, p.d
         self.last_query = p.query
         self.fallbacks += int(p.fallback.sum())
-        self.refused += int(p.stay.sum())
+        self.refused += int((p.stay & ~self.locked).sum())
         return self.target(p)
 
 

@@ -89,7 +89,7 @@ def convergence_custom_data(records: ConvergenceRecords) -> dict[str, dict]:
     ----------
     records : {time code or None: dict}
         Per frame the engine's ``RefitResult.convergence()``: ``converged`` (bool),
-        ``rounds``, ``refused_rebindings``, ``transport_fallbacks`` (int), ``residual``,
+        ``rounds``, ``refused_rebindings``, ``locked_vertices``, ``transport_fallbacks`` (int), ``residual``,
         ``rebind_residual``, ``tolerance`` (scene units), ``residual_ratio`` (float).
     """
     return {frame_key(t): rounded_record(rec) for t, rec in records.items()}
