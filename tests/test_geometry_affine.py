@@ -5,8 +5,7 @@ from refit_pipeline.geometry.affine import (affine_laplacian, affine_projectors,
                                             affine_set_terms, ring_weights)
 from refit_pipeline.geometry.refitter import tightness_weights
 from refit_pipeline.geometry.solver import SchurSolver, SPDSolver
-from refit_pipeline.geometry.stencils import (cluster_sets, layer_clusters, one_ring_stencils, panel_boundary_sets,
-                                              panel_outlines)
+from refit_pipeline.geometry.stencils import layer_clusters, one_ring_stencils, panel_boundary_sets, panel_outlines
 
 from geometry_fixtures import band_garment
 
@@ -98,20 +97,23 @@ def test_set_terms_are_the_weighted_affine_fit_residual_of_each_set():
     np.testing.assert_allclose(SchurSolver(terms.system(base), 40).solve(b), np.linalg.solve(dense, b), atol=1e-9)
 
 
-def test_seam_outlines_and_layer_clusters():
+def test_seam_outlines_weigh_each_vertex_by_its_share_of_the_outline():
     g = band_garment(n_around=24, n_down=6, panels=2)
     outlines = panel_outlines(g)
     assert len(outlines) == 2 == len(panel_boundary_sets(g))
-    for verts, share, area in outlines:
-        # each panel: two seams and two hems; shares add up to the outline's length
-        assert share.sum() > 0 and area > 0
-    total = sum(o[1].sum() for o in outlines)
-    ring_len = 2 * np.pi * 1.05  # hem circumference (two hems), plus 4 seams of the band height
-    assert 1.5 * ring_len < total < 3.0 * ring_len
-    faces = np.zeros(g.n_vertices, dtype=int)
-    faces[:5] = 7
-    groups = cluster_sets(faces)
-    assert any(set(grp) == set(range(5)) for grp in groups)
+    # over both panels the outlines are the two hems once and the two seams twice (one per side)
+    t = g.topology
+    a, b = t.face_vertex_indices, t.face_vertex_indices[t.corner_next]
+    key = np.minimum(a, b) * g.n_vertices + np.maximum(a, b)
+    edges, first, uses = np.unique(key, return_index=True, return_counts=True)
+    islands = g.uv_islands()[t.corner_face]
+    both_islands = np.array([len(set(islands[key == k])) for k in edges])
+    length = np.linalg.norm(g.points[a[first]] - g.points[b[first]], axis=1)
+    expected = length[uses == 1].sum() + 2 * length[both_islands == 2].sum()
+    assert np.isclose(sum(share.sum() for _, share, _ in outlines), expected, rtol=1e-12)
+    assert np.isclose(sum(area for _, _, area in outlines), g.face_areas().sum(), rtol=1e-12)
+    for verts, share, _ in outlines:
+        assert np.all(share > 0) and len(np.unique(verts)) == len(verts)
 
 
 def test_layer_clusters_only_where_two_sheets_cover_the_body():

@@ -35,7 +35,6 @@ __all__ = [
     "one_ring_stencils",
     "panel_boundary_sets",
     "panel_outlines",
-    "cluster_sets",
     "sheet_labels",
     "layer_clusters",
 ]
@@ -149,40 +148,6 @@ def sheet_labels(mesh: Mesh, binding_faces: np.ndarray) -> np.ndarray:
     n = mesh.n_vertices
     g = sp.csr_matrix((np.ones(int(keep.sum())), (adj.row[keep], adj.col[keep])), shape=(n, n))
     return connected_components(g, directed=False)[1]
-
-
-def cluster_sets(binding_faces: np.ndarray, heights: np.ndarray | None = None,
-                 sheets: np.ndarray | None = None) -> list[np.ndarray]:
-    """Garment vertices grouped by the body face they are bound to.
-
-    Parameters
-    ----------
-    binding_faces : (n,) int
-        Body face of every garment vertex.
-    heights : (n,) float, optional
-        Signed offset above the body; used to order members so a subset keeps every layer.
-    sheets : (n,) int, optional
-        :func:`sheet_labels`; when given, only faces covered by two or more sheets form
-        clusters (a single sheet is already held together by its one-rings).
-
-    Returns
-    -------
-    list of (c_i,) int arrays with c_i >= 2, each ordered by height when given.
-    """
-    binding_faces = np.asarray(binding_faces)
-    order = np.lexsort((heights if heights is not None else np.zeros(len(binding_faces)), binding_faces))
-    f = binding_faces[order]
-    cut = np.flatnonzero(np.diff(f)) + 1
-    if sheets is not None:
-        # faces whose members span >= 2 sheet patches
-        pair = np.unique(np.stack([binding_faces, sheets], 1), axis=0)
-        faces, n_sheets = np.unique(pair[:, 0], return_counts=True)
-        multi = set(faces[n_sheets >= 2].tolist())
-        groups = [g for g in np.split(order, cut) if g.size >= 2 and int(binding_faces[g[0]]) in multi]
-        return groups
-    return [g for g in np.split(order, cut) if g.size >= 2]
-
-
 
 
 def one_ring_stencils(mesh: Mesh) -> Stencils:
