@@ -332,7 +332,8 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
     """One-off refit of GARMENT from SOURCE to TARGET, no config needed.
 
     OUTPUT references the garment asset at its own prim path and carries the refit
-    points (one time sample per frame) over it.
+    points (one time sample per frame) over it, with each frame's convergence record
+    in the mesh prims' customData (refit:convergence); the last log line sums it up.
     """
     from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
     from refit_pipeline.pipeline.frames import parse_frames
