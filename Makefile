@@ -22,10 +22,11 @@ browser:
 	@chromium --version
 
 # default suite: fast (under ~10 minutes on 2 cores); slow tests are in test-all
-test: $(STAMP)
+# the report tests need the browser: `make test` installs it first (apt; root or passwordless sudo)
+test: $(STAMP) browser
 	$(PY) -m pytest -q
 
-test-all: $(STAMP)
+test-all: $(STAMP) browser
 	$(PY) -m pytest -q -m ''
 
 demo: $(STAMP)
