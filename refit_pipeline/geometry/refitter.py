@@ -10,10 +10,12 @@ Per target:
 1. initial warp: every bound point is re-evaluated on the target (same face, same
    coordinates) and its displacement rotated by the blended source→target rotation;
 2. relaxation: solve A X = diag(m) Z, A = L + diag(m) (smooth, affine-invariant);
-3. rebinding: closest point of X on the target; the displacement is transported to the
-   new point through the body frame field; Z = new point + displacement;
-4. repeat 2-3 until the largest point change falls below ``tolerance`` × the garment's
-   bounding-box diagonal, or ``max_iterations``.
+3. rebinding: closest point of X on the target; the displacement is carried to the new
+   point (smallest rotation between the normals, or a body frame field); Z = new point +
+   displacement;
+4. repeat 2-3 until one more round without damping or annealing would move no point by
+   more than ``tolerance`` × the garment's bounding-box diagonal (converged), the damped
+   rounds stall, or ``max_iterations``.
 
 Weights (resolution independent, see :mod:`.affine`): ring v weighs area_v / (k_v r_v⁴),
 tightness m_v = w_v area_v / ℓ⁴ with ℓ = ``relax_length`` × the source body's bounding-box
@@ -424,9 +426,8 @@ class GarmentRefitter:
             for verts, share, area in panel_outlines(self.garment):
                 found.append((verts, opts.set_weight * share / share.sum(), area))
         if opts.use_clusters and opts.cluster_weight > 0:
-            areas = self.areas
             for members in layer_clusters(self.garment, self.source.topology, self.binding.face):
-                a = areas[members]
+                a = self.areas[members]
                 found.append((members, opts.cluster_weight * a / a.sum(), float(a.sum())))
         sets = []
         for members, q, area in found:
@@ -681,14 +682,13 @@ class _Rebinder:
         """(n,3) the proposal's rebinding target z = binding point + displacement."""
         return p.surface.point + p.d
 
-    def commit(self, p: _Proposal) -> np.ndarray:
-        """Make a proposal the binding state; returns its target."""
+    def commit(self, p: _Proposal) -> None:
+        """Make a proposal the binding state."""
         self.face_before = self.surface.face.copy()
         self.surface, self.frames, self.ok, self.d = p.surface, p.frames, p.ok, p.d
         self.last_query = p.query
         self.fallbacks += int(p.fallback.sum())
         self.refused += int((p.stay & ~self.locked).sum())
-        return self.target(p)
 
 
 def refit(garment: Mesh | Sequence[Mesh], source_body: Mesh, target_body: Mesh,

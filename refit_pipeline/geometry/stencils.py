@@ -186,8 +186,7 @@ def layer_clusters(mesh: Mesh, body_topology, binding_faces: np.ndarray) -> list
     if multi.size == 0:
         return []
     t = body_topology
-    face_vertex = sp.csr_matrix((np.ones(t.face_vertex_indices.size), (t.corner_face, t.face_vertex_indices)),
-                                shape=(t.n_faces, t.n_vertices))
+    face_vertex = t.vertex_face_incidence.T.tocsr()  # (faces, body vertices)
     hubs = np.unique(face_vertex[multi].indices)  # body vertices of multi-sheet faces
     n = mesh.n_vertices
     bound = sp.csr_matrix((np.ones(n), (binding_faces, np.arange(n))), shape=(t.n_faces, n))

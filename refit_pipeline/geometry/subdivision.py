@@ -17,8 +17,7 @@ from .mesh import Mesh
 __all__ = ["subdivide"]
 
 
-def _split(counts: np.ndarray, corner_ids: np.ndarray, n: int, offsets: np.ndarray, nxt: np.ndarray,
-           face: np.ndarray):
+def _split(counts: np.ndarray, corner_ids: np.ndarray, n: int, nxt: np.ndarray, face: np.ndarray):
     """New corner ids and the (m, n) blend matrix for one corner-indexed attribute.
 
     ``corner_ids`` are indices into an attribute of ``n`` values (points or uvs); returns
@@ -64,11 +63,11 @@ def subdivide(mesh: Mesh, levels: int = 1) -> tuple[Mesh, sp.csr_matrix]:
     for _ in range(levels):
         t = mesh.topology
         quads, blend = _split(t.face_vertex_counts, t.face_vertex_indices, mesh.n_vertices,
-                              t.face_offsets, t.corner_next, t.corner_face)
+                              t.corner_next, t.corner_face)
         uv = uvi = None
         if mesh.uv is not None:
             uvi, uv_blend = _split(t.face_vertex_counts, mesh.uv_indices, mesh.uv.shape[0],
-                                   t.face_offsets, t.corner_next, t.corner_face)
+                                   t.corner_next, t.corner_face)
             uv = uv_blend @ mesh.uv
         counts = np.full(quads.size // 4, 4, dtype=np.int64)
         mesh = Mesh(blend @ mesh.points, counts, quads, uv, uvi, mesh.name)
