@@ -134,7 +134,8 @@ def _kill_and_resume(tmp_path: Path, kills: int, seed: int, extra: tuple[str, ..
         _kill_group(proc)  # and any worker processes it left
         _assert_consistent(out, reference)
         task_files = {r for r in tree_hashes(out) if r.startswith("tasks/")} if out.is_dir() else set()
-        partial += 0 < len(task_files) < sum(r.startswith("tasks/") for r in reference)
+        finished = {r for r in task_files if ".tmp" not in r}  # a temporary is not a task file yet
+        partial += 0 < len(finished) < sum(r.startswith("tasks/") for r in reference)
         history.append(sorted(task_files))
     # the first kill is at write step 2..9 of a full run: some task files are there, not all
     assert partial, f"no kill landed between two task files: {history}"
