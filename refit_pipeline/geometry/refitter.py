@@ -224,6 +224,9 @@ class RefitResult:
         locked vertices are not counted again every round).
     locked : int
         Vertices whose target kept reversing and that kept their binding (``lock_after``).
+    round_residuals : list of float
+        The fixed-point residual of every round, NaN where it was not solved for (while
+        the last step exceeded ``RESIDUAL_AFTER_STEP`` tolerances).
     warp_points : (n,3) float64
         The initial warp (the ``"warp"`` baseline), for comparisons.
     timings : dict
@@ -248,6 +251,7 @@ class RefitResult:
     tolerance: float = 0.0
     refused: int = 0
     locked: int = 0
+    round_residuals: list = field(default_factory=list)
 
     def convergence(self) -> dict:
         """What happened, as plain JSON-able values (recorded per frame in task layers).
@@ -325,6 +329,13 @@ def _require_area(mesh: Mesh, role: str) -> None:
     if not (mesh.face_areas() > 0).any():
         raise InputError(f"{mesh.name or 'mesh'}: every face of the {role} has zero area "
                          "(collapsed to a point or a line)")
+
+
+# The fixed-point residual is solved for only once the last step is below this many
+# tolerances: over 220 rounds of the sample refits (bench/bench_rounds.py) it was never
+# below tolerance while the step was above 2, and skipping it saves half the solves of
+# the early rounds.
+RESIDUAL_AFTER_STEP = 4.0
 
 
 class GarmentRefitter:
@@ -515,6 +526,7 @@ class GarmentRefitter:
         reversals = np.zeros(len(z), dtype=np.int64)
         last_dz = np.zeros_like(z)
         last_round = False
+        round_residuals: list[float] = []
         while True:
             # one round without damping or annealing (the residual), and the damped round
             # the loop would take, relaxed in one solve
@@ -533,10 +545,14 @@ class GarmentRefitter:
             final = last_round or len(steps) >= opts.max_iterations
             if final or np.all(new_gain == 1.0):
                 x_free = x_next = relax(z_free)
+            elif steps[-1] > RESIDUAL_AFTER_STEP * tol:
+                # the residual cannot be below tolerance yet: skip its solve
+                x_free, x_next = None, relax(z_next)
             else:
                 both = relax(np.hstack([z_free, z_next]))
                 x_free, x_next = both[:, :3], both[:, 3:]
-            residual = float(np.max(np.linalg.norm(x_free - x, axis=1)))
+            residual = np.inf if x_free is None else float(np.max(np.linalg.norm(x_free - x, axis=1)))
+            round_residuals.append(residual if x_free is not None else float("nan"))
             if residual < tol or final:
                 break
             rebinder.commit(proposal)
@@ -570,7 +586,7 @@ class GarmentRefitter:
         return RefitResult(x, self.split(x), len(steps), residual < tol, steps, warp_points, timings,
                            rebinder.fallbacks, report, residual=residual, rebind_residual=rebind_residual,
                            tolerance=tol, refused=rebinder.refused,
-                           locked=int(rebinder.locked.sum()))
+                           locked=int(rebinder.locked.sum()), round_residuals=round_residuals)
 
     def factor(self, diagonal: np.ndarray) -> SchurSolver:
         """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.
@@ -647,12 +663,25 @@ class _Rebinder:
             return frames, np.ones(len(n), dtype=bool)
         return frames_at(surface, self.body, self.normals, self.field)
 
+    def _query(self, query: np.ndarray) -> SurfacePoints:
+        """Closest points of ``query`` (n,3); locked vertices keep their binding unqueried."""
+        if not self.locked.any():
+            return self.proximity.query(query)
+        active = np.flatnonzero(~self.locked)
+        found = self.proximity.query(query[active])
+        s = self.surface
+        new = SurfacePoints(s.triangle.copy(), s.bary.copy(), s.point.copy(),
+                            np.linalg.norm(query - s.point, axis=1), s.face.copy())
+        for name in ("triangle", "bary", "point", "distance", "face"):
+            getattr(new, name)[active] = getattr(found, name)
+        return new
+
     def propose(self, x: np.ndarray) -> _Proposal:
         """Rebind points ``x`` (n,3): new surface points and displacements (state unchanged)."""
         opts, d, surface = self.opts, self.d, self.surface
         # (x - d) is where the binding point belongs for the current displacement
         query = (x - d + self.anchor_w * self.anchor_points) / (1.0 + self.anchor_w)
-        new = self.proximity.query(query)
+        new = self._query(query)
         frames, ok = self._frames(new)
         if self.field is None:
             new_d = apply_rotations(rotation_between(self.frames[:, :, 2], frames[:, :, 2]), d)

@@ -14,6 +14,8 @@ Backends, in the order ``"auto"`` tries them:
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -41,9 +43,12 @@ class SPDSolver:
     """
 
     def __init__(self, matrix: sp.spmatrix, backend: str = "auto"):
+        t0 = time.perf_counter()
         a = sp.csr_matrix(matrix)
         a.sum_duplicates()
+        self.matrix = a
         self.n = a.shape[0]
+        self.column_seconds = None  # measured cost of one right-hand side (see solve)
         order = BACKENDS if backend == "auto" else (backend,)
         if backend != "auto" and backend not in BACKENDS:
             raise ValueError(f"unknown solver backend {backend!r}; choose from {BACKENDS}")
@@ -57,6 +62,11 @@ class SPDSolver:
                 continue
             self.backend = name
             break
+        self.factor_seconds = time.perf_counter() - t0
+
+    def with_diagonal(self, d: np.ndarray) -> "SPDSolver":
+        """A new factor of ``A + diag(d)``, ``d`` (n,) float, with the same backend."""
+        return SPDSolver(self.matrix + sp.diags(np.asarray(d, dtype=np.float64)), self.backend)
 
     # -- backends ---------------------------------------------------------------
     def _factor_cvxopt(self, a):
@@ -100,6 +110,13 @@ class SPDSolver:
         Same shape as ``rhs``, float64.
         """
         b = np.ascontiguousarray(rhs, dtype=np.float64)
+        t0 = time.perf_counter()
+        x = self._solve(b)
+        per_column = (time.perf_counter() - t0) / max(1, b.size // max(self.n, 1))
+        self.column_seconds = per_column if self.column_seconds is None else min(self.column_seconds, per_column)
+        return x
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
         if self.backend == "cvxopt":
             cvxopt, factor = self._cvx
             m = cvxopt.matrix(b.reshape(self.n, -1))
@@ -135,6 +152,20 @@ class SchurSolver:
         self.n = int(n)
         self.backend = self._full.backend
 
+    @property
+    def factor_seconds(self) -> float:
+        return self._full.factor_seconds
+
+    @property
+    def column_seconds(self) -> float | None:
+        return self._full.column_seconds
+
+    def with_diagonal(self, d: np.ndarray) -> "SchurSolver":
+        """A new factor of the system with ``diag(d)`` (n,) added on the first n unknowns."""
+        full = np.zeros(self._full.n)
+        full[:self.n] = d
+        return SchurSolver(self._full.matrix + sp.diags(full), self.n, self.backend)
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve S x = rhs; ``rhs`` (n,) or (n,k) float, same shape returned."""
         b = np.asarray(rhs, dtype=np.float64)
@@ -154,14 +185,24 @@ class DiagonalUpdate:
     updated vertices that grows round by round costs one back-substitution per new
     vertex instead of a new factorisation (the post-pass pins more vertices every round).
 
+    A back-substitution per column is not always cheaper than a new factor: on a layer
+    group's system (36k unknowns, a dense factor) one column costs ~20 ms and a factor
+    ~0.5 s. Where the new columns would cost more than ``refactor_ratio`` factorisations
+    (both measured on this machine, this matrix), ``A + diag(d)`` is factored instead.
+    Both paths give the same solution to round-off.
+
     Parameters
     ----------
-    solver : SPDSolver
+    solver : SPDSolver or SchurSolver
         The factor of A (n × n).
+    refactor_ratio : float
+        Column cost, in factorisations, above which a new factor is taken.
     """
 
-    def __init__(self, solver: SPDSolver):
+    def __init__(self, solver, refactor_ratio: float = 1.0):
         self.solver = solver
+        self.refactor_ratio = refactor_ratio
+        self.refactored = 0  # solves done with a new factor instead of Woodbury
         self._cols: dict[int, int] = {}  # vertex -> column of Z
         self._z = np.zeros((solver.n, 0))
 
@@ -175,6 +216,14 @@ class DiagonalUpdate:
                 self._cols[i] = len(self._cols)
             self._z = np.hstack([self._z, z])
         return self._z[:, [self._cols[int(i)] for i in idx]]
+
+    def _refactor_cheaper(self, idx: np.ndarray) -> bool:
+        per_column = self.solver.column_seconds
+        if per_column is None:  # no solve timed yet: time one right-hand side
+            self.solver.solve(np.zeros(self.solver.n))
+            per_column = self.solver.column_seconds
+        new = sum(int(i) not in self._cols for i in idx)
+        return new * per_column > self.refactor_ratio * self.solver.factor_seconds
 
     def solve(self, idx: np.ndarray, d: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """Solve ``(A + diag(d at idx)) x = rhs``.
@@ -193,8 +242,13 @@ class DiagonalUpdate:
         """
         from scipy.linalg import cho_factor, cho_solve  # noqa: PLC0415
 
-        x0 = self.solver.solve(rhs)
         idx = np.asarray(idx, dtype=np.int64)
+        if idx.size and self._refactor_cheaper(idx):
+            self.refactored += 1
+            diagonal = np.zeros(self.solver.n)
+            diagonal[idx] = d
+            return self.solver.with_diagonal(diagonal).solve(rhs)
+        x0 = self.solver.solve(rhs)
         if idx.size == 0:
             return x0
         z = self._columns(idx)
