@@ -153,6 +153,10 @@ def test_diagonal_update_equals_a_fresh_factorisation(refactor_ratio):
         d = 1e3 * rng.uniform(0.5, 2.0, pinned.size)
         direct = SPDSolver((a + sp.diags(np.bincount(pinned, d, minlength=n))).tocsr()).solve(rhs)
         np.testing.assert_allclose(update.solve(pinned, d, rhs), direct, rtol=1e-8, atol=1e-10)
+    assert (update.refactored == 3) == (refactor_ratio == 0.0)
+    # a smaller set (a decrease: back to A's factor) and changed weights
+    fewer, d2 = pinned[::2], 2e3 * rng.uniform(0.5, 2.0, pinned[::2].size)
+    direct = SPDSolver((a + sp.diags(np.bincount(fewer, d2, minlength=n))).tocsr()).solve(rhs)
+    np.testing.assert_allclose(update.solve(fewer, d2, rhs), direct, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(update.solve(np.array([], dtype=np.int64), np.array([]), rhs[:, 0]),
                                SPDSolver(a).solve(rhs[:, 0]))
-    assert (update.refactored == 3) == (refactor_ratio == 0.0)

@@ -177,41 +177,46 @@ class SchurSolver:
 
 
 class DiagonalUpdate:
-    """Solves with ``A + diag(d)``, ``d`` nonzero on a few vertices, reusing A's factor.
+    """Solves with ``A + diag(d)``, ``d`` nonzero on a few vertices, reusing a factor.
 
     Woodbury identity with U = the columns of the identity at the updated vertices:
-    ``(A + U D Uᵀ)⁻¹ b = x₀ - Z (D⁻¹ + Uᵀ Z)⁻¹ Uᵀ x₀`` where ``x₀ = A⁻¹ b`` and
-    ``Z = A⁻¹ U``. ``Z``'s columns are solved once per vertex and kept, so a set of
-    updated vertices that grows round by round costs one back-substitution per new
-    vertex instead of a new factorisation (the post-pass pins more vertices every round).
+    ``(B + U D Uᵀ)⁻¹ b = x₀ - Z (D⁻¹ + Uᵀ Z)⁻¹ Uᵀ x₀`` where ``x₀ = B⁻¹ b`` and
+    ``Z = B⁻¹ U``, B the factored base (A itself at first). ``Z``'s columns are solved
+    once per vertex and kept, so a set of updated vertices that grows round by round costs
+    one back-substitution per new vertex instead of a new factorisation (the post-pass
+    pins more vertices every round).
 
-    A back-substitution per column is not always cheaper than a new factor: on a layer
-    group's system (36k unknowns, a dense factor) one column costs ~20 ms and a factor
-    ~0.5 s. Where the new columns would cost more than ``refactor_ratio`` factorisations
-    (both measured on this machine, this matrix), ``A + diag(d)`` is factored instead.
-    Both paths give the same solution to round-off.
+    A back-substitution per column is not always cheaper than a factor: on a layer group's
+    system (36k unknowns, a dense factor) one column costs ~20 ms and a factor ~0.5 s.
+    Where a solve's new columns would cost more than ``refactor_ratio`` factorisations
+    (both timed on this matrix), ``A + diag(d)`` is factored and becomes the base: later
+    solves then need columns only for vertices whose ``d`` differs from the base's. Both
+    paths give the same solution to round-off.
 
     Parameters
     ----------
     solver : SPDSolver or SchurSolver
         The factor of A (n × n).
     refactor_ratio : float
-        Column cost, in factorisations, above which a new factor is taken.
+        Column cost, in factorisations, above which a new base is factored.
     """
 
     def __init__(self, solver, refactor_ratio: float = 1.0):
-        self.solver = solver
+        self._a = solver  # the factor of A
+        self.solver = solver  # the base factor B
+        self.n = solver.n
         self.refactor_ratio = refactor_ratio
-        self.refactored = 0  # solves done with a new factor instead of Woodbury
+        self.refactored = 0  # new bases factored
+        self._base_d = np.zeros(self.n)  # B = A + diag(_base_d)
         self._cols: dict[int, int] = {}  # vertex -> column of Z
-        self._z = np.zeros((solver.n, 0))
+        self._z = np.zeros((self.n, 0))
 
     def _columns(self, idx: np.ndarray) -> np.ndarray:
         new = [int(i) for i in idx if int(i) not in self._cols]
         if new:
-            e = np.zeros((self.solver.n, len(new)))
+            e = np.zeros((self.n, len(new)))
             e[new, np.arange(len(new))] = 1.0
-            z = self.solver.solve(e).reshape(self.solver.n, len(new))
+            z = self.solver.solve(e).reshape(self.n, len(new))
             for i in new:
                 self._cols[i] = len(self._cols)
             self._z = np.hstack([self._z, z])
@@ -220,7 +225,7 @@ class DiagonalUpdate:
     def _refactor_cheaper(self, idx: np.ndarray) -> bool:
         per_column = self.solver.column_seconds
         if per_column is None:  # no solve timed yet: time one right-hand side
-            self.solver.solve(np.zeros(self.solver.n))
+            self.solver.solve(np.zeros(self.n))
             per_column = self.solver.column_seconds
         new = sum(int(i) not in self._cols for i in idx)
         return new * per_column > self.refactor_ratio * self.solver.factor_seconds
@@ -243,18 +248,27 @@ class DiagonalUpdate:
         from scipy.linalg import cho_factor, cho_solve  # noqa: PLC0415
 
         idx = np.asarray(idx, dtype=np.int64)
-        if idx.size and self._refactor_cheaper(idx):
+        diagonal = np.zeros(self.n)
+        diagonal[idx] = d
+        change = diagonal - self._base_d
+        if np.any(change < 0):  # a decrease is no SPD update of the base: start over from A
+            self.solver, self._base_d = self._a, np.zeros(self.n)
+            self._cols, self._z = {}, np.zeros((self.n, 0))
+            change = diagonal
+        upd = np.flatnonzero(change)
+        if upd.size and self._refactor_cheaper(upd):
+            self.solver = self.solver.with_diagonal(change)
+            self._base_d = diagonal
+            self._cols, self._z = {}, np.zeros((self.n, 0))
             self.refactored += 1
-            diagonal = np.zeros(self.solver.n)
-            diagonal[idx] = d
-            return self.solver.with_diagonal(diagonal).solve(rhs)
+            upd = upd[:0]
         x0 = self.solver.solve(rhs)
-        if idx.size == 0:
+        if upd.size == 0:
             return x0
-        z = self._columns(idx)
-        s = z[idx, :] + np.diag(1.0 / np.asarray(d, dtype=np.float64))
+        z = self._columns(upd)
+        s = z[upd, :] + np.diag(1.0 / change[upd])
         s = 0.5 * (s + s.T)
         c = cho_factor(s)
-        x0_2d = x0.reshape(self.solver.n, -1)
-        x = x0_2d - z @ cho_solve(c, x0_2d[idx])
+        x0_2d = x0.reshape(self.n, -1)
+        x = x0_2d - z @ cho_solve(c, x0_2d[upd])
         return x.reshape(x0.shape)
