@@ -5,17 +5,20 @@ source body once (binding, tightness, stencils, the affine-invariant system matr
 its Cholesky factorisation); :meth:`GarmentRefitter.refit` then moves the garment to any
 number of target bodies, reusing all of it.
 
-Per target:
+Per target (:meth:`GarmentRefitter.refit`):
 
-1. initial warp: every bound point is re-evaluated on the target (same face, same
-   coordinates) and its displacement rotated by the blended source→target rotation;
-2. relaxation: solve A X = diag(m) Z, A = L + diag(m) (smooth, affine-invariant);
-3. rebinding: closest point of X on the target; the displacement is carried to the new
-   point (smallest rotation between the normals, or a body frame field); Z = new point +
-   displacement;
-4. repeat 2-3 until one more round without damping or annealing would move no point by
-   more than ``tolerance`` × the garment's bounding-box diagonal (converged), the damped
-   rounds stall, or ``max_iterations``.
+1. :meth:`~GarmentRefitter.warp`: every bound point is re-evaluated on the target (same
+   face, same coordinates) and its displacement rotated by the blended source→target
+   rotation;
+2. :meth:`~GarmentRefitter.relax`: solve A X = diag(m) Z, A = L + diag(m) (smooth,
+   affine-invariant);
+3. rebinding (:class:`_Rebinder`): closest point of X on the target; the displacement is
+   carried to the new point (smallest rotation between the normals, or a body frame
+   field); Z = new point + displacement;
+4. :class:`_RelaxRebindLoop` repeats 2-3 until one more round without damping or
+   annealing would move no point by more than ``tolerance`` × the garment's bounding-box
+   diagonal (converged), the damped rounds stall, or ``max_iterations``;
+5. :meth:`~GarmentRefitter.settle`: the intersection post-pass, when asked for.
 
 Weights (resolution independent, see :mod:`.affine`): ring v weighs area_v / (k_v r_v⁴),
 tightness m_v = w_v area_v / ℓ⁴ with ℓ = ``relax_length`` × the source body's bounding-box
@@ -483,6 +486,9 @@ class GarmentRefitter:
     def refit(self, target_body: Mesh) -> RefitResult:
         """Refit the prepared garment(s) to one target body.
 
+        The steps: :meth:`warp`, then rounds of :class:`_RelaxRebindLoop` (relax, rebind)
+        until the fixed point, then :meth:`settle` (the intersection post-pass, if on).
+
         Parameters
         ----------
         target_body : Mesh
@@ -498,95 +504,59 @@ class GarmentRefitter:
         _require_area(target_body, "target body")
         rotations = vertex_rotations(self.source, target_body)
         z, d = self.warp(target_body, rotations)
-        warp_points = z.copy()
         timings = {"warp": time.perf_counter() - t0}
         tol = opts.tolerance * self.bbox_diagonal
         if opts.mode == "warp" or opts.max_iterations == 0:
-            return RefitResult(z, self.split(z), 0, True, [], warp_points, timings, tolerance=tol)
+            return RefitResult(z, self.split(z), 0, True, [], z.copy(), timings, tolerance=tol)
 
         t1 = time.perf_counter()
         rebinder = _Rebinder(self, target_body, rotations, z, d)
         timings["frames"] = time.perf_counter() - t1
-
-        m = self.mass[:, None]
-        t_solve = t_rebind = 0.0
-
-        def relax(targets):
-            nonlocal t_solve
-            ta = time.perf_counter()
-            out = self.solver.solve(m * targets)
-            t_solve += time.perf_counter() - ta
-            return out
-
-        x = relax(z)
-        steps = [float(np.max(np.linalg.norm(x - z, axis=1)))]
-        # per-vertex damping of the rebinding target: a vertex whose target reverses
-        # direction between rounds (a two-state cycle over a body crease) takes half steps
-        gain = np.ones(len(z))
-        reversals = np.zeros(len(z), dtype=np.int64)
-        last_dz = np.zeros_like(z)
-        last_round = False
-        round_residuals: list[float] = []
-        while True:
-            # one round without damping or annealing (the residual), and the damped round
-            # the loop would take, relaxed in one solve
-            tb = time.perf_counter()
-            proposal = rebinder.propose(x)
-            t_rebind += time.perf_counter() - tb
-            z_free = rebinder.target(proposal)
-            dz = z_free - z
-            new_gain, reversed_ = gain, np.zeros(len(z), dtype=bool)
-            if opts.damping:
-                reversed_ = np.sum(dz * last_dz, axis=1) < 0
-                new_gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
-            # past `anneal_after` rounds, rebinding settles: targets move less every round
-            new_gain = np.minimum(new_gain, opts.anneal_rate ** max(0, len(steps) - opts.anneal_after))
-            z_next = z + dz * new_gain[:, None]
-            final = last_round or len(steps) >= opts.max_iterations
-            if final or np.all(new_gain == 1.0):
-                x_free = x_next = relax(z_free)
-            elif steps[-1] > RESIDUAL_AFTER_STEP * tol:
-                # the residual cannot be below tolerance yet: skip its solve
-                x_free, x_next = None, relax(z_next)
-            else:
-                both = relax(np.hstack([z_free, z_next]))
-                x_free, x_next = both[:, :3], both[:, 3:]
-            residual = np.inf if x_free is None else float(np.max(np.linalg.norm(x_free - x, axis=1)))
-            round_residuals.append(residual if x_free is not None else float("nan"))
-            if residual < tol or final:
-                break
-            rebinder.commit(proposal)
-            gain = new_gain
-            if opts.damping and opts.lock_after:
-                # a vertex whose target keeps reversing has no fixed point nearby (a hem
-                # vertex between two legs): it keeps its binding from now on
-                reversals += reversed_
-                rebinder.locked |= reversals >= opts.lock_after
-            last_dz = z_next - z
-            z = z_next
-            steps.append(float(np.max(np.linalg.norm(x_next - x, axis=1))))
-            x = x_next
-            # stalled by damping or annealing: one more residual, then stop (converged
-            # only if that residual says so)
-            last_round = steps[-1] < opts.stall_ratio * tol
-        rebind_residual = float(np.max(np.linalg.norm(z_free - z, axis=1)))
-        timings["solve"] = t_solve
-        timings["rebind"] = t_rebind
-        report = None
+        loop = _RelaxRebindLoop(self, rebinder, z, tol)
+        while loop.round():
+            pass
+        timings["solve"], timings["rebind"] = loop.t_solve, loop.t_rebind
+        x, report = loop.x, None
         if opts.resolve_intersections and self.solver is not None:
-            from .collisions import resolve_intersections  # noqa: PLC0415
-
             tc = time.perf_counter()
-            x, report = resolve_intersections(self, x, target_body, clearance=opts.clearance,
-                                              proximity=rebinder.proximity)
+            x, report = self.settle(x, target_body, rebinder.proximity)
             timings["intersections"] = time.perf_counter() - tc
         timings["total"] = time.perf_counter() - t0
         if not np.all(np.isfinite(x)):  # pragma: no cover - would be a solver bug
             raise FloatingPointError("refit produced non-finite points")
-        return RefitResult(x, self.split(x), len(steps), residual < tol, steps, warp_points, timings,
-                           rebinder.fallbacks, report, residual=residual, rebind_residual=rebind_residual,
-                           tolerance=tol, refused=rebinder.refused,
-                           locked=int(rebinder.locked.sum()), round_residuals=round_residuals)
+        return RefitResult(x, self.split(x), len(loop.steps), loop.residual < tol, loop.steps, z, timings,
+                           rebinder.fallbacks, report, residual=loop.residual,
+                           rebind_residual=loop.rebind_residual, tolerance=tol, refused=rebinder.refused,
+                           locked=int(rebinder.locked.sum()), round_residuals=loop.round_residuals)
+
+    def relax(self, targets: np.ndarray) -> np.ndarray:
+        """Relaxation: the smooth affine-invariant fit to rebinding targets.
+
+        Solves (L + diag(m) + set terms) X = diag(m) Z with the prepared factor.
+
+        Parameters
+        ----------
+        targets : (n,3k) float
+            k sets of targets Z side by side (one solve for all).
+
+        Returns
+        -------
+        (n,3k) float
+        """
+        return self.solver.solve(self.mass[:, None] * targets)
+
+    def settle(self, points: np.ndarray, target_body: Mesh, proximity: BodyProximity | None = None):
+        """The intersection post-pass (:func:`.collisions.resolve_intersections`).
+
+        Returns
+        -------
+        points : (n,3) float
+        report : IntersectionReport
+        """
+        from .collisions import resolve_intersections  # noqa: PLC0415
+
+        return resolve_intersections(self, points, target_body, clearance=self.options.clearance,
+                                     proximity=proximity)
 
     def factor(self, diagonal: np.ndarray) -> SchurSolver:
         """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.
@@ -596,6 +566,102 @@ class GarmentRefitter:
         """
         return SchurSolver(self.set_terms.system(self.laplacian + sp.diags(diagonal)),
                            self.garment.n_vertices, self.options.solver)
+
+
+class _RelaxRebindLoop:
+    """Rounds of relax and rebind for one refit, from the warp to the fixed point.
+
+    Each :meth:`round` rebinds the current points, relaxes to the new targets and
+    measures the fixed-point residual: the largest point change of a round WITHOUT
+    damping or annealing. It stops when that residual is below ``tol`` (converged), when
+    the damped rounds stall (one more residual, then stop), or at ``max_iterations``.
+
+    Per-vertex damping: a vertex whose target reverses direction between rounds (a
+    two-state cycle over a body crease) takes half steps; one that reverses
+    ``lock_after`` times keeps its binding (no fixed point nearby: a hem vertex between
+    two legs). Past ``anneal_after`` rounds every target's step shrinks by
+    ``anneal_rate`` per round.
+
+    Attributes
+    ----------
+    x : (n,3) float
+        The current points (relaxed).
+    steps : list of float
+        Largest point change of every round, scene units.
+    residual, rebind_residual : float
+        Of the last round (see :class:`RefitResult`).
+    round_residuals : list of float
+    """
+
+    def __init__(self, refitter: GarmentRefitter, rebinder: "_Rebinder", warp: np.ndarray, tol: float):
+        self.refitter, self.rebinder, self.opts, self.tol = refitter, rebinder, refitter.options, tol
+        self.t_solve = self.t_rebind = 0.0
+        self.z = warp
+        self.x = self._relax(warp)
+        self.steps = [float(np.max(np.linalg.norm(self.x - warp, axis=1)))]
+        n = len(warp)
+        self.gain = np.ones(n)
+        self.reversals = np.zeros(n, dtype=np.int64)
+        self.last_dz = np.zeros_like(warp)
+        self.last_round = False
+        self.residual = np.inf
+        self.rebind_residual = 0.0
+        self.round_residuals: list[float] = []
+
+    def _relax(self, targets: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        out = self.refitter.relax(targets)
+        self.t_solve += time.perf_counter() - t0
+        return out
+
+    def _gains(self, dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Next per-vertex gains (n,) and which targets reversed (n,) bool."""
+        opts, gain = self.opts, self.gain
+        reversed_ = np.zeros(len(dz), dtype=bool)
+        if opts.damping:
+            reversed_ = np.sum(dz * self.last_dz, axis=1) < 0
+            gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
+        # past `anneal_after` rounds, rebinding settles: targets move less every round
+        gain = np.minimum(gain, opts.anneal_rate ** max(0, len(self.steps) - opts.anneal_after))
+        return gain, reversed_
+
+    def round(self) -> bool:
+        """One rebind + relax round; False once the loop is done."""
+        opts, tol, x, z = self.opts, self.tol, self.x, self.z
+        t0 = time.perf_counter()
+        proposal = self.rebinder.propose(x)
+        self.t_rebind += time.perf_counter() - t0
+        z_free = self.rebinder.target(proposal)
+        dz = z_free - z
+        gain, reversed_ = self._gains(dz)
+        z_next = z + dz * gain[:, None]
+        # the undamped round (for the residual) and the damped round, in one solve
+        final = self.last_round or len(self.steps) >= opts.max_iterations
+        if final or np.all(gain == 1.0):
+            x_free = x_next = self._relax(z_free)
+        elif self.steps[-1] > RESIDUAL_AFTER_STEP * tol:
+            x_free, x_next = None, self._relax(z_next)  # the residual cannot be below tolerance yet
+        else:
+            both = self._relax(np.hstack([z_free, z_next]))
+            x_free, x_next = both[:, :3], both[:, 3:]
+        self.residual = np.inf if x_free is None else float(np.max(np.linalg.norm(x_free - x, axis=1)))
+        self.round_residuals.append(float("nan") if x_free is None else self.residual)
+        self.rebind_residual = float(np.max(np.linalg.norm(z_free - z, axis=1)))
+        if self.residual < tol or final:
+            return False
+        self.rebinder.commit(proposal)
+        self.gain = gain
+        if opts.damping and opts.lock_after:
+            self.reversals += reversed_
+            self.rebinder.locked |= self.reversals >= opts.lock_after
+        self.last_dz = z_next - z
+        self.z = z_next
+        self.steps.append(float(np.max(np.linalg.norm(x_next - x, axis=1))))
+        self.x = x_next
+        # stalled by damping or annealing: one more residual, then stop (converged only
+        # if that residual says so)
+        self.last_round = self.steps[-1] < opts.stall_ratio * tol
+        return True
 
 
 @dataclass
