@@ -6,7 +6,8 @@ ball, which shows as shimmer. This script measures it directly: each sample garm
 to a target body and to the same body with a smooth, non-affine perturbation of amplitude
 ``--epsilon`` (fraction of the body's bbox diagonal), for each loop tolerance asked; it
 reports the change of the refit garment (p99 and max over vertices, in units of the body's
-largest point move, so 1 means "moved as much as the body") and the rounds.
+largest point move, so 1 means "moved as much as the body") and the rounds, and how far
+each refit lies from a tight one (``--reference`` tolerance, 60 rounds at most), in mm.
 
 Usage::
 
@@ -45,30 +46,40 @@ def main(argv=None):
     ap.add_argument("--targets", default="child,heavy_adult,elder")
     ap.add_argument("--tolerances", default="1e-4,5e-4")
     ap.add_argument("--epsilon", type=float, default=1e-4)
+    ap.add_argument("--reference", type=float, default=1e-5, help="tolerance of the tight reference refit")
     args = ap.parse_args(argv)
     tols = [float(t) for t in args.tolerances.split(",")]
-    print("| garment | tolerance | rounds mean | converged | refit change p99 / body move | max / body move |")
-    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    print(f"Body moved by a smooth field of max length {args.epsilon:g} x its bbox diagonal; reference: "
+          f"tolerance {args.reference:g}.")
+    print("| garment | tolerance | rounds mean | converged | refit change p99 / body move | max / body move | "
+          "from reference p99 mm | max mm |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name in args.garments.split(","):
         stats = {t: [] for t in tols}
         for frame in [int(f) for f in args.frames.split(",")]:
             g, w = load_mesh(ASSETS / "garments" / f"{name}.usdc", f"/Garment/{name.capitalize()}", frame)
             src = load_mesh(ASSETS / "characters" / f"{SOURCE.get(name, 'adult_male')}_baked.usdc",
                             "/Character/Body", frame)[0]
+            tight = GarmentRefitter(g, src, RefitOptions(tolerance=args.reference, max_iterations=60), tightness=w)
+            refs = {}
             for tol in tols:
                 prepared = GarmentRefitter(g, src, RefitOptions(tolerance=tol), tightness=w)
                 for k, tname in enumerate(args.targets.split(",")):
                     tgt = load_mesh(ASSETS / "characters" / f"{tname}_baked.usdc", "/Character/Body", frame)[0]
                     move = smooth_noise(tgt, args.epsilon * tgt.bbox_diagonal(), seed=k)
+                    if tname not in refs:
+                        refs[tname] = tight.refit(tgt).points
                     a = prepared.refit(tgt)
                     b = prepared.refit(tgt.with_points(tgt.points + move))
                     d = np.linalg.norm(a.points - b.points, axis=1) / np.linalg.norm(move, axis=1).max()
+                    e = np.linalg.norm(a.points - refs[tname], axis=1) * 10.0  # cm -> mm
                     stats[tol].append((np.percentile(d, 99), d.max(), a.iterations + b.iterations,
-                                       a.converged + b.converged))
+                                       a.converged + b.converged, np.percentile(e, 99), e.max()))
         for tol in tols:
             s = np.array(stats[tol])
             print(f"| {name} | {tol:g} | {s[:, 2].sum() / (2 * len(s)):.1f} | {int(s[:, 3].sum())}/{2 * len(s)} | "
-                  f"{np.mean(s[:, 0]):.2f} | {np.max(s[:, 1]):.1f} |", flush=True)
+                  f"{np.mean(s[:, 0]):.2f} | {np.max(s[:, 1]):.1f} | {np.mean(s[:, 4]):.2f} | {np.max(s[:, 5]):.2f} |",
+                  flush=True)
 
 
 if __name__ == "__main__":

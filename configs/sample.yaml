@@ -57,7 +57,7 @@ frames: all
 solver:
   mode: full
   max_iterations: 25
-  tolerance: 1.0e-4
+  tolerance: 5.0e-4
 
 output:
   directory: ../out/sample

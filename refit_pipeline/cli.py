@@ -353,7 +353,7 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          target=parse_stage_prim(target, "--target"), out=output, frames=frame_sel,
                          tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
                          seams="auto" if seams else False,
-                         solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4,
+                         solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 5e-4,
                                  "resolve_intersections": _post_default() if resolve_intersections is None
                                  else resolve_intersections},
                          units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))

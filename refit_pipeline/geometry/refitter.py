@@ -77,7 +77,9 @@ class RefitOptions:
         Cap on relaxation/rebinding rounds.
     tolerance : float
         Stop when the largest point change is below ``tolerance`` × the garment's
-        bounding-box diagonal (1e-4 = 0.01 %).
+        bounding-box diagonal (5e-4 = 0.05 %: under 1 mm from the tight fixed point on the
+        sample garments, with no more frame-to-frame change; 1e-4 for 0.1-0.2 mm at twice
+        the rounds; docs/BENCHMARKS.md "Tolerance and rounds").
     tightness : float
         Default per-vertex tightness weight where none is given. The relaxation's reach
         is about ``relax_length`` × w^(-1/4): tightness 16 halves it, 1/16 doubles it.
@@ -146,7 +148,7 @@ class RefitOptions:
     seams: bool = True
     clusters: bool = True
     max_iterations: int = 25
-    tolerance: float = 1e-4
+    tolerance: float = 5e-4
     tightness: float = 1.0
     relax_length: float = 0.015
     max_twist_deg: float = 30.0
@@ -335,9 +337,9 @@ def _require_area(mesh: Mesh, role: str) -> None:
 
 
 # The fixed-point residual is solved for only once the last step is below this many
-# tolerances: over 220 rounds of the sample refits (bench/bench_rounds.py) it was never
-# below tolerance while the step was above 2, and skipping it saves half the solves of
-# the early rounds.
+# tolerances: over 324 rounds of the sample refits at tolerances 1e-4 and 5e-4
+# (bench/bench_rounds.py) it was never below tolerance while the step was above 4, and
+# skipping it saves about 40 % of the residual solves.
 RESIDUAL_AFTER_STEP = 4.0
 
 

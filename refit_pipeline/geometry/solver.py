@@ -73,9 +73,10 @@ class SPDSolver:
         import cvxopt  # noqa: PLC0415 - optional accelerator
         import cvxopt.cholmod  # noqa: PLC0415
 
-        low = sp.tril(a).tocoo()
-        m = cvxopt.spmatrix(low.data, cvxopt.matrix(low.row.astype(np.int64)),
-                            cvxopt.matrix(low.col.astype(np.int64)), size=a.shape)
+        coo = a.tocoo()
+        keep = coo.row >= coo.col  # the lower triangle (sp.tril is 5x slower on large systems)
+        m = cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
+                            cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape)
         cvxopt.cholmod.options["supernodal"] = 2  # CHOLMOD_SUPERNODAL
         factor = cvxopt.cholmod.symbolic(m)
         try:

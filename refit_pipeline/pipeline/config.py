@@ -129,7 +129,7 @@ class SolverSpec(_Strict):
         "full", description="full: warp + relaxation iterations; warp: initial warp only; relax: one relaxation.")
     clusters: bool = Field(True, description="Keep layers and fold-overs apart (binding-face clusters).")
     max_iterations: int = Field(25, ge=1, le=1000)
-    tolerance: float = Field(1e-4, gt=0, lt=1, description="Stop when the largest point change is below "
+    tolerance: float = Field(5e-4, gt=0, lt=1, description="Stop when the largest point change is below "
                                                            "this fraction of the garment's bbox diagonal.")
     resolve_intersections: bool = Field(
         RESOLVE_INTERSECTIONS_DEFAULT, description="Post-pass: move garment vertices that ended inside the target "

@@ -416,7 +416,7 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     from refit_pipeline.pipeline.plan import BodyRef, GarmentJob, convergence_summary
     from refit_pipeline.usd.layers import build_refit_layer, export_atomic
 
-    solver = solver or {"mode": "full", "clusters": True, "max_iterations": 25, "tolerance": 1e-4}
+    solver = solver or {"mode": "full", "clusters": True, "max_iterations": 25, "tolerance": 5e-4}
     gjob = GarmentJob(name="garment", stage=garment[0], prims=(garment[1],) if garment[1] else None,
                       tightness_default=tightness, tightness_primvar=tightness_primvar, tightness_family=None,
                       tightness_subsets=(), seams=seams, uv="st")
