@@ -62,6 +62,10 @@ class SeamSpec(_Strict):
     uv: str = Field("st", description="Texture-coordinate primvar name (faceVarying or vertex).")
 
 
+#: default posed-agreement gate of skinned refits, % of body height (docs/CONFIG.md#quality)
+SKIN_AGREEMENT_P95_DEFAULT = 2.0
+
+
 class QualitySpec(_Strict):
     """Refit quality gates checked by ``refit-pipeline validate`` (per garment x target x frame)."""
 
@@ -77,6 +81,10 @@ class QualitySpec(_Strict):
     max_body_distance: float | None = Field(
         None, gt=0, description="Input check: garment vertices farther than this from the source body (scene "
                                 "units) are reported. Default: 20 % of the source body's bounding-box diagonal.")
+    skin_agreement_p95_percent: float = Field(
+        SKIN_AGREEMENT_P95_DEFAULT, gt=0, description="Skinned refits (output.skinning: transfer): largest "
+        "allowed 95th percentile of the distance between the skinned garment (UsdSkel, the target's own pose) "
+        "and the per-pose refit, in % of the target body's height.")
 
 
 class GarmentSpec(_Strict):
@@ -144,6 +152,17 @@ class SolverSpec(_Strict):
         "RefitOptions.relax_length).")
 
 
+class SkinTransferSpec(_Strict):
+    """Weight transfer options of skinned output (geometry.skinning.TransferOptions)."""
+
+    distance_ratio: float = Field(0.05, gt=0, description="Match radius as a fraction of the target body's "
+                                  "bounding-box diagonal: closer garment vertices take the body's weights.")
+    max_angle_deg: float = Field(30.0, gt=0, le=90, description="Largest angle between a garment vertex's "
+                                 "normal line and the body normal for a match (flipped normals accepted).")
+    max_influences: Optional[int] = Field(None, ge=1, le=64, description="Joint influences kept per garment "
+                                          "vertex (default: the body's own elementSize).")
+
+
 class OutputSpec(_Strict):
     """Where and how results are written."""
 
@@ -153,6 +172,11 @@ class OutputSpec(_Strict):
         "reference", description="How the assembly brings in the untouched garment asset.")
     task_format: Literal["usdc", "usda"] = Field("usdc", description="Format of per-task point files.")
     assembly_format: Literal["usda", "usdc"] = Field("usda", description="Format of assembly layers.")
+    skinning: Literal["none", "transfer"] = Field(
+        "none", description="transfer: bind every refit to its target's UsdSkel skeleton (weights transferred "
+        "from the body, rest shape in the bind pose, per-pose refits kept in refit:posedPoints); none: point "
+        "caches. Bodies without UsdSkel skinning always get point caches.")
+    skin_transfer: SkinTransferSpec = Field(default_factory=SkinTransferSpec)
 
 
 class Config(_Strict):

@@ -60,6 +60,7 @@ class JobResult:
     convergence: dict = field(default_factory=dict)
     failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
     meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
+    skins: dict = field(default_factory=dict)  # target -> garment -> {prim path: usd.skinning.GarmentSkin}
     frames: int = 0
     seconds: float = 0.0
 
@@ -184,7 +185,8 @@ def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> 
 
 
 def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: dict, policy: str,
-               progress: Callable[[str, float], None] | None = None, unit: str | None = None):
+               progress: Callable[[str, float], None] | None = None, unit: str | None = None,
+               skins: dict | None = None):
     """Refit every garment piece of ``data`` to every target, frame by frame.
 
     ``progress(target, delta)`` is called after each frame of each target with the
@@ -200,6 +202,10 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     convergence : {target name: {time: dict}}
         The engine's ``RefitResult.convergence()`` per target and frame (time None: a
         static garment's default value).
+
+    With ``solver["skinning"]`` set and a ``skins`` dict given, the chunk holding a
+    target's rest frame (:mod:`refit_pipeline.pipeline.skinning`) also fills
+    ``skins[target][garment][prim path]`` with the garment's skin on that target.
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
 
@@ -246,7 +252,26 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         del bodies[b.ref.name]
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
+    skin_spec = solver.get("skinning")
+    rest_frames: dict[str, tuple] = {}  # target -> (SkinnedBody, rest frame)
+    if skin_spec and skins is not None:
+        from refit_pipeline.pipeline.skinning import skinning_target
+
+        if any(str(p.prim.GetPath()) == data.roots[g] for g, p in owner):
+            log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches",
+                     unit or "+".join(data.pieces))
+        else:
+            for name in list(bodies):
+                try:
+                    chosen = skinning_target(bodies[name], data.all_times)
+                except InputError as exc:
+                    failed[name] = (type(exc).__name__, str(exc))
+                    del bodies[name]
+                    continue
+                if chosen is not None:
+                    rest_frames[name] = chosen
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
+    rest_frames = {name: v for name, v in rest_frames.items() if name in bodies}
     convergence: dict[str, dict] = {name: {} for name in bodies}
     unit_name = unit or "+".join(data.pieces)
     n_frames = len(data.all_times)
@@ -275,6 +300,17 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                     # the asset's default value is unrefit; readers at the default time code
                     # get the refit of the first frame instead
                     results[name][g][p.path][None] = local
+            if name in rest_frames and rest_frames[name][1] == t:
+                from refit_pipeline.pipeline.skinning import garment_skins
+
+                try:
+                    by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts],
+                                            bodies[name].mesh(t), bodies[name], rest_frames[name][0], t, skin_spec)
+                except InputError as exc:
+                    failed[name] = (type(exc).__name__, f"skinning, frame {t:g}: {exc}")
+                    del bodies[name], results[name], convergence[name]
+                    continue
+                skins[name] = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
             record = convergence[name][t] = res.convergence()
             if not record["converged"] and solver["mode"] == "full":
                 log.warning("%s -> %s frame %s: not converged (%d rounds, residual %.3g vs tolerance %.3g = "
@@ -301,7 +337,8 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         cb = (lambda target, delta: progress(f"{spec.unit}__{target}{spec.task_suffix}",
                                              delta * spec.progress_scale)) if progress else None
         result.samples, failed, result.convergence = refit_unit(data, spec.source, spec.targets, spec.solver,
-                                                                spec.units_policy, cb, unit=spec.unit)
+                                                                spec.units_policy, cb, unit=spec.unit,
+                                                                skins=result.skins)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
@@ -320,6 +357,8 @@ def merge_results(into: JobResult, other: JobResult) -> None:
     into.failed.update(other.failed)
     into.meta = into.meta or other.meta
     into.frames += other.frames
+    for target, garments in other.skins.items():
+        into.skins.setdefault(target, {}).update(garments)
     into.seconds += other.seconds
     for target, records in other.convergence.items():
         into.convergence.setdefault(target, {}).update(records)
@@ -347,7 +386,9 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
         try:
             for g, samples in result.samples[target].items():
                 export_atomic(build_task_layer(samples, result.meta, task_format,
-                                               convergence=result.convergence.get(target)), outputs[target][g])
+                                               convergence=result.convergence.get(target),
+                                               skins=result.skins.get(target, {}).get(g),
+                                               task_file=Path(outputs[target][g])), outputs[target][g])
         except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
             log.debug("writing %s -> %s failed", result.unit, target, exc_info=True)
             failed[target] = (type(exc).__name__, _describe(exc))

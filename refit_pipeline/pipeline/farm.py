@@ -275,7 +275,7 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
         jobs.append((ft, JobSpec(
             unit=ft.unit, garments=[plan.garments[g] for g in base.garments], source=plan.bodies[plan.sources[ft.unit]],
             targets=[plan.bodies[t] for t in pending], outputs={t: chunk_outputs(plan, ft, t) for t in pending},
-            frames=plan.frames, solver=plan.solver, units_policy=plan.config.model.units,
+            frames=plan.frames, solver=_point_cache_solver(plan), units_policy=plan.config.model.units,
             task_format=plan.config.model.output.task_format, times=ft.times, n_times=ft.n_times,
             task_suffix=f"@{ft.label}", progress_scale=ft.n_times / len(ft.times))))
     if jobs:
@@ -421,3 +421,14 @@ def assemble(plan: Plan) -> AssembleSummary:
     summary.assemblies = [str(p) for p in write_assemblies(plan, done=done, task_file=variant_file,
                                                            decorate=decorate)]
     return summary
+
+
+def _point_cache_solver(plan) -> dict:
+    """The solver options without ``skinning``: farm chunks are stitched as value clips,
+    which carry time samples only, so farm tasks write point caches (docs/FARM.md)."""
+    if "skinning" not in plan.solver:
+        return plan.solver
+    if not getattr(plan, "_skinning_logged", False):
+        log.info("output.skinning: farm tasks write point caches; skinned output needs `refit-pipeline run`")
+        plan._skinning_logged = True
+    return {k: v for k, v in plan.solver.items() if k != "skinning"}

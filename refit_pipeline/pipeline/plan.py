@@ -333,6 +333,8 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
     base_out = cfg.resolve(out_dir if out_dir is not None else model.output.directory)
     bodies = {n: BodyRef(n, str(cfg.resolve(c.stage)), c.prim) for n, c in model.characters.items()}
     solver = model.solver.model_dump()
+    if model.output.skinning != "none":  # carried with the solver options: workers see it, task hashes include it
+        solver["skinning"] = {"mode": model.output.skinning, **model.output.skin_transfer.model_dump()}
     plan = Plan(cfg, base_out, frame_sel, [], {}, bodies, {}, solver)
     for unit, members in units:
         source = model.garments[members[0]].source

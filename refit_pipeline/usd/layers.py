@@ -140,7 +140,8 @@ def _author_point_overs(layer: Sdf.Layer, samples: PointSamples,
 
 
 def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usdc",
-                     convergence: ConvergenceRecords | None = None) -> Sdf.Layer:
+                     convergence: ConvergenceRecords | None = None, skins: dict | None = None,
+                     task_file: Path | None = None) -> Sdf.Layer:
     """An anonymous layer with only ``over`` specs holding the refit points and extents.
 
     Parameters
@@ -151,11 +152,33 @@ def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usd
     convergence : {time: convergence record}, optional
         Recorded as each prim's ``customData["refit"]["convergence"][frame key]``
         (:func:`convergence_custom_data`); None writes no record.
+    skins : {prim path: usd.skinning.GarmentSkin}, optional
+        Skinned output for those prims (:func:`usd.skinning.author_skinned_overs`): rest
+        points as defaults, the samples as ``refit:posedPoints``. Needs ``task_file``, the
+        layer's final path (the skeleton reference is relative to it).
     """
     layer = _new_layer(ext, meta)
     with Sdf.ChangeBlock():
-        _author_point_overs(layer, samples, convergence)
+        if skins:
+            from refit_pipeline.usd.skinning import author_skinned_overs
+
+            plain = {p: v for p, v in samples.items() if p not in skins}
+            _author_point_overs(layer, plain, convergence)
+            _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
+            root = str(Sdf.Path(sorted(skins)[0]).GetPrefixes()[0])
+            author_skinned_overs(layer, root, skins, Path(task_file), samples)
+        else:
+            _author_point_overs(layer, samples, convergence)
     return layer
+
+
+def _author_convergence_only(layer: Sdf.Layer, samples: PointSamples,
+                             convergence: ConvergenceRecords | None) -> None:
+    if not convergence:
+        return
+    custom = {"refit": {"convergence": convergence_custom_data(convergence)}}
+    for prim_path in sorted(samples):
+        Sdf.CreatePrimInLayer(layer, Sdf.Path(prim_path)).SetInfo("customData", custom)
 
 
 def read_convergence(spec_or_prim) -> dict[str, dict]:
