@@ -62,3 +62,6 @@ solver:
 output:
   directory: ../out/sample
   variant_set: fit
+  # bind every refit to its target's UsdSkel skeleton (weights transferred from the body;
+  # docs/CONFIG.md#output); bodies without UsdSkel skinning get point caches
+  skinning: transfer

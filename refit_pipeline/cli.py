@@ -327,13 +327,17 @@ def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, 
 @click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto", show_default=True)
 @click.option("--resolve-intersections/--no-resolve-intersections", default=None,
               help="Intersection post-pass (default: as a config's solver.resolve_intersections default).")
+@click.option("--skinning", type=click.Choice(["none", "transfer"]), default="none", show_default=True,
+              help="transfer: bind the refit to TARGET's UsdSkel skeleton (as output.skinning in a config).")
 def refit(source, target, garment, output, frames, tightness, tightness_primvar, seams, mode, units_policy,
-          progress_mode, resolve_intersections) -> int:
+          progress_mode, resolve_intersections, skinning) -> int:
     """One-off refit of GARMENT from SOURCE to TARGET, no config needed.
 
     OUTPUT references the garment asset at its own prim path and carries the refit
     points (one time sample per frame) over it, with each frame's convergence record
     in the mesh prims' customData (refit:convergence); the last log line sums it up.
+    With --skinning transfer and a UsdSkel-skinned TARGET, the garment is bound to
+    TARGET's skeleton instead (rest shape in points, per-pose refits in refit:posedPoints).
     """
     from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
     from refit_pipeline.pipeline.frames import parse_frames
@@ -355,7 +359,8 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          seams="auto" if seams else False,
                          solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4,
                                  "resolve_intersections": _post_default() if resolve_intersections is None
-                                 else resolve_intersections},
+                                 else resolve_intersections,
+                                 **({"skinning": {"mode": "transfer"}} if skinning == "transfer" else {})},
                          units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))
     finally:
         progress.close()

@@ -473,8 +473,10 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     src = BodyRef("source", source[0], source[1])
     tgt = BodyRef("target", target[0], target[1])
     cb = (lambda _t, frac: progress(frac)) if progress else None
+    skins: dict = {}
     results, failed, convergence = refit_unit(data, src, [tgt], solver, units_policy, cb,
-                                              unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}")
+                                              unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}",
+                                              skins=skins)
     if failed:
         kind, msg = failed["target"]
         from refit_pipeline import errors
@@ -482,7 +484,8 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
         raise getattr(errors, kind, InputError)(msg)
     layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
                               samples=results["target"]["garment"], meta=data.meta,
-                              convergence=convergence["target"])
+                              convergence=convergence["target"],
+                              skins=skins.get("target", {}).get("garment"))
     export_atomic(layer, out_path)
     return {"frames": len(data.times), "output": str(out_path),
             "convergence": convergence_summary(convergence["target"])}

@@ -75,7 +75,7 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
     from pxr import Usd
 
     from refit_pipeline.usd.layers import variant_selection_layer
-    from refit_pipeline.usd.mesh import points_time_samples, world_points
+    from refit_pipeline.usd.skinning import posed_points_attr
     from refit_pipeline.usd.stage import open_stage
 
     if not assembly.is_file():
@@ -89,12 +89,23 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
     for p, prim in zip(prims, found):
         if not prim:
             return {}, f"{assembly.name}: no prim {p}"
-        samples = points_time_samples(prim)
+        # a skinned refit keeps its per-pose points in refit:posedPoints (points = rest shape)
+        samples = posed_points_attr(prim).GetTimeSamples()
         missing = [t for t in times if t is not None and not np.isclose(samples, t).any()]
         if missing:
             return {}, f"{assembly.name}: {p} has no refit sample at frame {missing[0]:g}"
-    return {t: np.concatenate([world_points(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t))
+    return {t: np.concatenate([_posed_world(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t))
                                for prim in found]) for t in times}, ""
+
+
+def _posed_world(prim, tc) -> np.ndarray:
+    from refit_pipeline.usd.mesh import apply_matrix, local_to_world, world_points
+    from refit_pipeline.usd.skinning import posed_points_attr
+
+    attr = posed_points_attr(prim)
+    if attr.GetName() == "points":
+        return world_points(prim, tc)
+    return apply_matrix(np.asarray(attr.Get(tc), dtype=np.float64), local_to_world(prim, tc))
 
 
 def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:

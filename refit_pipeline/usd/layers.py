@@ -242,16 +242,26 @@ def build_assembly_layer(out_file: Path, *, root_path: str, garment_file: Path, 
 
 
 def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, samples: PointSamples,
-                      meta: LayerMetadata, convergence: ConvergenceRecords | None = None) -> Sdf.Layer:
+                      meta: LayerMetadata, convergence: ConvergenceRecords | None = None,
+                      skins: dict | None = None) -> Sdf.Layer:
     """One-off output: the garment asset referenced at its own path, refit points authored over it
-    (with the convergence record per frame in each mesh prim's customData, as in task files)."""
+    (with the convergence record per frame in each mesh prim's customData, as in task files);
+    with ``skins`` ({prim path: GarmentSkin}) those prims are skinned as in task files."""
     layer = _new_layer(out_file.suffix.lstrip(".") or "usda", meta)
     path = Sdf.Path(root_path)
     with Sdf.ChangeBlock():
         prim = Sdf.CreatePrimInLayer(layer, path)
         prim.specifier = Sdf.SpecifierDef
         prim.referenceList.Prepend(Sdf.Reference(asset_path_from(out_file, garment_file), path))
-        _author_point_overs(layer, samples, convergence)
+        if skins:
+            from refit_pipeline.usd.skinning import author_skinned_overs
+
+            _author_point_overs(layer, {p: v for p, v in samples.items() if p not in skins}, convergence)
+            _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
+            author_skinned_overs(layer, root_path, skins, out_file, samples)
+            prim.specifier = Sdf.SpecifierDef  # author_skinned_overs set the type only
+        else:
+            _author_point_overs(layer, samples, convergence)
         if len(path.GetPrefixes()) == 1:
             layer.defaultPrim = path.name
     return layer

@@ -39,6 +39,15 @@ def resolve_body_prim(prim: Usd.Prim) -> Usd.Prim:
     return meshes[0]
 
 
+def check_bind_transforms(skel: UsdSkel.Skeleton) -> None:
+    """Raise :class:`InputError` unless the skeleton has one bind transform per joint."""
+    joints = skel.GetJointsAttr().Get() or []
+    binds = skel.GetBindTransformsAttr().Get() or []
+    if len(binds) != len(joints):
+        raise InputError(f"{where(skel.GetPrim())}: skeleton has {len(binds)} bind transforms for "
+                         f"{len(joints)} joints (skinning needs one per joint)")
+
+
 class BodyEvaluator:
     """World-space points of a body Mesh at any time code.
 
@@ -57,6 +66,7 @@ class BodyEvaluator:
         skel = UsdSkel.BindingAPI(prim).GetInheritedSkeleton()
         root = UsdSkel.Root.Find(prim)
         if skel and root:
+            check_bind_transforms(skel)  # before UsdSkel sees it: it would only warn, then skin nothing
             self._setup_skinning(root, skel)
 
     def _setup_skinning(self, root: UsdSkel.Root, skel: UsdSkel.Skeleton) -> None:

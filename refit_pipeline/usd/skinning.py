@@ -31,6 +31,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from refit_pipeline.errors import InputError
 from refit_pipeline.geometry.skinning import BodySkin, SkinWeights
 from refit_pipeline.usd.mesh import as_mesh, local_to_world, where
+from refit_pipeline.usd.skel import check_bind_transforms
 
 #: name of the Skeleton prim authored under the garment's root
 SKELETON_NAME = "Skeleton"
@@ -101,10 +102,7 @@ def skinned_body(prim: Usd.Prim) -> SkinnedBody | None:
         return None
     name = where(prim)
     joints = list(skel.GetJointsAttr().Get() or [])
-    binds = skel.GetBindTransformsAttr().Get()
-    if not binds or len(binds) != len(joints):
-        raise InputError(f"{where(skel.GetPrim())}: skeleton has {len(binds or [])} bind transforms for "
-                         f"{len(joints)} joints (skinning needs one per joint)")
+    check_bind_transforms(skel)
     cache = UsdSkel.Cache()
     cache.Populate(root, Usd.PrimDefaultPredicate)
     query = cache.GetSkinningQuery(prim)
@@ -309,9 +307,27 @@ def skinned_world_points(stage: Usd.Stage, mesh_path: str, times: list[float]) -
     return out
 
 
+#: pxr's own UsdSkel validators (usd-core 26.11)
+SKEL_VALIDATORS = ("usdSkelValidators:SkelBindingApiValidator", "usdSkelValidators:SkelBindingApiAppliedValidator")
+
+
+def skel_validator_errors(prim: Usd.Prim) -> list:
+    """Errors of pxr's UsdSkel validators (:data:`SKEL_VALIDATORS`) on one prim."""
+    from pxr import UsdValidation
+
+    registry = UsdValidation.ValidationRegistry()
+    errors = []
+    for name in SKEL_VALIDATORS:
+        validator = registry.GetOrLoadValidatorByName(name)
+        if validator is not None:
+            errors += [e for e in validator.Validate(prim) if e.GetType() == UsdValidation.ValidationErrorType.Error]
+    return errors
+
+
 def validate_joint_influences(prim: Usd.Prim) -> list[str]:
-    """Problems of a mesh's authored skin (empty when clean): UsdSkel's
-    ``ValidateJointIndices`` against the joint count, and weights finite, >= 0, summing to 1."""
+    """Problems of a mesh's authored skin (empty when clean): joint indices within the
+    joint count (UsdSkel's ValidateJointIndices rule), pxr's UsdSkel validators, and
+    weights finite, >= 0, summing to 1."""
     problems = []
     binding = UsdSkel.BindingAPI(prim)
     skel = binding.GetInheritedSkeleton()
@@ -320,9 +336,12 @@ def validate_joint_influences(prim: Usd.Prim) -> list[str]:
     w = binding.GetJointWeightsPrimvar().Get()
     if idx is None or w is None:
         return [f"{where(prim)}: no joint indices / weights"]
-    ok, reason = UsdSkel.ValidateJointIndices(idx, len(joints))
-    if not ok:
-        problems.append(f"{where(prim)}: {reason}")
+    # UsdSkelValidateJointIndices is not wrapped in the usd-core wheel: the same test in numpy
+    ia = np.asarray(idx, dtype=np.int64)
+    if ia.size and (ia.min() < 0 or ia.max() >= len(joints)):
+        bad = int(ia.max() if ia.max() >= len(joints) else ia.min())
+        problems.append(f"{where(prim)}: joint index {bad} is out of range 0..{len(joints) - 1}")
+    problems += [f"{where(prim)}: {e.GetMessage()}" for e in skel_validator_errors(prim)]
     k = binding.GetJointWeightsPrimvar().GetElementSize()
     wa = np.asarray(w, dtype=np.float64)
     if k <= 0 or wa.size % k:

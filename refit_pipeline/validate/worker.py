@@ -34,6 +34,8 @@ EDGE_DISTORTION = "refitPipeline:EdgeDistortion"
 INSIDE_BODY = "refitPipeline:InsideBody"
 TIGHTNESS = "refitPipeline:TightnessDeviation"
 CONVERGENCE = "refitPipeline:Convergence"
+SKIN_WEIGHTS = "refitPipeline:SkinWeights"
+SKIN_AGREEMENT = "refitPipeline:SkinPosedAgreement"
 
 
 def _fmt_time(t: float | None) -> str:
@@ -393,6 +395,7 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     from refit_pipeline.geometry.rays import points_inside
     from refit_pipeline.usd.layers import variant_selection_layer
     from refit_pipeline.usd.mesh import read_topology
+    from refit_pipeline.usd.skinning import posed_points_attr
     from refit_pipeline.validate import checks
 
     assembly = job["assembly"]
@@ -448,19 +451,20 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
         _convergence_check(ctx, _recorded_convergence(a_stage, root, [str(m.GetPath()) for m in meshes]), root,
                            frames)
         body = _body(target, units, tcps, ctx)
+        _skin_checks(ctx, a_stage, root, [str(m.GetPath()) for m in meshes], frames, body, units, gates)
         for t in frames:
             frame = _fmt_time(t)
             parts, ok = [], True
             for m in meshes:
                 p = str(m.GetPath())
                 prim = a_stage.GetPrimAtPath(p)
-                attr = prim.GetAttribute("points") if prim else None
+                attr = posed_points_attr(prim) if prim else None
                 if t is not None and attr is not None and not any(np.isclose(attr.GetTimeSamples(), t)):
                     ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame, message="no refit time sample at this frame")
                     ok = False
                     continue
                 try:
-                    pts = _world(prim, t) if prim else None
+                    pts = _world_of(prim, attr, t) if prim else None
                 except Exception as exc:  # noqa: BLE001 - non-finite or missing points
                     ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame, message=_one_line(exc))
                     ok = False
@@ -500,6 +504,61 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
                     message=f"p95 change of the distance to the body {p95:.4g} (limit {lim:g})", value=p95, limit=lim)
         results.extend(results_target)
     return results, {}
+
+
+def _world_of(prim, attr, t):
+    """World points of ``attr`` (points or refit:posedPoints) of a mesh prim at frame ``t``."""
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.usd.mesh import apply_matrix, local_to_world
+
+    value = attr.Get(_tc(t))
+    if value is None:
+        raise InputError(f"{prim.GetPath()}: no {attr.GetName()} at frame {_fmt_time(t)}")
+    pts = np.asarray(value, dtype=np.float64)
+    if pts.ndim != 2 or not np.isfinite(pts).all():
+        raise InputError(f"{prim.GetPath()}: {attr.GetName()} at frame {_fmt_time(t)} are not finite 3-vectors")
+    return apply_matrix(pts, local_to_world(prim, _tc(t)))
+
+
+def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: list, body, units, gates) -> None:
+    """Skinned refits only (meshes with refit:posedPoints): UsdSkel reads the skin back
+    (skinning query valid, joint indices in range, weights finite, >= 0, summing to 1) and
+    the skinned garment in each pose lands near that pose's refit (% of the body height)."""
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.geometry.skinning import posed_agreement
+    from refit_pipeline.usd.skinning import POSED_POINTS, skinned_world_points, validate_joint_influences
+
+    skinned = [p for p in mesh_paths if a_stage.GetPrimAtPath(p) and a_stage.GetPrimAtPath(p).GetAttribute(POSED_POINTS)]
+    if not skinned:
+        return
+    timed = [t for t in frames if t is not None]
+    skin_pts, refit_pts = {t: [] for t in timed}, {t: [] for t in timed}
+    for p in skinned:
+        prim = a_stage.GetPrimAtPath(p)
+        problems = validate_joint_influences(prim)
+        try:
+            evaluated = skinned_world_points(a_stage, p, timed) if not problems else {}
+        except InputError as exc:
+            problems.append(_one_line(exc))
+        if problems:
+            ctx.add(SKIN_WEIGHTS, FAIL, prim=p, message="; ".join(problems))
+            return
+        k = prim.GetAttribute("primvars:skel:jointWeights").GetMetadata("elementSize")
+        ctx.add(SKIN_WEIGHTS, PASS, prim=p, message=f"UsdSkel skinning query valid, {k} influences per vertex")
+        attr = prim.GetAttribute(POSED_POINTS)
+        for t in timed:
+            skin_pts[t].append(evaluated[t])
+            refit_pts[t].append(_world_of(prim, attr, t))
+    if body is None:
+        return
+    up = 2 if units.up_axis == "Z" else 1
+    lim = gates["skin_agreement_p95_percent"]
+    for t in timed:
+        height = float(np.ptp(body.mesh(t).points[:, up]))
+        a = posed_agreement(np.concatenate(skin_pts[t]), np.concatenate(refit_pts[t]), height)
+        ctx.add(SKIN_AGREEMENT, FAIL if a["p95_percent"] > lim else PASS, prim=root, frame=_fmt_time(t),
+                message=f"skinned vs per-pose refit: mean {a['mean_percent']:.3f} %, p95 {a['p95_percent']:.3f} % "
+                        f"of the body height (limit {lim:g} %)", value=a["p95_percent"], limit=lim)
 
 
 JOBS = {"stage": stage_job, "fit": fit_job, "output": output_job}

@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
-from synthetic_stages import cube_sphere, write_baked_character, write_garment
+from synthetic_stages import cube_sphere, write_baked_character, write_garment, write_skel_character
 
 EXIT_VALIDATION, EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL, EXIT_INCOMPLETE = 1, 2, 3, 4, 5
 
@@ -130,6 +130,57 @@ def poke(index: int, value: float) -> Callable[[np.ndarray], np.ndarray]:
         p[index, 1] = value
         return p
     return fn
+
+
+# -- skinned output (output.skinning: transfer) ----------------------------------------------------
+
+def _skinned_target(p: Project) -> Path:
+    """The target ``wide`` as a UsdSkel-skinned character and skinning switched on."""
+    path = p.path("characters/wide.usdc")
+    path.unlink()
+    write_skel_character(path, (1.2, 1.0, 1.1))
+    edit_config(p, "output: {directory: out}", "output: {directory: out, skinning: transfer}")
+    return path
+
+
+def _n_points(path: Path) -> int:
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    return len(layer.GetAttributeAtPath(f"{BODY}.points").default)
+
+
+def skin_no_bind_transforms(p: Project) -> None:
+    path = _skinned_target(p)
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    spec = layer.GetPrimAtPath("/Character/Skeleton")
+    spec.RemoveProperty(spec.properties["bindTransforms"])
+    layer.Save()
+
+
+def skin_joint_index_out_of_range(p: Project) -> None:
+    path = _skinned_target(p)
+    n = _n_points(path)
+    set_array(path, BODY, "primvars:skel:jointIndices", Vt.IntArray([0] * (n - 1) + [3]))
+
+
+def skin_nan_weight(p: Project) -> None:
+    path = _skinned_target(p)
+    n = _n_points(path)
+    set_array(path, BODY, "primvars:skel:jointWeights", Vt.FloatArray([1.0] * (n - 1) + [float("nan")]),
+              Sdf.ValueTypeNames.FloatArray)
+
+
+def skin_negative_weight(p: Project) -> None:
+    path = _skinned_target(p)
+    n = _n_points(path)
+    set_array(path, BODY, "primvars:skel:jointWeights", Vt.FloatArray([1.0] * 7 + [-0.5] + [1.0] * (n - 8)),
+              Sdf.ValueTypeNames.FloatArray)
+
+
+def skin_garment_far_from_body(p: Project) -> None:
+    _skinned_target(p)
+    # the shirt stands 40 cm off its source body: the refit keeps that gap, so no garment
+    # vertex is within the match radius (5 % of the body's diagonal) of the target
+    set_points(p.path("garments/shirt.usdc"), SHIRT, lambda q: q * np.array([1.0, 1.0, 1.0]) + np.array([0, 0, 40.0]))
 
 
 # -- config cases ---------------------------------------------------------------------------------
@@ -603,6 +654,22 @@ CASES: list[Case] = [
          r"^config error: -o/--output: {root}/garments/shirt\.usdc is an input layer", "garments/shirt.usdc"),
     Case("one-off-refit-output-parent-is-a-file", "one-off", one_off_output_parent_is_a_file, EXIT_INTERNAL,
          r"^error: cannot write {root}/out: it exists and is not a folder$", "{root}/out"),
+    # skinned output: the body's skin is unusable, or the garment is nowhere near the body
+    Case("skin-no-bind-transforms", "skinning", skin_no_bind_transforms, EXIT_INPUT,
+         r"^error: task shirt__wide: .*{root}/characters/wide\.usdc:?.*/Character/Skeleton.*bind transforms",
+         "characters/wide.usdc"),
+    Case("skin-joint-index-out-of-range", "skinning", skin_joint_index_out_of_range, EXIT_INPUT,
+         r"^error: task shirt__wide: .*{root}/characters/wide\.usdc:/Character/Body.*joint ind",
+         "characters/wide.usdc"),
+    Case("skin-nan-weight", "skinning", skin_nan_weight, EXIT_INPUT,
+         r"^error: task shirt__wide: .*{root}/characters/wide\.usdc:/Character/Body.*weight.* not finite",
+         "characters/wide.usdc"),
+    Case("skin-negative-weight", "skinning", skin_negative_weight, EXIT_INPUT,
+         r"^error: task shirt__wide: .*{root}/characters/wide\.usdc:/Character/Body.*weight.* negative",
+         "characters/wide.usdc"),
+    Case("skin-garment-far-from-body", "skinning", skin_garment_far_from_body, EXIT_INPUT,
+         r"^error: task shirt__wide: .*{root}/garments/shirt\.usdc:/Garment/Shirt: no garment vertex within",
+         "garments/shirt.usdc:/Garment/Shirt"),
     # environment: exit 4, the line names the file that could not be written
     Case("output-parent-is-a-file", "output", output_parent_is_a_file, EXIT_INTERNAL,
          r"^error: .*{root}/blocked.*Not a directory", "{root}/blocked"),
