@@ -1,0 +1,266 @@
+"""Skinned refits end to end: task layers UsdSkel reads back, posed agreement, no bleed.
+
+Synthetic projects (a 1-joint skeleton placed 3 cm up, so skeleton space is not world
+space) run in about a second; the sample jeans on the child (163 joints, 8 influences)
+take a few seconds per run.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from refit_pipeline.geometry.skinning import linear_blend_skinning, opposite_side_weight, posed_agreement
+from refit_pipeline.usd.mesh import local_to_world, subset_vertices
+from refit_pipeline.usd.skinning import (
+    POSED_POINTS,
+    SKELETON_NAME,
+    joint_sides,
+    posed_points_attr,
+    skinned_body,
+    skinned_world_points,
+    validate_joint_influences,
+)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bad_inputs.cases import _skinned_target, make_project  # noqa: E402
+from conftest import SAMPLE_ASSETS  # noqa: E402
+
+CLI = [sys.executable, "-m", "refit_pipeline"]
+
+
+def _run(*argv, check=True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([*CLI, *map(str, argv)], capture_output=True, text=True)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _variant_stage(assembly: Path, variant: str) -> Usd.Stage:
+    stage = Usd.Stage.Open(str(assembly))
+    stage.GetDefaultPrim().GetVariantSets().GetVariantSet("fit").SetVariantSelection(variant)
+    return stage
+
+
+def _posed_world(prim, t) -> np.ndarray:
+    m = local_to_world(prim, Usd.TimeCode(t))
+    return np.asarray(posed_points_attr(prim).Get(t), dtype=np.float64) @ m[:3, :3] + m[3, :3]
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    project = make_project(tmp_path_factory.mktemp("skin") / "project")
+    _skinned_target(project)
+    proc = _run(*project.argv)
+    return project, proc
+
+
+def test_task_layer_is_bound_to_the_targets_skeleton(synthetic):
+    project, _ = synthetic
+    layer = Sdf.Layer.FindOrOpen(str(project.out / "tasks/shirt/wide.usdc"))
+    root = layer.GetPrimAtPath("/Garment")
+    assert root.typeName == "SkelRoot" and root.specifier == Sdf.SpecifierOver
+    skel = layer.GetPrimAtPath(f"/Garment/{SKELETON_NAME}")
+    ref = skel.referenceList.prependedItems[0]
+    assert ref.primPath == "/Character/Skeleton" and ref.assetPath.endswith("characters/wide.usdc")
+    mesh = layer.GetPrimAtPath("/Garment/Shirt")
+    assert "SkelBindingAPI" in mesh.GetInfo("apiSchemas").prependedItems
+    assert list(mesh.relationships["skel:skeleton"].targetPathList.prependedItems) == [skel.path]
+    for name in ("primvars:skel:jointIndices", "primvars:skel:jointWeights"):
+        attr = mesh.attributes[name]
+        assert attr.GetInfo("interpolation") == "vertex" and attr.GetInfo("elementSize") == 1
+    assert "primvars:skel:geomBindTransform" in mesh.attributes
+    assert list(mesh.attributes["skel:joints"].default) == ["root"]
+    # rest shape as a default only; the per-pose refits as refit:posedPoints samples
+    assert layer.ListTimeSamplesForPath(mesh.attributes["points"].path) == []
+    assert list(layer.ListTimeSamplesForPath(mesh.attributes[POSED_POINTS].path)) == [1.0, 2.0, 3.0]
+
+
+def test_usdskel_skins_the_rest_shape_onto_every_per_pose_refit(synthetic):
+    # the synthetic skeleton only translates, so LBS is exact: UsdSkel's skinned garment
+    # must equal each pose's refit to float32 round-off
+    project, _ = synthetic
+    stage = _variant_stage(project.out / "garments/shirt.usda", "wide")
+    prim = stage.GetPrimAtPath("/Garment/Shirt")
+    assert validate_joint_influences(prim) == []
+    rest = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(2.0))
+    assert np.array_equal(rest, np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(Usd.TimeCode.Default())))
+    skinned = skinned_world_points(stage, "/Garment/Shirt", [1.0, 2.0, 3.0])
+    for t, pts in skinned.items():
+        assert np.abs(pts - _posed_world(prim, t)).max() < 1e-4
+    # the assembly's other variant (the source) is untouched
+    src_stage = _variant_stage(project.out / "garments/shirt.usda", "base")
+    src = src_stage.GetPrimAtPath("/Garment/Shirt")
+    assert not src.GetAttribute(POSED_POINTS) and not UsdSkel.BindingAPI(src).GetSkeletonRel().GetTargets()
+
+
+def test_a_plain_body_keeps_point_caches_and_says_so_once(tmp_path):
+    project = make_project(tmp_path / "project")
+    text = project.config.read_text().replace("output: {directory: out}", "output: {directory: out, skinning: transfer}")
+    project.config.write_text(text)
+    proc = _run(*project.argv)
+    notes = [ln for ln in proc.stderr.splitlines() if "not UsdSkel-skinned" in ln]
+    assert len(notes) == 1 and "wide" in notes[0]
+    layer = Sdf.Layer.FindOrOpen(str(project.out / "tasks/shirt/wide.usdc"))
+    assert layer.GetPrimAtPath("/Garment/Shirt").attributes.get(POSED_POINTS) is None
+    assert len(layer.ListTimeSamplesForPath("/Garment/Shirt.points")) == 3
+
+
+def test_one_off_refit_with_skinning_flag(synthetic, tmp_path):
+    project, _ = synthetic
+    out = tmp_path / "one.usda"
+    _run("refit", "--source", project.path("characters/base.usdc:/Character/Body"),
+         "--target", project.path("characters/wide.usdc:/Character/Body"),
+         "--garment", project.path("garments/shirt.usdc:/Garment/Shirt"), "-o", out, "--skinning", "transfer",
+         "--progress", "none")
+    stage = Usd.Stage.Open(str(out))
+    prim = stage.GetPrimAtPath("/Garment/Shirt")
+    assert validate_joint_influences(prim) == []
+    for t, pts in skinned_world_points(stage, "/Garment/Shirt", [1.0, 3.0]).items():
+        assert np.abs(pts - _posed_world(prim, t)).max() < 1e-4
+
+
+def test_numpy_lbs_matches_usdskel_on_the_sample_body(sample_assets):
+    stage = Usd.Stage.Open(str(sample_assets / "characters/child.usdc"))
+    body = stage.GetPrimAtPath("/Character/Body")
+    sb = skinned_body(body)
+    rest = np.asarray(UsdGeom.Mesh(body).GetPointsAttr().Get(), dtype=np.float64)
+    from refit_pipeline.geometry.skinning import SkinWeights
+
+    skin = SkinWeights(sb.skin.indices, sb.skin.weights)
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(stage.GetPrimAtPath("/Character")), Usd.PrimDefaultPredicate)
+    query = cache.GetSkinningQuery(body)
+    skel_query = cache.GetSkelQuery(UsdSkel.BindingAPI(body).GetInheritedSkeleton())
+    for t in (2.0, 4.0):
+        ours = linear_blend_skinning(rest, skin, sb.skinning_transforms(Usd.TimeCode(t)))
+        pts = Vt.Vec3fArray(UsdGeom.Mesh(body).GetPointsAttr().Get())
+        assert query.ComputeSkinnedPoints(skel_query.ComputeSkinningTransforms(t), pts, t)
+        assert np.abs(np.asarray(pts) - ours).max() < 1e-3  # cm, float32 in UsdSkel
+        assert np.abs(ours - rest).max() > 10  # the pose moves the body
+
+
+def _sample_config(tmp: Path, sample_assets: Path, frames: str) -> Path:
+    cfg = tmp / "skin.yaml"
+    cfg.write_text(f"""version: 1
+characters:
+  adult_male: {{stage: {sample_assets}/characters/adult_male.usdc, prim: /Character/Body}}
+  child: {{stage: {sample_assets}/characters/child.usdc, prim: /Character/Body}}
+garments:
+  jeans:
+    stage: {sample_assets}/garments/jeans.usdc
+    prim: /Garment/Jeans
+    source: adult_male
+    tightness: {{primvar: "refit:tightness"}}
+    quality: {{inside_percent: 3.0}}
+frames: {frames}
+output: {{directory: {tmp}/out, skinning: transfer}}
+""")
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def sample_jeans(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("jeans")
+    cfg = _sample_config(tmp, SAMPLE_ASSETS, "all")
+    _run("run", cfg, "--progress", "none")
+    return tmp, cfg
+
+
+def _child_height(sample_assets, t) -> float:
+    stage = Usd.Stage.Open(str(sample_assets / "characters/child_baked.usdc"))
+    return float(np.ptp(np.asarray(UsdGeom.Mesh(stage.GetPrimAtPath("/Character/Body")).GetPointsAttr().Get(t))[:, 1]))
+
+
+def test_sample_jeans_skinned_in_each_pose_land_on_that_poses_refit(sample_jeans, sample_assets):
+    tmp, _ = sample_jeans
+    stage = _variant_stage(tmp / "out/garments/jeans.usda", "child")
+    prim = stage.GetPrimAtPath("/Garment/Jeans")
+    assert validate_joint_influences(prim) == []
+    w = np.asarray(prim.GetAttribute("primvars:skel:jointWeights").Get()).reshape(-1, 8)
+    assert (w >= 0).all() and np.abs(w.sum(1) - 1).max() < 1e-5
+    info = prim.GetCustomDataByKey("refit:skinning")
+    assert info["restFrame"] == 1.0 and info["matchedPercent"] > 90
+    for t, pts in skinned_world_points(stage, "/Garment/Jeans", [1.0, 2.0, 3.0, 4.0]).items():
+        a = posed_agreement(pts, _posed_world(prim, t), _child_height(sample_assets, t))
+        # measured: p95 0.00 / 0.11 / 0.01 / 0.48 % of the height (bind, walk, arms, seated)
+        assert a["p95_percent"] < 1.0 and a["mean_percent"] < 0.3, (t, a)
+
+
+def test_sample_jeans_left_leg_carries_under_one_percent_right_side_weight(sample_jeans, sample_assets):
+    tmp, _ = sample_jeans
+    stage = _variant_stage(tmp / "out/garments/jeans.usda", "child")
+    prim = stage.GetPrimAtPath("/Garment/Jeans")
+    from refit_pipeline.geometry.skinning import SkinWeights
+
+    skin = SkinWeights(np.asarray(prim.GetAttribute("primvars:skel:jointIndices").Get()).reshape(-1, 8),
+                       np.asarray(prim.GetAttribute("primvars:skel:jointWeights").Get()).reshape(-1, 8))
+    joints = list(prim.GetAttribute("skel:joints").Get())
+    sides = joint_sides(joints)
+    assert (sides == 1).sum() > 40 and (sides == -1).sum() == (sides == 1).sum()
+    source = Usd.Stage.Open(str(sample_assets / "garments/jeans.usdc"))
+    legs = subset_vertices(source.GetPrimAtPath("/Garment/Jeans"), "region")
+    left = np.unique(np.concatenate([legs[n] for n in ("front_L", "back_L", "cuff_L")]))
+    right = np.unique(np.concatenate([legs[n] for n in ("front_R", "back_R", "cuff_R")]))
+    bleed_left = opposite_side_weight(skin, sides, left, +1)
+    bleed_right = opposite_side_weight(skin, sides, right, -1)
+    assert bleed_left < 0.01 and bleed_right < 0.01, (bleed_left, bleed_right)
+    # and the measure can see bleed: the left leg on the right side's joints is ~all of it
+    assert opposite_side_weight(skin, -sides, left, +1) > 0.5
+
+
+def _validate(cfg: Path, report: Path) -> tuple[int, list[dict]]:
+    import json
+
+    proc = _run("validate", cfg, "--json", report, check=False)
+    return proc.returncode, [r for r in json.loads(report.read_text())["results"] if "Skin" in r["check"]]
+
+
+def test_validate_gates_posed_agreement_and_fails_a_broken_skin(sample_jeans, tmp_path):
+    tmp, cfg = sample_jeans
+    code, rows = _validate(cfg, tmp_path / "ok.json")
+    agreement = [r for r in rows if r["check"] == "refitPipeline:SkinPosedAgreement"]
+    assert code == 0 and len(agreement) == 4 and all(r["status"] == "pass" for r in rows), rows
+    assert [r["check"] for r in rows].count("refitPipeline:SkinWeights") == 1
+    # a skin with every weight on the root joint does not follow the legs: the gate must fail
+    task = tmp / "out/tasks/jeans/child.usdc"
+    saved = task.read_bytes()
+    try:
+        layer = Sdf.Layer.FindOrOpen(str(task))
+        spec = layer.GetAttributeAtPath("/Garment/Jeans.primvars:skel:jointIndices")
+        spec.default = Vt.IntArray([0] * len(spec.default))
+        layer.Save()
+        code, rows = _validate(cfg, tmp_path / "broken.json")
+        fails = [r for r in rows if r["status"] == "fail" and r["check"] == "refitPipeline:SkinPosedAgreement"]
+        assert code == 1 and len(fails) >= 2, rows
+    finally:
+        task.write_bytes(saved)
+        Sdf.Layer.FindOrOpen(str(task)).Reload()
+
+
+def test_rest_shape_unposed_from_a_walk_matches_the_bind_pose_refit(sample_jeans, sample_assets, tmp_path):
+    """Without frame 1 (the bind pose) the rest shape comes from unposing the refit of the
+    pose nearest the bind pose; skinned back it is that refit exactly, and it lies close to
+    the rest shape made from the bind-pose refit."""
+    full, _ = sample_jeans
+    cfg = _sample_config(tmp_path, sample_assets, "2-4")
+    _run("run", cfg, "--progress", "none")
+    stage = _variant_stage(tmp_path / "out/garments/jeans.usda", "child")
+    prim = stage.GetPrimAtPath("/Garment/Jeans")
+    rest_frame = prim.GetCustomDataByKey("refit:skinning")["restFrame"]
+    assert rest_frame in (2.0, 3.0, 4.0)
+    skinned = skinned_world_points(stage, "/Garment/Jeans", [rest_frame])[rest_frame]
+    height = _child_height(sample_assets, 1.0)
+    assert posed_agreement(skinned, _posed_world(prim, rest_frame), height)["max_percent"] < 1e-3
+    unposed = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(), dtype=np.float64)
+    full_stage = _variant_stage(full / "out/garments/jeans.usda", "child")
+    bind_rest = np.asarray(UsdGeom.Mesh(full_stage.GetPrimAtPath("/Garment/Jeans")).GetPointsAttr().Get(),
+                           dtype=np.float64)
+    a = posed_agreement(unposed, bind_rest, height)
+    print("unposed vs bind-pose rest shape:", rest_frame, a)
+    assert a["mean_percent"] < 0.5 and a["p95_percent"] < 1.5, a
