@@ -51,6 +51,10 @@ garments:
     prim: /Garment/Skirt
     source: adult_female
     tightness: {primvar: "refit:tightness"}
+    # skinned (output.skinning) the skirt follows the legs it was transferred from: walking
+    # and seated, LBS pulls the hem apart where the modelled skirt drapes across (p95 6-10.5 %
+    # of the body height against 0.9 % at most for the other garments; docs/BENCHMARKS.md)
+    quality: {skin_agreement_p95_percent: 12.0}
 
 frames: all
 

@@ -16,6 +16,7 @@ from pxr import Usd
 from refit_pipeline.cli import main
 from refit_pipeline.pipeline.config import load_config
 from refit_pipeline.pipeline.plan import make_plan
+from refit_pipeline.usd.skinning import posed_points_attr, skinned_world_points
 from usd_diagnostics import no_diagnostics
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,10 +35,17 @@ def test_sample_config_covers_every_garment_and_character(sample_assets):
     assert cfg.model.frames == "all"
 
 
+def _select(variant: str):
+    from refit_pipeline.usd.layers import variant_selection_layer
+
+    return variant_selection_layer("/Garment", "fit", variant)
+
+
 def _points(assembly: Path, prim: str, variant: str, t: float):
     stage = Usd.Stage.Open(str(assembly))
     stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").SetVariantSelection(variant)
-    attr = stage.GetPrimAtPath(prim).GetAttribute("points")
+    # the sample config skins its refits: their per-pose points are in refit:posedPoints
+    attr = posed_points_attr(stage.GetPrimAtPath(prim))
     return np.asarray(attr.Get(t)), attr.GetTimeSamples()
 
 
@@ -52,6 +60,11 @@ def test_sample_slice_runs_and_resolves(sample_assets, tmp_path, hashes):
     refit, samples = _points(assembly, "/Garment/Skirt", "teen_female", 2)
     original, all_samples = _points(assembly, "/Garment/Skirt", "adult_female", 2)
     assert samples == [2.0] and len(all_samples) >= 2
+    from pxr import Sdf
+
+    stage = Usd.Stage.Open(Sdf.Layer.FindOrOpen(str(assembly)), _select("teen_female"))
+    skinned = skinned_world_points(stage, "/Garment/Skirt", [2.0])[2.0]
+    assert np.abs(skinned - refit).max() < 1e-3  # the rest frame is frame 2 itself: LBS gives the refit back
     assert refit.shape == original.shape and np.isfinite(refit).all()
     assert np.abs(refit - original).max() > 0.5  # centimetres: visibly refit
     assert main(args) == 0  # up to date
@@ -87,7 +100,8 @@ def test_full_sample_run(sample_assets, tmp_path):
         src = {t: np.asarray(prim.GetAttribute("points").Get(t)) for t in prim.GetAttribute("points").GetTimeSamples()}
         for target in cfg.targets_of(garment):
             vset.SetVariantSelection(target)
-            attr = prim.GetAttribute("points")
+            attr = posed_points_attr(prim)
+            assert attr.GetName() == "refit:posedPoints"  # skinned (output.skinning: transfer)
             assert attr.GetTimeSamples() == sorted(src)
             for t, p in src.items():
                 q = np.asarray(attr.Get(t))
