@@ -264,3 +264,27 @@ def test_rest_shape_unposed_from_a_walk_matches_the_bind_pose_refit(sample_jeans
     a = posed_agreement(unposed, bind_rest, height)
     print("unposed vs bind-pose rest shape:", rest_frame, a)
     assert a["mean_percent"] < 0.5 and a["p95_percent"] < 1.5, a
+
+
+def test_transfer_on_a_perturbed_sample_garment_is_stable_and_keeps_the_legs_apart():
+    """The sample jeans on adult_male's bind pose, points jittered by 2 mm (normals shaken):
+    the weights barely move and the left leg stays off the right leg's joints."""
+    from refit_pipeline.geometry.skinning import transfer_weights
+    from refit_pipeline.usd.mesh import load_mesh
+    from refit_pipeline.usd.skinning import read_body_skin
+
+    body, _ = load_mesh(str(SAMPLE_ASSETS / "characters/adult_male_baked.usdc"), "/Character/Body", time=1)
+    skin, joints = read_body_skin(str(SAMPLE_ASSETS / "characters/adult_male.usdc"), "/Character/Body")
+    jeans, _ = load_mesh(str(SAMPLE_ASSETS / "garments/jeans.usdc"), "/Garment/Jeans", time=1)
+    clean = transfer_weights(jeans, body, skin)
+    rng = np.random.default_rng(0)
+    shaken = transfer_weights(jeans.with_points(jeans.points + rng.normal(scale=0.2, size=jeans.points.shape)),
+                              body, skin)
+    n_joints = len(joints)
+    diff = np.abs(shaken.skin.matrix(n_joints) - clean.skin.matrix(n_joints)).sum(axis=1).A1  # L1 per vertex
+    assert np.median(diff) < 0.05 and np.percentile(diff, 95) < 0.3, (np.median(diff), np.percentile(diff, 95))
+    source = Usd.Stage.Open(str(SAMPLE_ASSETS / "garments/jeans.usdc"))
+    regions = subset_vertices(source.GetPrimAtPath("/Garment/Jeans"), "region")
+    left = np.unique(np.concatenate([regions[n] for n in ("front_L", "back_L", "cuff_L")]))
+    assert opposite_side_weight(shaken.skin, joint_sides(joints), left, +1) < 0.01
+    assert shaken.matched.mean() > 0.9 and shaken.skin.element_size == 8

@@ -10,6 +10,7 @@ Where things happen:
 - :mod:`.solver`    sparse Cholesky, factored once
 - :mod:`.frames`    body rotations, frame field, parallel transport
 - :mod:`.refitter`  the loop: warp, relax, rebind (GarmentRefitter, refit)
+- :mod:`.skinning`  skin weight transfer and inpainting, LBS and its inverse
 """
 
 from .binding import BodyProximity, SurfacePoints, closest_points

@@ -147,7 +147,8 @@ def read_body_skin(stage_file: str, prim_path: str) -> tuple[BodySkin, list[str]
     """(skin, joint names) of a skinned body mesh in a file (for scripts and tests)."""
     from refit_pipeline.usd.stage import get_prim, open_stage
 
-    body = skinned_body(get_prim(open_stage(stage_file), prim_path))
+    stage = open_stage(stage_file)  # held: prims do not keep their stage alive
+    body = skinned_body(get_prim(stage, prim_path))
     if body is None:
         raise InputError(f"{stage_file}:{prim_path}: body is not skinned (no UsdSkel binding)")
     return body.skin, body.joints
