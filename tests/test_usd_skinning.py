@@ -288,3 +288,22 @@ def test_transfer_on_a_perturbed_sample_garment_is_stable_and_keeps_the_legs_apa
     left = np.unique(np.concatenate([regions[n] for n in ("front_L", "back_L", "cuff_L")]))
     assert opposite_side_weight(shaken.skin, joint_sides(joints), left, +1) < 0.01
     assert shaken.matched.mean() > 0.9 and shaken.skin.element_size == 8
+
+
+def test_report_shows_the_skinned_refit_next_to_the_per_pose_refit(synthetic, tmp_path):
+    from refit_pipeline.pipeline.config import load_config
+    from refit_pipeline.pipeline.plan import make_plan
+    from refit_pipeline.report.collect import collect_unit, unit_tasks
+
+    project, _ = synthetic
+    plan = make_plan(load_config(project.config))
+    unit, tasks = next(iter(unit_tasks(plan).items()))
+    refits = collect_unit(plan, unit, tasks).refits
+    assert len(refits) == 3 and all(r.skinned is not None for r in refits)
+    for r in refits:  # a translating skeleton: the skinned rest shape is each pose's refit
+        assert np.abs(r.skinned - r.points).max() < 1e-4
+    _run("report", project.config, "-o", tmp_path / "report")
+    page = (tmp_path / "report/index.html").read_text()
+    for f in (1, 2, 3):
+        assert (tmp_path / f"report/img/shirt/wide_f{f}_skinned.png").stat().st_size > 1000
+        assert f'href="img/shirt/wide_f{f}_skinned.png"' in page

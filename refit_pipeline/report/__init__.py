@@ -180,7 +180,8 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     from refit_pipeline.render import save_png
     from refit_pipeline.report.collect import collect_unit, unit_tasks
     from refit_pipeline.report.page import METRICS, Cell, GarmentSection
-    from refit_pipeline.report.pictures import GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet, strip, tile
+    from refit_pipeline.report.pictures import (GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet,
+                                                skinned_sheet, strip, tile)
 
     if plan is None:  # in a worker process
         plan = make_plan(load_config(job.config), garments=job.garments, targets=job.targets, frames=job.frames,
@@ -235,6 +236,13 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                          optimize=False)
                 save_png(strip(src_large["front"], scene, width=dw, height=detail_h), str(tmp / f"{stem}_strip.png"),
                          optimize=False)
+                if r.skinned is not None:  # skinned refits: the per-pose refit next to the skinned rest shape
+                    skin_scene = GarmentScene(r.body_points, data.body_triangles, r.skinned, src.triangles, color)
+                    save_png(skinned_sheet(scene, skin_scene, views=("front", "side"), width=dw, height=detail_h,
+                                           target=r.target, frame=label), str(tmp / f"{stem}_skinned.png"),
+                             optimize=False)
+                    cell.links["skinned vs refit"] = f"{stem}_skinned.png"
+                    images += 1
                 render_s += time.perf_counter() - tr
                 images += 3
                 cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"

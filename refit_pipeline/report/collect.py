@@ -45,6 +45,7 @@ class RefitFrame:
     body_points: np.ndarray | None = None
     quality: object = None               # validate.checks.FitQuality
     problem: str = ""                    # why there is no refit to show
+    skinned: np.ndarray | None = None    # (n, 3) skinned refits: the rest shape skinned by UsdSkel at this frame
 
 
 @dataclass
@@ -71,7 +72,8 @@ def unit_tasks(plan: Plan) -> dict[str, list[Task]]:
 
 def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: str, prims: list[str],
                          times: list[float | None]) -> tuple[dict, str]:
-    """{time: (n, 3) points} of the garment prims with ``variant`` selected, or ({}, problem)."""
+    """{time: ((n, 3) points, (n, 3) UsdSkel-skinned points or None)} of the garment prims with
+    ``variant`` selected, or ({}, problem)."""
     from pxr import Usd
 
     from refit_pipeline.usd.layers import variant_selection_layer
@@ -86,6 +88,7 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
     if not vset or variant not in vset.GetVariantNames():
         return {}, f"no variant {variant_set}={variant} in {assembly.name} (not refit yet)"
     found = [stage.GetPrimAtPath(p) for p in prims]
+    skinned = _skinned(stage, prims, found, times)
     for p, prim in zip(prims, found):
         if not prim:
             return {}, f"{assembly.name}: no prim {p}"
@@ -94,8 +97,24 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
         missing = [t for t in times if t is not None and not np.isclose(samples, t).any()]
         if missing:
             return {}, f"{assembly.name}: {p} has no refit sample at frame {missing[0]:g}"
-    return {t: np.concatenate([_posed_world(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t))
-                               for prim in found]) for t in times}, ""
+    posed = {t: np.concatenate([_posed_world(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t))
+                                for prim in found]) for t in times}
+    return {t: (pts, skinned.get(t)) for t, pts in posed.items()}, ""
+
+
+def _skinned(stage, prims: list[str], found: list, times: list) -> dict:
+    """{time: (n, 3) UsdSkel-skinned points} when every prim is a skinned refit, else {}."""
+    from refit_pipeline.usd.skinning import POSED_POINTS, skinned_world_points
+
+    timed = [t for t in times if t is not None]
+    if not timed or not all(prim and prim.GetAttribute(POSED_POINTS) for prim in found):
+        return {}
+    try:
+        per_prim = [skinned_world_points(stage, p, timed) for p in prims]
+    except InputError as exc:  # validate reports it (SkinWeights); the report shows the refit
+        log.warning("report: %s", exc)
+        return {}
+    return {t: np.concatenate([pp[t] for pp in per_prim]) for t in timed}
 
 
 def _posed_world(prim, tc) -> np.ndarray:
@@ -172,12 +191,12 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
                 if problem:
                     result.refits.append(RefitFrame(g, task.target, t, problem=problem))
                     continue
-                pts, src = frames[t], result.sources[(g, t)]
+                (pts, skinned), src = frames[t], result.sources[(g, t)]
                 if len(pts) != len(src.points):
                     result.refits.append(RefitFrame(g, task.target, t, problem=(
                         f"{len(pts)} refit points, the garment has {len(src.points)}")))
                     continue
                 q = fit_quality(src.points, pts, info[g][2], src.gap, tprox.query(pts).distance,
                                 points_inside(body, pts))
-                result.refits.append(RefitFrame(g, task.target, t, pts, body.points, q))
+                result.refits.append(RefitFrame(g, task.target, t, pts, body.points, q, skinned=skinned))
     return result

@@ -122,3 +122,14 @@ def detail_sheet(source: dict, refit: "GarmentScene", *, views, width: int, heig
     labels = [[f"{source_name} (source), {v}" for v in views]] + [
         [f"{target}: {label}, {v}" for v in views] for _, label in DETAIL_ROWS]
     return contact_sheet(rows, labels=labels)
+
+
+def skinned_sheet(refit: "GarmentScene", skinned: "GarmentScene", *, views, width: int, height: int, target: str,
+                  frame: str) -> np.ndarray:
+    """A labelled sheet for a skinned refit at one frame: row 1 the per-pose refit, row 2
+    the rest shape skinned by UsdSkel with the target's animation, one column per view."""
+    rows = [[refit.shot("shaded", v, width, height) for v in views], [skinned.shot("shaded", v, width, height)
+                                                                       for v in views]]
+    labels = [[f"{target} frame {frame}: per-pose refit, {v}" for v in views],
+              [f"{target} frame {frame}: skinned (UsdSkel), {v}" for v in views]]
+    return contact_sheet(rows, labels=labels)
