@@ -22,6 +22,15 @@ from refit_pipeline.errors import InputError
 
 log = logging.getLogger(__name__)
 
+_said: set = set()  # (stage, character, reason) already logged by this process
+
+
+def _once(reason: str, body, message: str) -> None:
+    key = (body.ref.stage, body.ref.name, reason)
+    if key not in _said:  # one line per body, not per unit or frame chunk
+        _said.add(key)
+        log.info(message, body.ref.stage, body.ref.name)
+
 
 def transfer_options(spec: dict):
     from refit_pipeline.geometry.skinning import TransferOptions
@@ -49,16 +58,15 @@ def skinning_target(body, times: list[float | None]):
 
     sb = skinned_body(body.evaluator.prim)
     if sb is None:
-        log.info("%s: body of %r is not UsdSkel-skinned; its refits stay point caches", body.ref.stage,
-                 body.ref.name)
+        _once("plain", body, "%s: body of %r is not UsdSkel-skinned; its refits stay point caches")
         return None
     timed = [t for t in times if t is not None]
     if not timed:
-        log.info("%s: the garment is static; refits to %r stay point caches", body.ref.stage, body.ref.name)
+        _once("static", body, "%s: the garment is static; refits to %r stay point caches")
         return None
     if not np.allclose(body.matrix, np.eye(3)):
-        log.info("%s: body of %r is in other units or up axis than the garment; its refits stay point caches "
-                 "(skinning does not convert skeletons)", body.ref.stage, body.ref.name)
+        _once("units", body, "%s: body of %r is in other units or up axis than the garment; its refits stay "
+              "point caches (skinning does not convert skeletons)")
         return None
     bind = sb.bind_points_world()
     gaps = [float(np.linalg.norm(body.evaluator.points(Usd.TimeCode(t * body.time_scale)) - bind, axis=1).mean())
