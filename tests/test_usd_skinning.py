@@ -307,3 +307,31 @@ def test_report_shows_the_skinned_refit_next_to_the_per_pose_refit(synthetic, tm
     for f in (1, 2, 3):
         assert (tmp_path / f"report/img/shirt/wide_f{f}_skinned.png").stat().st_size > 1000
         assert f'href="img/shirt/wide_f{f}_skinned.png"' in page
+
+
+def test_sample_tshirt_and_hoodie_share_one_transfer():
+    """Where the hoodie lies within 2 cm of the t-shirt, its weights match the t-shirt's at
+    the closest point better when both are one transfer (a layer group) than when each is
+    transferred alone (measured: worst L1 difference 0.37 vs 0.90, mean 0.023 vs 0.024)."""
+    from refit_pipeline.geometry.binding import BodyProximity
+    from refit_pipeline.geometry.skinning import transfer_weights
+    from refit_pipeline.usd.mesh import load_mesh
+    from refit_pipeline.usd.skinning import read_body_skin
+
+    body, _ = load_mesh(str(SAMPLE_ASSETS / "characters/adult_male_baked.usdc"), "/Character/Body", time=1)
+    skin, joints = read_body_skin(str(SAMPLE_ASSETS / "characters/adult_male.usdc"), "/Character/Body")
+    shirt, _ = load_mesh(str(SAMPLE_ASSETS / "garments/tshirt.usdc"), "/Garment/Tshirt", time=1)
+    hoodie, _ = load_mesh(str(SAMPLE_ASSETS / "garments/hoodie.usdc"), "/Garment/Hoodie", time=1)
+    hit = BodyProximity(shirt).query(hoodie.points)
+    near = hit.distance < 2.0
+    assert near.mean() > 0.3
+    tri = shirt.triangles[hit.triangle]
+
+    def mismatch(w_shirt, w_hoodie):
+        under = np.einsum("nk,nkj->nj", hit.bary, w_shirt.matrix(len(joints)).toarray()[tri])
+        return np.abs(w_hoodie.matrix(len(joints)).toarray() - under).sum(axis=1)[near]
+
+    together = mismatch(*transfer_weights([shirt, hoodie], body, skin).per_garment)
+    alone = mismatch(transfer_weights(shirt, body, skin).skin, transfer_weights(hoodie, body, skin).skin)
+    assert together.max() < 0.5 < alone.max()
+    assert together.mean() <= alone.mean()
