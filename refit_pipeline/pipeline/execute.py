@@ -220,9 +220,14 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     src = open_body(source, data.units, data.tcps, policy)
     bodies: dict[str, _Body] = {}
     failed: dict[str, tuple[str, str]] = {}
+    skinning = _skinning_wanted(data, solver, skins, unit)
+    rest_frames: dict[str, tuple] = {}  # target -> (SkinnedBody, rest frame): skinned output
     for t in targets:
         try:
             b = open_body(t, data.units, data.tcps, policy)
+            chosen = skinning(b) if skinning else None
+            if chosen is not None:
+                rest_frames[t.name] = chosen
         except InputError as exc:
             failed[t.name] = (type(exc).__name__, str(exc))
             continue
@@ -252,24 +257,6 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         del bodies[b.ref.name]
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
-    skin_spec = solver.get("skinning")
-    rest_frames: dict[str, tuple] = {}  # target -> (SkinnedBody, rest frame)
-    if skin_spec and skins is not None:
-        from refit_pipeline.pipeline.skinning import skinning_target
-
-        if any(str(p.prim.GetPath()) == data.roots[g] for g, p in owner):
-            log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches",
-                     unit or "+".join(data.pieces))
-        else:
-            for name in list(bodies):
-                try:
-                    chosen = skinning_target(bodies[name], data.all_times)
-                except InputError as exc:
-                    failed[name] = (type(exc).__name__, str(exc))
-                    del bodies[name]
-                    continue
-                if chosen is not None:
-                    rest_frames[name] = chosen
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
     rest_frames = {name: v for name, v in rest_frames.items() if name in bodies}
     convergence: dict[str, dict] = {name: {} for name in bodies}
@@ -283,6 +270,14 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         for name in list(bodies):
             try:
                 res = refitter.refit(bodies[name].mesh(t))
+                if name in rest_frames and rest_frames[name][1] == t:
+                    from refit_pipeline.pipeline.skinning import garment_skins
+
+                    done = res.garment_points if len(pieces) > 1 else [res.points]
+                    by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in done],
+                                            bodies[name].mesh(t), bodies[name], rest_frames[name][0], t,
+                                            solver["skinning"])
+                    skins[name] = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
             except InputError as exc:
                 failed[name] = (type(exc).__name__, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
                 del bodies[name], results[name], convergence[name]
@@ -300,17 +295,6 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                     # the asset's default value is unrefit; readers at the default time code
                     # get the refit of the first frame instead
                     results[name][g][p.path][None] = local
-            if name in rest_frames and rest_frames[name][1] == t:
-                from refit_pipeline.pipeline.skinning import garment_skins
-
-                try:
-                    by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts],
-                                            bodies[name].mesh(t), bodies[name], rest_frames[name][0], t, skin_spec)
-                except InputError as exc:
-                    failed[name] = (type(exc).__name__, f"skinning, frame {t:g}: {exc}")
-                    del bodies[name], results[name], convergence[name]
-                    continue
-                skins[name] = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
             record = convergence[name][t] = res.convergence()
             if not record["converged"] and solver["mode"] == "full":
                 log.warning("%s -> %s frame %s: not converged (%d rounds, residual %.3g vs tolerance %.3g = "
@@ -395,6 +379,21 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
             continue
         done.append(target)
     return done, failed
+
+
+def _skinning_wanted(data: UnitData, solver: dict, skins: dict | None, unit: str | None):
+    """``skinning_target`` when this job writes skinned output (``solver["skinning"]`` and a
+    ``skins`` dict to fill), else None; a garment mesh that is its own root prim cannot sit
+    under a SkelRoot, so it keeps point caches (one log line)."""
+    if not solver.get("skinning") or skins is None:
+        return None
+    if any(str(p.prim.GetPath()) == data.roots[g] for g, ps in data.pieces.items() for p in ps):
+        log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches",
+                 unit or "+".join(data.pieces))
+        return None
+    from refit_pipeline.pipeline.skinning import skinning_target
+
+    return lambda body: skinning_target(body, data.all_times)
 
 
 def body_fingerprint(ref: BodyRef) -> str:
