@@ -209,14 +209,15 @@ def cotan_laplacian(mesh: Mesh) -> sp.csr_matrix:
     """
     tri = mesh.triangles
     p = mesh.points
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    longest_sq = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
+    # one floor per triangle for all three cotangents keeps K_T semi-definite
+    doubled_area = np.maximum(doubled_area, 1e-12 * np.maximum(longest_sq, 1e-300))
     rows, cols, vals = [], [], []
     for k in range(3):
         i, j, o = tri[:, (k + 1) % 3], tri[:, (k + 2) % 3], tri[:, k]  # edge (i, j), opposite corner o
-        u, v = p[i] - p[o], p[j] - p[o]
-        cross = np.linalg.norm(np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]]), axis=1)
-        longest = np.max([np.einsum("ij,ij->i", d, d) for d in
-                          (p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 1]], p[tri[:, 0]] - p[tri[:, 2]])], axis=0)
-        cot = np.einsum("ij,ij->i", u, v) / np.maximum(cross, 1e-12 * np.maximum(longest, 1e-300))
+        cot = np.einsum("ij,ij->i", p[i] - p[o], p[j] - p[o]) / doubled_area
         w = 0.5 * cot
         rows += [i, j, i, j]
         cols += [j, i, i, j]
