@@ -60,6 +60,7 @@ class JobResult:
     convergence: dict = field(default_factory=dict)
     failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
     meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
+    skins: dict = field(default_factory=dict)  # target -> garment -> {prim path: usd.skinning.GarmentSkin}
     frames: int = 0
     seconds: float = 0.0
 
@@ -184,7 +185,8 @@ def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> 
 
 
 def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: dict, policy: str,
-               progress: Callable[[str, float], None] | None = None, unit: str | None = None):
+               progress: Callable[[str, float], None] | None = None, unit: str | None = None,
+               skins: dict | None = None):
     """Refit every garment piece of ``data`` to every target, frame by frame.
 
     ``progress(target, delta)`` is called after each frame of each target with the
@@ -200,6 +202,10 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     convergence : {target name: {time: dict}}
         The engine's ``RefitResult.convergence()`` per target and frame (time None: a
         static garment's default value).
+
+    With ``solver["skinning"]`` set and a ``skins`` dict given, the chunk holding a
+    target's rest frame (:mod:`refit_pipeline.pipeline.skinning`) also fills
+    ``skins[target][garment][prim path]`` with the garment's skin on that target.
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
 
@@ -214,9 +220,14 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     src = open_body(source, data.units, data.tcps, policy)
     bodies: dict[str, _Body] = {}
     failed: dict[str, tuple[str, str]] = {}
+    skinning = _skinning_wanted(data, solver, skins, unit)
+    rest_frames: dict[str, tuple] = {}  # target -> (SkinnedBody, rest frame): skinned output
     for t in targets:
         try:
             b = open_body(t, data.units, data.tcps, policy)
+            chosen = skinning(b) if skinning else None
+            if chosen is not None:
+                rest_frames[t.name] = chosen
         except InputError as exc:
             failed[t.name] = (type(exc).__name__, str(exc))
             continue
@@ -247,6 +258,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
+    rest_frames = {name: v for name, v in rest_frames.items() if name in bodies}
     convergence: dict[str, dict] = {name: {} for name in bodies}
     unit_name = unit or "+".join(data.pieces)
     n_frames = len(data.all_times)
@@ -258,6 +270,14 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         for name in list(bodies):
             try:
                 res = refitter.refit(bodies[name].mesh(t))
+                if name in rest_frames and rest_frames[name][1] == t:
+                    from refit_pipeline.pipeline.skinning import garment_skins
+
+                    done = res.garment_points if len(pieces) > 1 else [res.points]
+                    by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in done],
+                                            bodies[name].mesh(t), bodies[name], rest_frames[name][0], t,
+                                            solver["skinning"])
+                    skins[name] = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
             except InputError as exc:
                 failed[name] = (type(exc).__name__, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
                 del bodies[name], results[name], convergence[name]
@@ -301,7 +321,8 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         cb = (lambda target, delta: progress(f"{spec.unit}__{target}{spec.task_suffix}",
                                              delta * spec.progress_scale)) if progress else None
         result.samples, failed, result.convergence = refit_unit(data, spec.source, spec.targets, spec.solver,
-                                                                spec.units_policy, cb, unit=spec.unit)
+                                                                spec.units_policy, cb, unit=spec.unit,
+                                                                skins=result.skins)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
@@ -320,6 +341,8 @@ def merge_results(into: JobResult, other: JobResult) -> None:
     into.failed.update(other.failed)
     into.meta = into.meta or other.meta
     into.frames += other.frames
+    for target, garments in other.skins.items():
+        into.skins.setdefault(target, {}).update(garments)
     into.seconds += other.seconds
     for target, records in other.convergence.items():
         into.convergence.setdefault(target, {}).update(records)
@@ -347,13 +370,30 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
         try:
             for g, samples in result.samples[target].items():
                 export_atomic(build_task_layer(samples, result.meta, task_format,
-                                               convergence=result.convergence.get(target)), outputs[target][g])
+                                               convergence=result.convergence.get(target),
+                                               skins=result.skins.get(target, {}).get(g),
+                                               task_file=Path(outputs[target][g])), outputs[target][g])
         except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
             log.debug("writing %s -> %s failed", result.unit, target, exc_info=True)
             failed[target] = (type(exc).__name__, _describe(exc))
             continue
         done.append(target)
     return done, failed
+
+
+def _skinning_wanted(data: UnitData, solver: dict, skins: dict | None, unit: str | None):
+    """``skinning_target`` when this job writes skinned output (``solver["skinning"]`` and a
+    ``skins`` dict to fill), else None; a garment mesh that is its own root prim cannot sit
+    under a SkelRoot, so it keeps point caches (one log line)."""
+    if not solver.get("skinning") or skins is None:
+        return None
+    if any(str(p.prim.GetPath()) == data.roots[g] for g, ps in data.pieces.items() for p in ps):
+        log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches",
+                 unit or "+".join(data.pieces))
+        return None
+    from refit_pipeline.pipeline.skinning import skinning_target
+
+    return lambda body: skinning_target(body, data.all_times)
 
 
 def body_fingerprint(ref: BodyRef) -> str:
@@ -432,8 +472,10 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     src = BodyRef("source", source[0], source[1])
     tgt = BodyRef("target", target[0], target[1])
     cb = (lambda _t, frac: progress(frac)) if progress else None
+    skins: dict = {}
     results, failed, convergence = refit_unit(data, src, [tgt], solver, units_policy, cb,
-                                              unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}")
+                                              unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}",
+                                              skins=skins)
     if failed:
         kind, msg = failed["target"]
         from refit_pipeline import errors
@@ -441,7 +483,8 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
         raise getattr(errors, kind, InputError)(msg)
     layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
                               samples=results["target"]["garment"], meta=data.meta,
-                              convergence=convergence["target"])
+                              convergence=convergence["target"],
+                              skins=skins.get("target", {}).get("garment"))
     export_atomic(layer, out_path)
     return {"frames": len(data.times), "output": str(out_path),
             "convergence": convergence_summary(convergence["target"])}

@@ -140,7 +140,8 @@ def _author_point_overs(layer: Sdf.Layer, samples: PointSamples,
 
 
 def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usdc",
-                     convergence: ConvergenceRecords | None = None) -> Sdf.Layer:
+                     convergence: ConvergenceRecords | None = None, skins: dict | None = None,
+                     task_file: Path | None = None) -> Sdf.Layer:
     """An anonymous layer with only ``over`` specs holding the refit points and extents.
 
     Parameters
@@ -151,11 +152,33 @@ def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usd
     convergence : {time: convergence record}, optional
         Recorded as each prim's ``customData["refit"]["convergence"][frame key]``
         (:func:`convergence_custom_data`); None writes no record.
+    skins : {prim path: usd.skinning.GarmentSkin}, optional
+        Skinned output for those prims (:func:`usd.skinning.author_skinned_overs`): rest
+        points as defaults, the samples as ``refit:posedPoints``. Needs ``task_file``, the
+        layer's final path (the skeleton reference is relative to it).
     """
     layer = _new_layer(ext, meta)
     with Sdf.ChangeBlock():
-        _author_point_overs(layer, samples, convergence)
+        if skins:
+            from refit_pipeline.usd.skinning import author_skinned_overs
+
+            plain = {p: v for p, v in samples.items() if p not in skins}
+            _author_point_overs(layer, plain, convergence)
+            _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
+            root = str(Sdf.Path(sorted(skins)[0]).GetPrefixes()[0])
+            author_skinned_overs(layer, root, skins, Path(task_file), samples)
+        else:
+            _author_point_overs(layer, samples, convergence)
     return layer
+
+
+def _author_convergence_only(layer: Sdf.Layer, samples: PointSamples,
+                             convergence: ConvergenceRecords | None) -> None:
+    if not convergence:
+        return
+    custom = {"refit": {"convergence": convergence_custom_data(convergence)}}
+    for prim_path in sorted(samples):
+        Sdf.CreatePrimInLayer(layer, Sdf.Path(prim_path)).SetInfo("customData", custom)
 
 
 def read_convergence(spec_or_prim) -> dict[str, dict]:
@@ -219,16 +242,26 @@ def build_assembly_layer(out_file: Path, *, root_path: str, garment_file: Path, 
 
 
 def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, samples: PointSamples,
-                      meta: LayerMetadata, convergence: ConvergenceRecords | None = None) -> Sdf.Layer:
+                      meta: LayerMetadata, convergence: ConvergenceRecords | None = None,
+                      skins: dict | None = None) -> Sdf.Layer:
     """One-off output: the garment asset referenced at its own path, refit points authored over it
-    (with the convergence record per frame in each mesh prim's customData, as in task files)."""
+    (with the convergence record per frame in each mesh prim's customData, as in task files);
+    with ``skins`` ({prim path: GarmentSkin}) those prims are skinned as in task files."""
     layer = _new_layer(out_file.suffix.lstrip(".") or "usda", meta)
     path = Sdf.Path(root_path)
     with Sdf.ChangeBlock():
         prim = Sdf.CreatePrimInLayer(layer, path)
         prim.specifier = Sdf.SpecifierDef
         prim.referenceList.Prepend(Sdf.Reference(asset_path_from(out_file, garment_file), path))
-        _author_point_overs(layer, samples, convergence)
+        if skins:
+            from refit_pipeline.usd.skinning import author_skinned_overs
+
+            _author_point_overs(layer, {p: v for p, v in samples.items() if p not in skins}, convergence)
+            _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
+            author_skinned_overs(layer, root_path, skins, out_file, samples)
+            prim.specifier = Sdf.SpecifierDef  # author_skinned_overs set the type only
+        else:
+            _author_point_overs(layer, samples, convergence)
         if len(path.GetPrefixes()) == 1:
             layer.defaultPrim = path.name
     return layer
