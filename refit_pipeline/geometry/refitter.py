@@ -51,6 +51,7 @@ from .frames import (
     vertex_rotations,
 )
 from .mesh import Mesh, check_same_connectivity
+from .pose_cache import PoseCache, pose_key
 from .solver import SchurSolver
 from .stencils import Stencils, layer_clusters, one_ring_stencils, panel_outlines
 
@@ -336,6 +337,21 @@ def _require_area(mesh: Mesh, role: str) -> None:
                          "(collapsed to a point or a line)")
 
 
+# per-pose body data (closest-point index, smoothed normals, vertex rotations) shared by
+# every refit to the same pose in this process: a batch refits each unit to the same targets
+_BODY_POSES = PoseCache(size=48)
+
+
+def _cached(key: tuple, build):
+    """A read-only value of the per-pose cache (arrays are frozen: shared between refits)."""
+    def frozen():
+        value = build()
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+        return value
+    return _BODY_POSES.get(key, frozen)
+
+
 # The fixed-point residual is solved for only once the last step is below this many
 # tolerances: over 324 rounds of the sample refits at tolerances 1e-4 and 5e-4
 # (bench/bench_rounds.py) it was never below tolerance while the step was above 4, and
@@ -376,10 +392,11 @@ class GarmentRefitter:
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         self.source = source_body
+        self.source_key = pose_key(source_body)
         self.timings: dict[str, float] = {}
 
         # 1. binding to the source body
-        self._source_proximity = BodyProximity(source_body)
+        self._source_proximity = _cached(("proximity", self.source_key), lambda: BodyProximity(source_body))
         self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
         self.displacement = self.garment.points - self.binding.point
         t1 = time.perf_counter()
@@ -504,7 +521,9 @@ class GarmentRefitter:
         t0 = time.perf_counter()
         check_same_connectivity(self.source, target_body)
         _require_area(target_body, "target body")
-        rotations = vertex_rotations(self.source, target_body)
+        target_key = pose_key(target_body)
+        rotations = _cached(("rotations", self.source_key, target_key),
+                            lambda: vertex_rotations(self.source, target_body))
         z, d = self.warp(target_body, rotations)
         timings = {"warp": time.perf_counter() - t0}
         tol = opts.tolerance * self.bbox_diagonal
@@ -512,7 +531,7 @@ class GarmentRefitter:
             return RefitResult(z, self.split(z), 0, True, [], z.copy(), timings, tolerance=tol)
 
         t1 = time.perf_counter()
-        rebinder = _Rebinder(self, target_body, rotations, z, d)
+        rebinder = _Rebinder(self, target_body, rotations, z, d, target_key)
         timings["frames"] = time.perf_counter() - t1
         loop = _RelaxRebindLoop(self, rebinder, z, tol)
         while loop.round():
@@ -686,12 +705,14 @@ class _Rebinder:
     """
 
     def __init__(self, refitter: GarmentRefitter, target_body: Mesh, rotations: np.ndarray,
-                 warp: np.ndarray, d: np.ndarray):
+                 warp: np.ndarray, d: np.ndarray, target_key: str | None = None):
         opts = refitter.options
         self.opts = opts
         self.body = target_body
-        self.proximity = BodyProximity(target_body)
-        self.normals = smooth_normals(target_body, opts.normal_smoothing)
+        key = target_key or pose_key(target_body)
+        self.proximity = _cached(("proximity", key), lambda: BodyProximity(target_body))
+        self.normals = _cached(("normals", key, opts.normal_smoothing),
+                               lambda: smooth_normals(target_body, opts.normal_smoothing))
         if opts.frame_field == "normals":
             field = None  # transport by the smallest rotation between normals alone
         elif opts.frame_field == "target":
