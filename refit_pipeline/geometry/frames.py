@@ -62,8 +62,7 @@ def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
         Rotations R_v with R_v (x_j - x_v)_source ≈ (x_j - x_v)_target up to scale, and
         R_v n_source ≈ n_target.
     """
-    adj = source.topology.vertex_adjacency.tocoo()
-    i, j = adj.row, adj.col
+    i, j, sum_into_i = source.topology.adjacency_pairs
     es = source.points[j] - source.points[i]
     et = target.points[j] - target.points[i]
     # normalise edge lengths so a uniform scale change is no rotation and every edge counts alike
@@ -71,7 +70,7 @@ def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
     et /= np.maximum(np.linalg.norm(et, axis=1, keepdims=True), 1e-300)
     n = source.n_vertices
     outer = (et[:, :, None] * es[:, None, :]).reshape(-1, 9)
-    h = np.stack([np.bincount(i, weights=outer[:, k], minlength=n) for k in range(9)], axis=1)
+    h = sum_into_i @ outer
     ns, nt = source.vertex_normals(), target.vertex_normals()
     valence = np.bincount(i, minlength=n).astype(float)
     # the normal weighs as much as all ring edges together: align normals first
