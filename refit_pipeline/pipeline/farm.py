@@ -33,6 +33,7 @@ from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, writ
 from refit_pipeline.pipeline.frames import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary, sha256_of
 from refit_pipeline.pipeline.progress import Progress
+from refit_pipeline.pipeline.executors import SerialExecutor, make_executor
 from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir
 
 log = logging.getLogger(__name__)
@@ -301,18 +302,14 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             if progress.mode == "openjd":
                 progress.status(f"FAILED: {tid}: {msg}")
 
-    client = None
-    if executor == "dask" and jobs:
-        from refit_pipeline.pipeline.executors.dask import connect
-
-        client = connect(scheduler)
+    # nothing to run: no cluster to reach
+    runner = (make_executor(executor, workers=workers, scheduler=scheduler, threads=threads, log_level=log_level,
+                            log_json=log_json) if jobs else SerialExecutor())
     try:
-        execute_jobs([j for _, j in jobs], finish, progress,
-                     workers=workers, client=client, threads=threads, log_level=log_level, log_json=log_json)
+        execute_jobs([j for _, j in jobs], finish, progress, runner)
     finally:
         progress.close()
-        if client is not None:
-            client.close()
+        runner.close()
     return summary
 
 

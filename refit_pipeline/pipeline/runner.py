@@ -1,18 +1,15 @@
 """Execute a plan: skip up-to-date tasks, run the rest, record them, write assemblies.
 
-``--workers N`` runs chunks of frames in a ``ProcessPoolExecutor`` (spawn context: pxr
-is not fork-safe once its thread pool is running). Workers receive file and prim paths
-and return numpy arrays; only the main process writes task files, the manifest and
-the assembly layers, so every file has exactly one writer.
+Jobs run on an executor (:mod:`refit_pipeline.pipeline.executors`: this process, a
+local process pool for ``--workers N``, or a Dask cluster). Workers receive file and
+prim paths and return numpy arrays; only the main process writes task files, the
+manifest and the assembly layers, so every file has exactly one writer.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import os
-import queue as _queue
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -27,6 +24,7 @@ from refit_pipeline.pipeline.execute import (
     unit_times,
     write_task_files,
 )
+from refit_pipeline.pipeline.executors import Executor, make_executor
 from refit_pipeline.pipeline.plan import Plan, Task
 from refit_pipeline.pipeline.progress import Progress
 
@@ -91,36 +89,6 @@ def make_jobs(plan: Plan, tasks: list[Task], workers: int) -> list[JobSpec]:
     return [jobs[i][1] for i in order]
 
 
-def _worker_init(log_level: int, log_json: bool, threads: int) -> None:
-    from pxr import Work
-
-    from refit_pipeline.pipeline.logs import setup_logging
-
-    setup_logging(log_level, log_json)
-    # Work.SetConcurrencyLimit rather than PXR_WORK_THREAD_LIMIT: same effect, no banner;
-    # a limit the user gave (taken over by the CLI, see cli._adopt_usd_thread_limit) wins
-    user = os.environ.get("REFIT_PIPELINE_USD_THREADS") or os.environ.get("PXR_WORK_THREAD_LIMIT")
-    Work.SetConcurrencyLimit(int(user) if user and user.lstrip("-").isdigit() else threads)
-
-
-def _run_job_with_queue(spec: JobSpec, q) -> JobResult:
-    return run_job(spec, lambda task_id, delta: q.put((task_id, delta)))
-
-
-def _threads_per_worker(workers: int) -> int:
-    return max(1, (os.cpu_count() or 1) // max(workers, 1))
-
-
-def _thread_env(workers: int, threads: int | None = None) -> dict[str, str]:
-    """Thread limits so N workers share the slot's cores instead of oversubscribing them.
-
-    An explicit ``threads`` (``--threads``) wins over variables already set.
-    """
-    per = str(threads or _threads_per_worker(workers))
-    names = ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"]
-    return {n: per for n in names if threads or n not in os.environ}
-
-
 def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode: str = "auto",
              log_level: int = logging.INFO, log_json: bool = False, executor: str = "local",
              scheduler: str | None = None, threads: int | None = None) -> RunSummary:
@@ -134,12 +102,8 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     threads : threads one job may use (USD Work, BLAS); default cores / workers.
     """
     summary = RunSummary()
-    client = None
-    if executor == "dask":
-        from refit_pipeline.pipeline.executors.dask import connect, worker_slots
-
-        client = connect(scheduler)
-        workers = worker_slots(client)  # frame chunks per unit: one per dask worker thread
+    runner = make_executor(executor, workers=workers, scheduler=scheduler, threads=threads, log_level=log_level,
+                           log_json=log_json)
     status = task_status(plan, force)
     pending = [t for t in plan.selected if not status[t.id]]
     summary.skipped = [t.id for t in plan.selected if status[t.id]]
@@ -152,7 +116,7 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
         summary.failed[t.id] = t.error
         plan.manifest.forget(t)
     progress = Progress(len(pending), progress_mode)
-    jobs = make_jobs(plan, pending, workers)
+    jobs = make_jobs(plan, pending, runner.slots)  # frame chunks per unit: one per worker
     chunks_left = {}
     for job in jobs:
         chunks_left[job.unit] = chunks_left.get(job.unit, 0) + 1
@@ -191,12 +155,10 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
         plan.manifest.save()
 
     try:
-        execute_jobs(jobs, finish, progress, workers=workers, client=client, threads=threads,
-                     log_level=log_level, log_json=log_json)
+        execute_jobs(jobs, finish, progress, runner)
     finally:
         progress.close()
-        if client is not None:
-            client.close()
+        runner.close()
     summary.assemblies = [str(p) for p in write_assemblies(plan)]
     return summary
 
@@ -214,78 +176,36 @@ def prepare_output_dir(out_dir: Path, check: bool = True) -> None:
         log.info("removed %s, left by a run that was killed", p)
 
 
-def execute_jobs(jobs: list[JobSpec], finish: Callable[[JobResult, JobSpec], None], progress: Progress, *,
-                 workers: int = 1, client=None, threads: int | None = None, log_level: int = logging.INFO,
-                 log_json: bool = False) -> None:
-    """Run ``jobs`` and call ``finish(result, job)`` in this process as each one completes.
+def execute_jobs(jobs: list[JobSpec], finish: Callable[[JobResult, JobSpec], None], progress: Progress,
+                 executor: Executor) -> None:
+    """Run ``jobs`` on ``executor`` and call ``finish(result, job)`` in this process as each one completes.
 
-    In this process (one worker or one job), in a local spawn process pool, or on a
-    dask.distributed cluster (``client``). Only ``finish`` writes files, so every file
-    has one writer whatever the executor.
+    Only ``finish`` writes files, so every file has one writer whatever the executor.
     """
-    if client is not None:
-        from refit_pipeline.pipeline.executors.dask import run_on_cluster
+    def done(job: JobSpec, result: JobResult | None, error: BaseException | None) -> None:
+        if error is not None:
+            result = failed_job(job, error)
+        if not executor.streams_progress:  # no partial progress from its workers: a job counts when it returns
+            for t in job.targets:
+                progress.advance(f"{job.unit}__{t.name}{job.task_suffix}", _job_share(job))
+        finish(result, job)
 
-        run_on_cluster(client, jobs, finish, progress, threads)
-    elif workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            finish(run_job(job, progress.advance), job)
-    else:
-        _run_parallel(jobs, workers, progress, finish, log_level, log_json, threads)
-
-
-def _run_parallel(jobs, workers, progress, finish, log_level, log_json, threads=None) -> None:
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    env = _thread_env(workers, threads)
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # spawned children inherit the environment at start
-    try:
-        with ctx.Manager() as manager:
-            q = manager.Queue()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(log_level, log_json, threads or _threads_per_worker(workers))) as pool:
-                futures = {pool.submit(_run_job_with_queue, job, q): job for job in jobs}
-                pending = set(futures)
-                try:
-                    while pending:
-                        done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                        _drain(q, progress)
-                        for f in done:
-                            finish(_result_or_failure(f, futures[f]), futures[f])
-                    _drain(q, progress)
-                except BaseException:
-                    for f in pending:
-                        f.cancel()
-                    raise
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    executor.run(run_job, jobs, done, progress.advance)
 
 
-def _result_or_failure(future, job: JobSpec) -> JobResult:
-    """The job's result; a crashed worker (e.g. a parser crash) fails only that job's tasks."""
-    try:
-        return future.result()
-    except Exception as exc:  # noqa: BLE001 - BrokenProcessPool and the like
-        result = JobResult(job.unit)
-        text = " ".join(str(exc).split()) or type(exc).__name__
-        for t in job.targets:
-            result.failed[t.name] = (type(exc).__name__, f"worker failed: {type(exc).__name__}: {text}")
-        return result
+def failed_job(job: JobSpec, exc: BaseException) -> JobResult:
+    """The result of a job whose worker failed (e.g. a parser crash): only its tasks fail."""
+    result = JobResult(job.unit)
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    for t in job.targets:
+        result.failed[t.name] = (type(exc).__name__, f"worker failed: {type(exc).__name__}: {text}")
+    return result
 
 
-def _drain(q, progress: Progress) -> None:
-    while True:
-        try:
-            task_id, delta = q.get_nowait()
-        except _queue.Empty:
-            return
-        progress.advance(task_id, delta)
+def _job_share(job: JobSpec) -> float:
+    """Fraction of its task (unit x target) one job is: its frames of the unit's frames."""
+    share = 1.0 if job.times is None else len(job.times) / max(job.n_times or len(job.times), 1)
+    return share * job.progress_scale
 
 
 def write_assemblies(plan: Plan, *, done: set[str] | None = None, task_file=None, decorate=None) -> list[Path]:

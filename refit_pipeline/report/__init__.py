@@ -119,13 +119,18 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
              [(unit, tuple(t.target for t in tasks)) for unit, tasks in by_unit.items()])
     try:
         if workers > 1 and len(items) > 1:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
+            from refit_pipeline.pipeline.executors.local import ProcessExecutor
 
-            # spawn: pxr and Embree hold threads that fork does not copy safely
-            with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=mp.get_context("spawn"),
-                                     initializer=_worker_init, initargs=(log.getEffectiveLevel(),)) as pool:
-                parts = list(pool.map(_report_item, [job] * len(items), items))
+            done: dict[int, tuple] = {}
+
+            def keep(pair, part, error):
+                if error is not None:  # a worker died: as fatal as an exception in this process
+                    raise error
+                done[pair[0]] = part
+
+            ProcessExecutor(workers, log_level=log.getEffectiveLevel()).run(
+                _report_work, [(i, job, item) for i, item in enumerate(items)], keep)
+            parts = [done[i] for i in range(len(items))]  # item order: same bytes as one worker
         else:
             parts = [_report_item(job, item, plan) for item in items]
         sections = _merge_sections(parts)
@@ -169,8 +174,10 @@ class _Job:
     detail_width: int
 
 
-def _worker_init(level: int) -> None:
-    logging.basicConfig(level=level, format="%(levelname)s %(message)s")
+def _report_work(work: tuple, report=None):
+    """One work item in a worker process: (index, job, item) -> :func:`_report_item`'s result."""
+    _, job, item = work
+    return _report_item(job, item)
 
 
 def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):

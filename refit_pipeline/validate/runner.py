@@ -24,7 +24,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from refit_pipeline.validate.report import FAIL, PASS, WARN, CheckResult, Report
@@ -105,8 +104,13 @@ class _Pool:
             return []
         if not self.isolate:
             return [run_in_process(j) for j in jobs]
-        with ThreadPoolExecutor(self.jobs) as ex:
-            return list(ex.map(lambda j: run_worker(j, self.timeout, self.threads), jobs))
+        from refit_pipeline.pipeline.executors.local import ThreadExecutor
+
+        # threads, each waiting on the worker process that isolates its asset
+        outs: dict[int, dict] = {}
+        ThreadExecutor(self.jobs).run(lambda pair, _report: run_worker(pair[1], self.timeout, self.threads),
+                                      list(enumerate(jobs)), lambda pair, out, _error: outs.__setitem__(pair[0], out))
+        return [outs[i] for i in range(len(jobs))]
 
 
 def _collect(report: Report, outs: list[dict]) -> None:

@@ -10,8 +10,6 @@ the same package installed and the same paths visible (a shared file system).
 from __future__ import annotations
 
 import logging
-import os
-import shutil
 import uuid
 from contextlib import contextmanager
 
@@ -56,99 +54,68 @@ def worker_slots(client) -> int:
     return max(1, sum(client.nthreads().values()))
 
 
-def remote_job(spec, threads: int | None):
-    """Runs on a dask worker: bound its threads, refit, return the points."""
-    from refit_pipeline.pipeline.execute import run_job
-
+def _remote_call(fn, item, threads: int | None):
+    """Runs on a dask worker: bound its threads, then the call (its progress stays there)."""
     if threads:
         from refit_pipeline.pipeline.threads import limit_threads
 
         limit_threads(threads, environ=False)
-    return run_job(spec)
+    return fn(item, None)
 
 
-def run_on_cluster(client, jobs, finish, progress, threads: int | None) -> None:
-    """Submit every job, call ``finish`` here as results arrive (in completion order)."""
-    from distributed import as_completed
+class DaskExecutor:
+    """Calls submitted to the dask.distributed scheduler at ``address``.
 
-    from refit_pipeline.pipeline.runner import _result_or_failure
+    Workers send no partial progress (``streams_progress`` False): an item counts when
+    its result arrives.
+    """
 
-    # pure=False: a retried run must recompute, never reuse a cached result by key
-    futures = {client.submit(remote_job, job, threads, pure=False, key=f"refit-{job.unit}-{i}-{uuid.uuid4().hex[:8]}"): job
-               for i, job in enumerate(jobs)}
-    try:
-        for fut in as_completed(list(futures), loop=client.loop):
-            job = futures[fut]
-            result = _result_or_failure(fut, job)
-            for t in job.targets:  # workers send no partial progress; a job counts when it returns
-                progress.advance(f"{job.unit}__{t.name}{job.task_suffix}", _job_share(job))
-            finish(result, job)
-    except BaseException:
-        client.cancel(list(futures))
-        raise
+    streams_progress = False
 
+    def __init__(self, address: str | None, *, threads: int | None = None):
+        self.client = connect(address)
+        self.slots = worker_slots(self.client)  # e.g. frame chunks per unit: one per worker thread
+        self.threads = threads
 
-def _job_share(job) -> float:
-    """Fraction of its task (unit x target) one job is: its frames of the unit's frames."""
-    share = 1.0 if job.times is None else len(job.times) / max(job.n_times or len(job.times), 1)
-    return share * job.progress_scale
+    def run(self, fn, items, on_done, report=None) -> None:
+        """Submit every item, call ``on_done`` here as results arrive (in completion order)."""
+        from distributed import as_completed
+
+        name = getattr(fn, "__name__", "call")
+        # pure=False: a retried run must recompute, never reuse a cached result by key
+        futures = {self.client.submit(_remote_call, fn, item, self.threads, pure=False,
+                                      key=f"refit-{name}-{i}-{uuid.uuid4().hex[:8]}"): item
+                   for i, item in enumerate(items)}
+        try:
+            for fut in as_completed(list(futures), loop=self.client.loop):
+                try:
+                    value, error = fut.result(), None
+                except Exception as exc:  # noqa: BLE001 - a remote exception or a lost worker: the caller decides
+                    value, error = None, exc
+                on_done(futures[fut], value, error)
+        except BaseException:
+            self.client.cancel(list(futures))
+            raise
+
+    def close(self) -> None:
+        self.client.close()
 
 
 @contextmanager
-def loopback_cluster(n_workers: int = 2, threads_per_worker: int = 1, timeout: float = 60.0):
+def loopback_cluster(n_workers: int = 2, threads_per_worker: int = 1):
     """A real dask.distributed scheduler and ``n_workers`` worker processes on 127.0.0.1.
 
-    For tests, benchmarks and trying ``--executor dask`` on one machine; a studio
-    cluster is started by its own tooling (``dask scheduler`` / ``dask worker``).
+    :class:`distributed.LocalCluster`, for tests, benchmarks and trying ``--executor dask``
+    on one machine; a studio cluster is started with ``dask scheduler`` / ``dask worker``
+    (docs/FARM.md).
 
     Yields
     ------
     str : the scheduler address, ``tcp://127.0.0.1:PORT``.
     """
-    import json
-    import subprocess
-    import sys
-    import tempfile
-    import time
+    from distributed import LocalCluster
 
-    tmp = tempfile.mkdtemp(prefix="refit-dask-")
-    sched_file = os.path.join(tmp, "scheduler.json")
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads_per_worker), OPENBLAS_NUM_THREADS=str(threads_per_worker),
-               MKL_NUM_THREADS=str(threads_per_worker))
-    procs: list[subprocess.Popen] = []
-    logs = open(os.path.join(tmp, "cluster.log"), "wb")
-    try:
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
-             "--no-dashboard", "--scheduler-file", sched_file], stdout=logs, stderr=logs, env=env))
-        deadline = time.monotonic() + timeout
-        address = None
-        while address is None:
-            if procs[0].poll() is not None or time.monotonic() > deadline:
-                raise ExecutorError(f"dask scheduler did not start (log: {logs.name})")
-            try:
-                with open(sched_file) as fh:
-                    address = json.load(fh)["address"]
-            except (OSError, ValueError, KeyError):
-                time.sleep(0.1)
-        for i in range(n_workers):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", str(threads_per_worker),
-                 "--no-nanny", "--no-dashboard", "--name", f"refit-worker-{i}", "--local-directory", tmp],
-                stdout=logs, stderr=logs, env=env))
-        from distributed import Client
-
-        with Client(address, timeout="30s", set_as_default=False) as client:
-            client.wait_for_workers(n_workers, timeout=max(1.0, deadline - time.monotonic()))
-        yield address
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        logs.close()
-        shutil.rmtree(tmp, ignore_errors=True)
+    limits = {name: str(threads_per_worker) for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    with LocalCluster(n_workers=n_workers, threads_per_worker=threads_per_worker, processes=True,
+                      host="127.0.0.1", dashboard_address=None, env=limits) as cluster:
+        yield cluster.scheduler_address
