@@ -336,7 +336,7 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
     in the mesh prims' customData (refit:convergence); the last log line sums it up.
     """
     from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
-    from refit_pipeline.pipeline.frames import parse_frames
+    from refit_pipeline.pipeline.frame_ranges import parse_frames
     from refit_pipeline.pipeline.progress import Progress
 
     ext = os.path.splitext(output)[1]

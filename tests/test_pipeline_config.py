@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from refit_pipeline.errors import ConfigError
 from refit_pipeline.pipeline.config import json_schema, json_schema_text, load_config
-from refit_pipeline.pipeline.frames import format_frames, parse_frames, select_times
+from refit_pipeline.pipeline.frame_ranges import format_frames, parse_frames, select_times
 from refit_pipeline.pipeline.plan import make_plan
 
 REPO = Path(__file__).resolve().parents[1]

@@ -21,7 +21,7 @@ from refit_pipeline import RefitOptions, refit
 from refit_pipeline.errors import ConfigError, InputError
 from refit_pipeline.geometry.affine import affine_projectors
 from refit_pipeline.pipeline.config import load_config
-from refit_pipeline.pipeline.frames import MAX_FRAMES, format_frames, parse_frames
+from refit_pipeline.pipeline.frame_ranges import MAX_FRAMES, format_frames, parse_frames
 from refit_pipeline.validate.checks import (
     degenerate_faces,
     edge_face_counts,

@@ -18,7 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from refit_pipeline.errors import ConfigError
-from refit_pipeline.pipeline.frames import parse_frames
+from refit_pipeline.pipeline.frame_ranges import parse_frames
 
 SCHEMA_VERSION = 1
 

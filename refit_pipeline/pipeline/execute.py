@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from refit_pipeline.errors import ConnectivityMismatchError, InputError, OutputError
-from refit_pipeline.pipeline.frames import format_frames, select_times
+from refit_pipeline.pipeline.frame_ranges import format_frames, select_times
 from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
 
 log = logging.getLogger(__name__)

@@ -30,7 +30,7 @@ from pathlib import Path
 from refit_pipeline.errors import ConfigError
 from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
-from refit_pipeline.pipeline.frames import format_frames, parse_frames
+from refit_pipeline.pipeline.frame_ranges import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary, sha256_of
 from refit_pipeline.pipeline.progress import Progress
 from refit_pipeline.pipeline.executors import SerialExecutor, make_executor

@@ -71,7 +71,7 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
             if not all(float(t).is_integer() for t in times):
                 raise ConfigError(f"export-job: unit {unit!r} has non-integer time codes; a farm frame "
                                   "parameter holds integers (select integer frames with `frames`)")
-            from refit_pipeline.pipeline.frames import format_frames
+            from refit_pipeline.pipeline.frame_ranges import format_frames
 
             step["parameterSpace"] = {"taskParameterDefinitions": [{
                 "name": "Frame", "type": "CHUNK[INT]", "range": format_frames(times),

@@ -24,7 +24,7 @@ from typing import Any
 from refit_pipeline.errors import ConfigError, InputError
 from refit_pipeline.files import directory_lock, ensure_dir, write_text_atomic
 from refit_pipeline.pipeline.config import LoadedConfig
-from refit_pipeline.pipeline.frames import parse_frames
+from refit_pipeline.pipeline.frame_ranges import parse_frames
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1

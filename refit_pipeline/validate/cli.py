@@ -23,7 +23,7 @@ def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, fr
     ConfigError
         Bad options or a config that does not load (exit code 2).
     """
-    from refit_pipeline.pipeline.frames import parse_frames
+    from refit_pipeline.pipeline.frame_ranges import parse_frames
     from refit_pipeline.validate.runner import validate_config, validate_stage
 
     suffix = Path(path).suffix.lower()

@@ -161,7 +161,7 @@ def validate_config(path: str, *, outputs: bool | None = None, out_dir: str | No
     """
     from refit_pipeline.errors import ConfigError
     from refit_pipeline.pipeline.config import load_config
-    from refit_pipeline.pipeline.frames import parse_frames
+    from refit_pipeline.pipeline.frame_ranges import parse_frames
 
     t0 = time.perf_counter()
     cfg = load_config(path)
