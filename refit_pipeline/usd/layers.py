@@ -5,6 +5,7 @@ Layout (see docs/CLI.md):
 - a *task file* per garment x target holding only ``over`` specs with ``points`` and
   ``extent`` time samples, in the garment prim's local space, and the refit's
   convergence record per frame in each prim's ``customData`` (:func:`convergence_custom_data`);
+  its ``defaultPrim`` is the garment's root prim;
 - an *assembly layer* per garment that references (or payloads) the untouched
   garment asset and carries a variant set, one variant per character. The source
   character's variant is empty (the original); every other variant references its
@@ -155,6 +156,10 @@ def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usd
     layer = _new_layer(ext, meta)
     with Sdf.ChangeBlock():
         _author_point_overs(layer, samples, convergence)
+        # a garment's prims share one root (usd.garment.garment_mesh_prims); naming it keeps the
+        # task file a referenceable asset for pxr's validators (StageMetadataChecker)
+        if len(layer.rootPrims) == 1:
+            layer.defaultPrim = layer.rootPrims[0].name
     return layer
 
 

@@ -103,6 +103,54 @@ def open_stage(path: str, ctx: _Ctx, session_layer=None):
     return stage
 
 
+def builtin_checks(stage, ctx: _Ctx) -> None:
+    """pxr's own validators, once per stage (PASS per validator that finds nothing).
+
+    Their USD diagnostics (e.g. the asset localizer repeating an unresolved reference)
+    restate what the errors say, so they are dropped.
+    """
+    from pxr import Tf, UsdValidation
+
+    from refit_pipeline.validate import usd_validators as uv
+
+    for v in uv.builtin_validators():
+        name = v.GetMetadata().name
+        with Tf.DiagnosticTrap() as trap:
+            try:
+                errors = UsdValidation.ValidationContext([v]).Validate(stage)
+            except Exception as exc:  # noqa: BLE001 - one broken built-in must not hide the rest
+                errors = None
+                ctx.add(name, FAIL, message=f"validator raised: {_one_line(exc)}")
+            trap.Clear()
+        if errors is not None and not _error_results(errors, ctx, "", set()):
+            ctx.add(name, PASS)
+
+
+def output_layer_checks(assembly: str, subject: str) -> list[CheckResult]:
+    """pxr's validators on every layer a run wrote for one garment, each opened on its own.
+
+    The assembly layer and every task or chunk file it brings in (through any variant or
+    value clip): layers under the assembly's output folder, not the garment asset it
+    references (the input checks cover that one). Subjects are ``<subject>.<path in the
+    output folder>``, e.g. ``outputs.tshirt.tasks/tshirt/child.usdc``.
+    """
+    from pxr import UsdUtils
+
+    out_dir = Path(assembly).resolve().parents[1]
+    layers, _, _ = UsdUtils.ComputeAllDependencies(assembly)
+    paths = sorted({Path(layer.realPath) for layer in layers if layer.realPath})
+    results: list[CheckResult] = []
+    for p in paths:
+        if out_dir not in p.parents:
+            continue
+        ctx = _Ctx(f"{subject}.{p.relative_to(out_dir).as_posix()}", str(p))
+        stage = open_stage(str(p), ctx)
+        if stage is not None:
+            builtin_checks(stage, ctx)
+        results.extend(ctx.results)
+    return results
+
+
 # -- stage ------------------------------------------------------------------------------------
 
 def _target_meshes(stage, job: dict, ctx: _Ctx) -> list:
@@ -178,21 +226,7 @@ def stage_job(job: dict) -> tuple[list[CheckResult], dict]:
     units = stage_units(stage)
     info.update(meters_per_unit=units.meters_per_unit, up_axis=units.up_axis,
                 time_codes_per_second=stage.GetTimeCodesPerSecond())
-    # pxr's own validators, once per stage; their USD diagnostics (e.g. the asset
-    # localizer repeating an unresolved reference) restate what the errors say
-    from pxr import Tf
-
-    for v in uv.builtin_validators():
-        name = v.GetMetadata().name
-        with Tf.DiagnosticTrap() as trap:
-            try:
-                errors = UsdValidation.ValidationContext([v]).Validate(stage)
-            except Exception as exc:  # noqa: BLE001 - one broken built-in must not hide the rest
-                errors = None
-                ctx.add(name, FAIL, message=f"validator raised: {_one_line(exc)}")
-            trap.Clear()
-        if errors is not None and not _error_results(errors, ctx, "", set()):
-            ctx.add(name, PASS)
+    builtin_checks(stage, ctx)
     meshes = _target_meshes(stage, job, ctx)
     if not meshes:
         return ctx.results, info
@@ -428,6 +462,8 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     edges = np.concatenate([checks.unique_edges(topo[str(m.GetPath())].counts, topo[str(m.GetPath())].indices) + off
                             for m, off in zip(meshes, offsets[:-1])])
     results = list(src_ctx.results)
+    if Path(assembly).is_file():
+        results.extend(output_layer_checks(assembly, job["subject"]))
     tprox = None
     for target in job["targets"]:
         name = target["name"]
