@@ -1,20 +1,17 @@
 """Bound the threads one task uses (``--threads N``), to fit a farm slot.
 
-Three pools matter: USD's Work pool (``Work.SetConcurrencyLimit``), the OpenBLAS builds
-that numpy, scipy and cvxopt (CHOLMOD) each bundle, and OpenMP. Environment variables
-reach processes started later (pool workers); the running process is limited through
-the Work API and OpenBLAS's own ``*_set_num_threads`` entry points, because the BLAS
-libraries read their variables only when they load.
+Three kinds of pool matter: USD's Work pool (``Work.SetConcurrencyLimit``), the BLAS
+libraries numpy, scipy and cvxopt (CHOLMOD) each bundle, and OpenMP runtimes.
+Environment variables reach processes started later (pool workers); the running
+process is limited through the Work API and threadpoolctl, because BLAS and OpenMP
+read their variables only when they load.
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-_SETTERS = ("openblas_set_num_threads", "openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-            "scipy_openblas_set_num_threads64_")
 
 
 def limit_threads(n: int, *, environ: bool = True) -> None:
@@ -31,28 +28,8 @@ def limit_threads(n: int, *, environ: bool = True) -> None:
             os.environ[name] = str(n)
         os.environ["REFIT_PIPELINE_USD_THREADS"] = str(n)
     from pxr import Work
+    from threadpoolctl import threadpool_limits
 
     Work.SetConcurrencyLimit(n)
-    for lib in _loaded_openblas():
-        for sym in _SETTERS:
-            fn = getattr(lib, sym, None)
-            if fn is not None:
-                fn.argtypes = [ctypes.c_int]
-                fn(n)
-                break
-
-
-def _loaded_openblas() -> list[ctypes.CDLL]:
-    """OpenBLAS libraries already mapped into this process (Linux; elsewhere none)."""
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = {line.split()[-1] for line in fh if "openblas" in line.lower() and line.split()[-1].startswith("/")}
-    except OSError:
-        return []
-    libs = []
-    for p in sorted(paths):
-        try:
-            libs.append(ctypes.CDLL(p))
-        except OSError:
-            continue
-    return libs
+    # every BLAS (OpenBLAS, MKL, BLIS) and OpenMP runtime loaded so far; the limit stays in place
+    threadpool_limits(limits=n)

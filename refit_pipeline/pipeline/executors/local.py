@@ -13,8 +13,7 @@ import queue as _queue
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, as_completed, wait
 
 from refit_pipeline.pipeline.executors import SerialExecutor
-
-THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+from refit_pipeline.pipeline.threads import THREAD_ENV
 
 
 def threads_per_worker(workers: int) -> int:
