@@ -37,7 +37,7 @@ def tree(root: Path) -> dict[str, str]:
 
 def timed_run(config: str, out: Path, *extra: str) -> float:
     cmd = [sys.executable, "-m", "refit_pipeline", "-q", "run", config, "--force", "--progress", "none",
-           "--output", str(out), *extra]
+           "--output-dir", str(out), *extra]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
     return time.perf_counter() - t0

@@ -21,6 +21,7 @@ import json
 import logging
 import os
 import sys
+import time
 import traceback
 
 import click
@@ -38,16 +39,157 @@ EXIT_INTERRUPTED = 130
 PROGRESS_CHOICES = ["auto", "bar", "plain", "openjd", "none"]
 EXECUTORS = ["local", "dask"]
 
+#: the order of the work, as `--help` lists the commands; the rest follow under "Other commands"
+WORK_ORDER = ["inspect", "validate", "plan", "run", "assemble", "report", "export-job"]
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+
+class _Commands(click.Group):
+    """Commands listed in the order of the work, then the others, each with a one-line summary."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        rest = sorted(n for n in self.commands if n not in WORK_ORDER)
+        return [n for n in WORK_ORDER if n in self.commands] + rest
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        names = self.list_commands(ctx)
+        width = formatter.width - 6 - max(len(n) for n in names)
+        for title, group in (("Commands, in the order of the work", [n for n in names if n in WORK_ORDER]),
+                             ("Other commands", [n for n in names if n not in WORK_ORDER])):
+            rows = [(n, self.commands[n].get_short_help_str(width)) for n in group if not self.commands[n].hidden]
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl(rows)
+
+
+class _Option(click.Option):
+    """An option whose ``aliases`` (old spellings, kept for one release) work but are not shown."""
+
+    def __init__(self, param_decls, *, aliases: tuple[str, ...] = (), **kwargs):
+        super().__init__([*param_decls, *aliases], **kwargs)
+        self.aliases = tuple(aliases)
+
+    def get_help_record(self, ctx: click.Context):
+        shown = self.opts
+        self.opts = [o for o in shown if o not in self.aliases]
+        try:
+            return super().get_help_record(ctx)
+        finally:
+            self.opts = shown
+
+
+def _config_names(kind: str):
+    """Shell completion of config names (``--garment``, ``--target``) from the CONFIG given so far."""
+
+    def complete(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[str]:
+        import yaml
+
+        # while an option waits for its value, click leaves the arguments unparsed in ctx.args
+        config = ctx.params.get("config") or next((a for a in ctx.args if a.endswith((".yaml", ".yml"))), "")
+        try:
+            with open(config, encoding="utf-8") as fh:
+                data = yaml.safe_load(fh)
+        except (OSError, yaml.YAMLError):
+            return []
+        if not isinstance(data, dict):
+            return []
+        section = data.get("garments" if kind == "garment" else "characters")
+        names = list(section) if isinstance(section, dict) else []
+        if kind == "garment":  # a layer group name selects its members
+            names += [g["layer_group"] for g in section.values() if isinstance(g, dict) and g.get("layer_group")]
+        return sorted({str(n) for n in names if str(n).startswith(incomplete)})
+
+    return complete
+
+
+def _garment_filter(help_text: str = "Only this garment or layer group (repeatable).", **kw):
+    return click.option("--garment", "garments", multiple=True, metavar="NAME", help=help_text,
+                        shell_complete=_config_names("garment"), **kw)
+
+
+def _target_filter():
+    return click.option("--target", "targets", multiple=True, metavar="NAME",
+                        help="Only this target character (repeatable).", shell_complete=_config_names("target"))
+
+
+def _frames_option(help_text: str = "Frames, e.g. '1-10,20,30-40:2' (overrides the config's frames)."):
+    return click.option("--frames", metavar="EXPR", help=help_text)
+
+
+def _output_dir_option(help_text: str = "The refit output folder (overrides the config's output.directory)."):
+    # --output is its old spelling: on these commands it named a folder, elsewhere -o/--output is a file
+    return click.option("--output-dir", "out_dir", cls=_Option, aliases=("--output",), metavar="DIR",
+                        type=click.Path(file_okay=False), help=help_text)
+
+
+def _json_option(help_text: str):
+    # a bare --json (the old flag of plan and inspect) means stdout
+    return click.option("--json", "json_file", metavar="FILE", is_flag=False, flag_value="-", default=None,
+                        type=click.Path(dir_okay=False, allow_dash=True), help=help_text)
+
+
+def _bare_json(arg: str | None, json_file: str | None, name: str) -> tuple[str, str | None]:
+    """``(argument, json_file)`` after the old ``plan --json CONFIG`` / ``inspect --json STAGE``.
+
+    A bare ``--json`` was a flag there; as an option that takes a FILE it swallows the
+    positional argument after it. The argument is optional in click's eyes so this can
+    give it back (the JSON then goes to stdout, as the flag did).
+    """
+    if arg is None and json_file not in (None, "-"):
+        return json_file, "-"
+    if arg is None:
+        raise click.UsageError(f"Missing argument '{name}'.")
+    return arg, json_file
+
+
+def _workers_option(help_text: str, default: int = 1, **kw):
+    return click.option("--workers", "workers", cls=_Option, type=click.IntRange(1, 256), default=default,
+                        show_default=True, metavar="N", help=help_text, **kw)
+
+
+def _progress_option():
+    return click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto",
+                        show_default=True,
+                        help="Progress display: auto (a bar on a terminal, else plain lines), bar, plain, "
+                             "openjd (openjd_progress lines on stdout, for farm adaptors) or none.")
+
+
+def _write_json(dest: str, data: dict) -> None:
+    """``data`` as indented JSON on stdout (``-``) or atomically to the file ``dest``."""
+    text = json.dumps(data, indent=2) + "\n"
+    if dest == "-":
+        click.echo(text, nl=False)
+    else:
+        from refit_pipeline.files import write_text_atomic
+
+        write_text_atomic(dest, text)
+
+
+def _version() -> str:
+    from refit_pipeline import __version__
+
+    return __version__
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.option("-v", "--verbose", count=True, help="Debug log output.")
 @click.option("-q", "--quiet", is_flag=True, help="Only warnings and errors.")
 @click.option("--log-json", is_flag=True, help="Log to stderr as one JSON object per line.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
-@click.version_option(package_name="refit-pipeline", prog_name="refit-pipeline")
+@click.version_option(_version(), "--version", prog_name="refit-pipeline", message="%(prog)s %(version)s",
+                      help="Print the version and exit.")
 @click.pass_context
 def cli(ctx: click.Context, verbose: int, quiet: bool, log_json: bool, debug: bool) -> None:
-    """Refit garments from one character body to others that share its mesh connectivity."""
+    """Refit garments from one character body to others that share its mesh connectivity.
+
+    \b
+    A config names the characters and garments (docs/CONFIG.md); the work goes:
+      refit-pipeline inspect sample_assets/garments/tshirt.usdc
+      refit-pipeline validate configs/sample.yaml
+      refit-pipeline run configs/sample.yaml --workers 2
+      refit-pipeline report configs/sample.yaml -o out/sample_report
+
+    `refit-pipeline COMMAND -h` shows a command's options and an example (docs/CLI.md).
+    """
     from refit_pipeline.pipeline.logs import setup_logging
 
     level = logging.WARNING if quiet else (logging.DEBUG if verbose or debug else logging.INFO)
@@ -55,19 +197,18 @@ def cli(ctx: click.Context, verbose: int, quiet: bool, log_json: bool, debug: bo
     ctx.obj = {"level": level, "log_json": log_json, "debug": debug}
 
 
-@cli.command()
+@cli.command(short_help="Refit every garment to every target in every pose of a config.")
 @click.argument("config", type=click.Path(dir_okay=False))
-@click.option("--garment", "garments", multiple=True, metavar="G",
-              help="Only this garment or layer group (repeatable).")
-@click.option("--target", "targets", multiple=True, metavar="T", help="Only this target character (repeatable).")
-@click.option("--frames", metavar="EXPR", help="Frames to refit, e.g. '1-10,20,30-40:2' (overrides the config).")
-@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
-              help="Worker processes.")
+@_garment_filter("Only this garment or layer group (repeatable; a member runs its whole group).")
+@_target_filter()
+@_frames_option()
+@_workers_option("Worker processes on this machine (each unit's frames are split between them).")
 @click.option("--force", is_flag=True, help="Redo tasks even when the manifest says they are up to date.")
 @click.option("--dry-run", is_flag=True, help="Print the tasks and their state; write nothing.")
-@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
-@click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto",
-              show_default=True, help="Progress display; 'openjd' prints openjd_progress lines on stdout.")
+@_output_dir_option()
+@_progress_option()
+@_json_option("Write a summary of every task (state, frames, seconds, convergence, fit quality) "
+              "to FILE, atomically; '-' for stdout.")
 @click.option("--task", "task_ids", multiple=True, metavar="ID",
               help="Only this farm task, UNIT@FRAMES as listed by `plan` (repeatable); writes no assembly.")
 @click.option("--shard", metavar="K/N", help="Only farm tasks K, K+N, ... of `plan`'s list; writes no assembly.")
@@ -79,12 +220,23 @@ def cli(ctx: click.Context, verbose: int, quiet: bool, log_json: bool, debug: bo
 @click.option("--threads", type=click.IntRange(1, 1024), default=None, metavar="N",
               help="Threads one task may use (USD, BLAS, OpenMP), to fit a farm slot.")
 @click.pass_context
-def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir, progress_mode, task_ids, shard,
-        chunk_size, executor, scheduler, threads) -> int:
-    """Refit every garment to every target in every pose, as described by CONFIG."""
+def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir, progress_mode, json_file, task_ids,
+        shard, chunk_size, executor, scheduler, threads) -> int:
+    """Refit every garment to every target in every pose, as described by CONFIG.
+
+    Tasks (garment or layer group x target) whose inputs and options are unchanged since
+    the last run are skipped; the assembly layers (garments/<garment>.usda, one variant
+    per character) are written last.
+
+    \b
+    Examples:
+      refit-pipeline run configs/sample.yaml --workers 2
+      refit-pipeline run configs/sample.yaml --garment tshirt --target child --frames 1-2 --json run.json
+      refit-pipeline run configs/sample.yaml --task upper@1-10     # one farm task, as `plan` lists it
+    """
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
-    from refit_pipeline.pipeline.runner import run_plan, task_status
+    from refit_pipeline.pipeline.runner import run_plan, run_report, task_status
 
     if executor == "dask" and not scheduler:
         raise ConfigError("--executor dask needs --scheduler tcp://HOST:PORT")
@@ -94,13 +246,19 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
         from refit_pipeline.pipeline.threads import limit_threads
 
         limit_threads(threads)
+    if json_file and dry_run:
+        raise ConfigError("--json: not with --dry-run (`plan CONFIG --json` lists the work)")
+    if json_file == "-" and progress_mode == "openjd":
+        raise ConfigError("--json -: stdout carries the openjd progress lines; give --json a FILE")
+    started = time.perf_counter()
     cfg = load_config(config)
     plan = make_plan(cfg, garments=list(garments) or None, targets=list(targets) or None, frames=frames,
                      out_dir=out_dir)
     selected = plan.selected
     if task_ids or shard:
         return _run_farm(ctx, plan, task_ids, shard, chunk_size, force=force, dry_run=dry_run, workers=workers,
-                         progress_mode=progress_mode, executor=executor, scheduler=scheduler, threads=threads)
+                         progress_mode=progress_mode, executor=executor, scheduler=scheduler, threads=threads,
+                         json_file=json_file, started=started)
     if chunk_size is not None:
         raise ConfigError("--chunk-size is only used with --task or --shard")
     if dry_run:
@@ -140,11 +298,13 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
     logging.getLogger("refit_pipeline").info(
         "%d ran, %d up to date, %d failed; %d assembly layers in %s", len(summary.ran), len(summary.skipped),
         len(summary.failed), len(summary.assemblies), plan.out_dir / "garments")
+    if json_file:
+        _write_json(json_file, run_report(plan, summary, time.perf_counter() - started, summary.exit_code))
     return summary.exit_code
 
 
 def _run_farm(ctx, plan, task_ids, shard, chunk_size, *, force, dry_run, workers, progress_mode, executor,
-              scheduler, threads) -> int:
+              scheduler, threads, json_file=None, started=0.0) -> int:
     """`run --task` / `run --shard`: farm tasks only (chunk files and records, no assembly)."""
     from refit_pipeline.pipeline import farm
 
@@ -167,6 +327,10 @@ def _run_farm(ctx, plan, task_ids, shard, chunk_size, *, force, dry_run, workers
     logging.getLogger("refit_pipeline").info(
         "%d ran, %d up to date, %d failed; run `assemble` when every task is done", len(summary.ran),
         len(summary.skipped), len(summary.failed))
+    if json_file:
+        from refit_pipeline.pipeline.runner import run_report
+
+        _write_json(json_file, run_report(plan, summary, time.perf_counter() - started, summary.exit_code))
     return summary.exit_code
 
 
@@ -191,33 +355,40 @@ def _print_farm_tasks(plan, tasks, force: bool) -> None:
         click.echo(f"{row['state']:10s} {row['id']:24s} frames {row['frames']:12s} targets {','.join(row['targets'])}")
 
 
-@cli.command("plan")
-@click.argument("config", type=click.Path(dir_okay=False))
-@click.option("--garment", "garments", multiple=True, metavar="G", help="Only this garment or layer group.")
-@click.option("--target", "targets", multiple=True, metavar="T", help="Only this target character.")
-@click.option("--frames", metavar="EXPR", help="Frames (overrides the config).")
+@cli.command("plan", short_help="List the farm tasks of a config with stable ids.")
+@click.argument("config", type=click.Path(dir_okay=False), required=False, metavar="CONFIG")
+@_garment_filter()
+@_target_filter()
+@_frames_option()
 @click.option("--chunk-size", type=click.IntRange(1), default=None, metavar="N",
               help="Frames per farm task (default 10).")
-@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
-def plan_cmd(config, garments, targets, frames, chunk_size, out_dir, as_json) -> int:
+@_output_dir_option()
+@_json_option("Write the task list as JSON to FILE (atomically) instead of the text lines; "
+              "a bare --json or '-' prints it on stdout.")
+def plan_cmd(config, garments, targets, frames, chunk_size, out_dir, json_file) -> int:
     """List the farm tasks of CONFIG (unit x targets x frame chunk) with stable ids.
 
     Run one with `run CONFIG --task ID` (or a share with `--shard K/N`), then
     `assemble CONFIG` once all are done.
+
+    \b
+    Examples:
+      refit-pipeline plan configs/sample.yaml --chunk-size 2
+      refit-pipeline plan configs/sample.yaml --json tasks.json
     """
     from refit_pipeline.pipeline import farm
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
 
+    config, json_file = _bare_json(config, json_file, "CONFIG")
     plan = make_plan(load_config(config), garments=list(garments) or None, targets=list(targets) or None,
                      frames=frames, out_dir=out_dir)
     _refuse_unreadable_inputs(plan)
     size = chunk_size or farm.DEFAULT_CHUNK_SIZE
     rows = _farm_task_rows(plan, farm.farm_tasks(plan, size), False)
-    if as_json:
-        click.echo(json.dumps({"config": str(plan.config.path), "output": str(plan.out_dir), "chunk_size": size,
-                               "tasks": rows}, indent=2))
+    if json_file:
+        _write_json(json_file, {"config": str(plan.config.path), "output": str(plan.out_dir), "chunk_size": size,
+                                "tasks": rows})
     else:
         for row in rows:
             click.echo(f"{row['state']:10s} {row['id']:24s} frames {row['frames']:12s} targets {','.join(row['targets'])}")
@@ -226,14 +397,18 @@ def plan_cmd(config, garments, targets, frames, chunk_size, out_dir, as_json) ->
     return EXIT_OK
 
 
-@cli.command("assemble")
+@cli.command("assemble", short_help="Write the assembly layers from finished farm tasks.")
 @click.argument("config", type=click.Path(dir_okay=False))
-@click.option("--frames", metavar="EXPR", help="Frames (as given to the tasks; overrides the config).")
-@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
+@_frames_option("Frames, as given to the tasks (overrides the config's frames).")
+@_output_dir_option()
 def assemble_cmd(config, frames, out_dir) -> int:
     """Write the assembly layers of CONFIG from finished tasks (joining frame chunks with value clips).
 
     Exit code 5 when some tasks are not done yet (their variants are left out).
+
+    \b
+    Example:
+      refit-pipeline assemble configs/sample.yaml      # after every `run --task` of `plan`
     """
     from refit_pipeline.pipeline import farm
     from refit_pipeline.pipeline.config import load_config
@@ -249,17 +424,25 @@ def assemble_cmd(config, frames, out_dir) -> int:
     return EXIT_INCOMPLETE if summary.missing else EXIT_OK
 
 
-@cli.command("export-job")
+@cli.command("export-job", short_help="Write a farm job template (Open Job Description) for a config.")
 @click.argument("config", type=click.Path(dir_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["openjd"]), default="openjd", show_default=True)
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Job template file (.yaml/.json).")
+@click.option("--format", "fmt", type=click.Choice(["openjd"]), default="openjd", show_default=True,
+              help="Job template format: openjd (Open Job Description, AWS Deadline Cloud).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), metavar="FILE",
+              help="The job template to write (.yaml or .json).")
 @click.option("--chunk-size", type=click.IntRange(1), default=None, metavar="N", help="Frames per task (default 10).")
 @click.option("--threads", type=click.IntRange(1, 1024), default=None, metavar="N",
               help="Threads per task (passed to every `run`).")
 @click.option("--command", "command", default="refit-pipeline", show_default=True,
               help="How the farm host starts the CLI.")
 def export_job(config, fmt, output, chunk_size, threads, command) -> int:
-    """Write a farm job template for CONFIG (Open Job Description, for AWS Deadline Cloud)."""
+    """Write a farm job template for CONFIG (Open Job Description, for AWS Deadline Cloud).
+
+    \b
+    Example:
+      refit-pipeline export-job configs/sample.yaml -o job.yaml --threads 2
+      openjd run job.yaml -p Config=configs/sample.yaml -p Output=out/sample   # try it locally
+    """
     from refit_pipeline.pipeline import farm
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.jobs import openjd_template, write_template
@@ -275,28 +458,33 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
     return EXIT_OK
 
 
-@cli.command("report")
+@cli.command("report", short_help="Render every refit of a config into an offline HTML page.")
 @click.argument("config", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False),
-              help="Report folder (index.html, report.json, img/); an earlier report there is replaced.")
-@click.option("--garment", "garments", multiple=True, metavar="G", help="Only this garment or layer group.")
-@click.option("--target", "targets", multiple=True, metavar="T", help="Only this target character.")
-@click.option("--frames", metavar="EXPR", help="Frames (overrides the config).")
-@click.option("--refits", "refits_dir", type=click.Path(file_okay=False),
-              help="Where the run wrote (default: the config's output.directory).")
+@click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False), metavar="DIR",
+              help="Report folder to write (index.html, report.json, img/); an earlier report there is replaced.")
+@_garment_filter()
+@_target_filter()
+@_frames_option()
+@click.option("--output-dir", "refits_dir", cls=_Option, aliases=("--refits",), metavar="DIR",
+              type=click.Path(file_okay=False),
+              help="The refit output folder to read (overrides the config's output.directory).")
 @click.option("--heat", type=click.Choice(["gap", "distortion"]), default="distortion", show_default=True,
               help="Heat map on the grid tiles: change of the distance to the body, or edge distortion.")
-@click.option("--worst", type=click.IntRange(0), default=6, show_default=True, help="Worst refits shown large at the top.")
-@click.option("--tile-width", type=click.IntRange(32, 2000), default=140, show_default=True,
+@click.option("--worst", type=click.IntRange(0), default=6, show_default=True, metavar="N",
+              help="Worst refits shown large at the top.")
+@click.option("--tile-width", type=click.IntRange(32, 2000), default=140, show_default=True, metavar="PX",
               help="Pixels per view on the grid tiles (height is twice that).")
-@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
-              help="Processes rendering side by side (same bytes as one).")
+@_workers_option("Processes rendering side by side (same bytes as one).")
 def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, worst, tile_width, workers) -> int:
     """Render every refit of CONFIG's outputs and write an offline HTML report.
 
     Per garment: a grid of targets x frames (source fit, refit and heat map side by side,
     metric badges against the garment's quality gates, links to the USD files), worst
     targets first, and the worst refits overall at the top.
+
+    \b
+    Example:
+      refit-pipeline report configs/sample.yaml -o out/sample_report --workers 2
     """
     from refit_pipeline.report import build_report
 
@@ -310,30 +498,43 @@ def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, 
     return EXIT_OK
 
 
-@cli.command()
-@click.option("--source", required=True, metavar="STAGE.usd:/Prim", help="Source character body.")
-@click.option("--target", required=True, metavar="STAGE.usd:/Prim", help="Target character body.")
-@click.option("--garment", required=True, metavar="STAGE.usd:/Prim", help="Garment mesh (or prim above meshes).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Output layer (.usd/.usda/.usdc).")
-@click.option("--frames", metavar="EXPR", help="Frames to refit (default: every frame the garment has).")
+@cli.command(short_help="One-off refit of one garment from one body to another, no config.")
+# the old spellings --source/--target/--garment are aliases: elsewhere --target/--garment filter config names
+@click.option("--source-prim", "source", cls=_Option, aliases=("--source",), required=True,
+              metavar="STAGE.usd:/Prim", help="Source character body (the body the garment was modelled on).")
+@click.option("--target-prim", "target", cls=_Option, aliases=("--target",), required=True,
+              metavar="STAGE.usd:/Prim", help="Target character body.")
+@click.option("--garment-prim", "garment", cls=_Option, aliases=("--garment",), required=True,
+              metavar="STAGE.usd:/Prim", help="Garment mesh (or a prim above its meshes).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), metavar="FILE",
+              help="Output layer to write (.usd/.usda/.usdc).")
+@_frames_option("Frames to refit (default: every frame the garment has).")
 @click.option("--tightness", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Tightness weight for every vertex (default: primvars:refit:tightness where present, else 1).")
 @click.option("--tightness-primvar", default=None, metavar="NAME",
               help="Per-vertex tightness primvar (default 'refit:tightness' unless --tightness is given).")
 @click.option("--seams/--no-seams", default=True, show_default=True, help="Use the 'st' UV panels as seams where present.")
-@click.option("--mode", type=click.Choice(["full", "warp", "relax"]), default="full", show_default=True)
+@click.option("--mode", type=click.Choice(["full", "warp", "relax"]), default="full", show_default=True,
+              help="full: the method; relax: relaxation without seam and cluster terms; warp: the initial warp only.")
 @click.option("--units", "units_policy", type=click.Choice(["convert", "error"]), default="convert", show_default=True,
               help="Convert bodies to the garment's metersPerUnit/upAxis, or refuse when they differ.")
-@click.option("--progress", "progress_mode", type=click.Choice(PROGRESS_CHOICES), default="auto", show_default=True)
+@_progress_option()
 @click.option("--resolve-intersections/--no-resolve-intersections", default=None,
               help="Intersection post-pass (default: as a config's solver.resolve_intersections default).")
+@_json_option("Write a summary (frames, seconds, convergence, fit quality) to FILE, atomically; '-' for stdout.")
 def refit(source, target, garment, output, frames, tightness, tightness_primvar, seams, mode, units_policy,
-          progress_mode, resolve_intersections) -> int:
+          progress_mode, resolve_intersections, json_file) -> int:
     """One-off refit of GARMENT from SOURCE to TARGET, no config needed.
 
     OUTPUT references the garment asset at its own prim path and carries the refit
     points (one time sample per frame) over it, with each frame's convergence record
     in the mesh prims' customData (refit:convergence); the last log line sums it up.
+
+    \b
+    Example:
+      refit-pipeline refit --source-prim sample_assets/characters/adult_female_baked.usdc:/Character/Body \\
+          --target-prim sample_assets/characters/child_baked.usdc:/Character/Body \\
+          --garment-prim sample_assets/garments/tshirt.usdc:/Garment/Tshirt -o tshirt_child.usda --frames 1
     """
     from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
     from refit_pipeline.pipeline.frame_ranges import parse_frames
@@ -349,8 +550,9 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
     primvar = tightness_primvar if tightness_primvar is not None else (None if tightness is not None else "refit:tightness")
     progress = Progress(1, progress_mode)
     try:
-        info = refit_one(garment=parse_stage_prim(garment, "--garment"), source=parse_stage_prim(source, "--source"),
-                         target=parse_stage_prim(target, "--target"), out=output, frames=frame_sel,
+        info = refit_one(garment=parse_stage_prim(garment, "--garment-prim"),
+                         source=parse_stage_prim(source, "--source-prim"),
+                         target=parse_stage_prim(target, "--target-prim"), out=output, frames=frame_sel,
                          tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
                          seams="auto" if seams else False,
                          solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 1e-4,
@@ -365,49 +567,80 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
         info["output"], info["frames"], conv["frames"] - len(conv["not_converged"]), conv["frames"],
         conv["worst_residual_ratio"], f" at frame {conv['worst_frame']}" if conv["worst_frame"] else "",
         conv["refused_rebindings"])
+    if json_file:
+        _write_json(json_file, {"version": 1, "output": info["output"], "state": "ran", "frames": info["frames"],
+                                "seconds": round(info["seconds"], 3), "convergence": conv,
+                                "quality": info["quality"]})
     return EXIT_OK
 
 
-@cli.command()
-@click.argument("stage", type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
-def inspect(stage, as_json) -> int:
-    """Meshes, point counts, connectivity fingerprints, time samples and skel bindings of STAGE."""
+@cli.command(short_help="Show a stage's meshes, connectivity, time samples and variants.")
+@click.argument("stage", type=click.Path(dir_okay=False), required=False, metavar="STAGE")
+@_json_option("Write the facts as JSON to FILE (atomically) instead of the text; a bare --json or '-' "
+              "prints it on stdout.")
+def inspect(stage, json_file) -> int:
+    """Meshes, point counts, connectivity fingerprints, time samples and skel bindings of STAGE.
+
+    \b
+    Examples:
+      refit-pipeline inspect sample_assets/characters/child.usdc
+      refit-pipeline inspect out/sample/garments/tshirt.usda     # the 'fit' variants of a run
+    """
     from refit_pipeline.usd.inspect import format_inspect, inspect_stage
 
+    stage, json_file = _bare_json(stage, json_file, "STAGE")
     info = inspect_stage(stage)
-    click.echo(json.dumps(info, indent=2) if as_json else format_inspect(info))
+    if json_file:
+        _write_json(json_file, info)
+    else:
+        click.echo(format_inspect(info))
     return EXIT_OK
 
 
-@cli.command()
+@cli.command(short_help="Check a config's assets and outputs, or one USD stage (CI).")
 @click.argument("path", metavar="CONFIG_OR_STAGE", type=click.Path(exists=True, dir_okay=False))
 @click.option("--outputs/--no-outputs", default=None,
               help="Also check the refit outputs (default: when the output directory exists).")
-@click.option("--output", "out_dir", type=click.Path(file_okay=False), help="Override output.directory.")
-@click.option("--frames", metavar="EXPR", help="Frames to check, e.g. '1-10,20' (overrides the config).")
+@_output_dir_option()
+@_frames_option("Frames to check, e.g. '1-10,20' (overrides the config's frames).")
 @click.option("--role", type=click.Choice(["stage", "garment", "body"]), default="stage", show_default=True,
               help="For a STAGE: check every Mesh, a garment, or a body (stricter).")
 @click.option("--prim", metavar="PATH", help="For a STAGE with --role garment/body: the prim to check.")
-@click.option("--junit", "junit_file", type=click.Path(dir_okay=False), help="Write a JUnit XML report.")
-@click.option("--json", "json_file", type=click.Path(dir_okay=False), help="Write a JSON report.")
+@click.option("--junit", "junit_file", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Write a JUnit XML report to FILE.")
+@_json_option("Write a JSON report to FILE; '-' prints it on stdout (the summary then goes to stderr).")
 @click.option("--strict", is_flag=True, help="Warnings fail too.")
-@click.option("--jobs", type=click.IntRange(1, 256), default=min(2, os.cpu_count() or 1), show_default=True,
-              help="Assets validated in parallel (one worker process each).")
-@click.option("--timeout", type=click.FloatRange(min=1), default=600, show_default=True,
+@_workers_option("Assets validated in parallel (one worker process each).", default=min(2, os.cpu_count() or 1),
+                 aliases=("--jobs",))
+@click.option("--timeout", type=click.FloatRange(min=1), default=600, show_default=True, metavar="SECONDS",
               help="Seconds one asset may take before it is reported as a failure.")
-def validate(path, outputs, out_dir, frames, role, prim, junit_file, json_file, strict, jobs, timeout) -> int:
-    """Check a config's assets and refit outputs, or one USD stage (docs/VALIDATE.md)."""
+def validate(path, outputs, out_dir, frames, role, prim, junit_file, json_file, strict, workers, timeout) -> int:
+    """Check a config's assets and refit outputs, or one USD stage (docs/VALIDATE.md).
+
+    Exit code 1 when a check fails (with --strict also on warnings).
+
+    \b
+    Examples:
+      refit-pipeline validate configs/sample.yaml --junit validate.xml
+      refit-pipeline validate sample_assets/characters/child.usdc --role body --prim /Character/Body
+    """
     from refit_pipeline.validate.cli import validate_command
 
     return validate_command(path, outputs=outputs, out_dir=out_dir, frames=frames, role=role, prim=prim,
-                            junit_file=junit_file, json_file=json_file, strict=strict, jobs=jobs, timeout=timeout)
+                            junit_file=junit_file, json_file=json_file, strict=strict, jobs=workers,
+                            timeout=timeout)
 
 
-@cli.command()
-@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write to a file instead of stdout.")
+@cli.command(short_help="Print the config's JSON Schema (editor completion of the YAML).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Write the schema to FILE (atomically) instead of stdout.")
 def schema(output) -> int:
-    """Print the config's JSON Schema (for editor completion of the YAML)."""
+    """Print the config's JSON Schema (for editor completion of the YAML).
+
+    \b
+    Example:
+      refit-pipeline schema -o refit-config.schema.json
+    """
     from refit_pipeline.pipeline.config import json_schema_text
 
     text = json_schema_text()

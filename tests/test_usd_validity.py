@@ -43,8 +43,8 @@ def test_every_layer_of_a_run_passes_pxr_validators(config_file, assets):
                 "--progress", "none") == 0
     assert _cli("assemble", config_file, "--output", root / "chunks") == 0
     # the one-off refit of a garment whose mesh is not the root prim
-    assert _cli("refit", "--source", f"{assets['base']}:/Character/Body", "--target",
-                f"{assets['wide']}:/Character/Body", "--garment", f"{assets['shirt']}:/Garment/Shirt",
+    assert _cli("refit", "--source-prim", f"{assets['base']}:/Character/Body", "--target-prim",
+                f"{assets['wide']}:/Character/Body", "--garment-prim", f"{assets['shirt']}:/Garment/Shirt",
                 "-o", root / "oneoff" / "shirt_wide.usda", "--progress", "none") == 0
     layers = _layers(root / "full") + _layers(root / "chunks") + _layers(root / "oneoff")
     names = {p.relative_to(root).as_posix() for p in layers}

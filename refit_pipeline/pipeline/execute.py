@@ -21,6 +21,7 @@ import numpy as np
 from refit_pipeline.errors import ConnectivityMismatchError, InputError, OutputError
 from refit_pipeline.pipeline.frame_ranges import format_frames, select_times
 from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
+from refit_pipeline.pipeline.quality import edge_distortion_p95
 
 log = logging.getLogger(__name__)
 
@@ -53,11 +54,13 @@ class JobResult:
     ``samples[target][garment][prim path][time]`` is a (n, 3) float32 array of local points.
     ``convergence[target][time]`` is the engine's ``RefitResult.convergence()`` dict of the
     unit's refit to that target at that frame (one record for all of the unit's garments).
+    ``stats[target][time]`` is :func:`refit_unit`'s per-frame figures (seconds, edge distortion).
     """
 
     unit: str
     samples: dict = field(default_factory=dict)
     convergence: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
     failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
     meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
     frames: int = 0
@@ -200,6 +203,11 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     convergence : {target name: {time: dict}}
         The engine's ``RefitResult.convergence()`` per target and frame (time None: a
         static garment's default value).
+    stats : {target name: {time: {"seconds": float, "edge_distortion_p95": {garment: float}}}}
+        Seconds in the refit to that target at that frame (the frame's preparation is
+        shared by every target and not counted), and the p95 edge distortion of each
+        garment (:func:`~refit_pipeline.pipeline.quality.edge_distortion_p95`, the figure
+        ``validate`` gates).
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
 
@@ -248,6 +256,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
     results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
     convergence: dict[str, dict] = {name: {} for name in bodies}
+    stats: dict[str, dict] = {name: {} for name in bodies}
     unit_name = unit or "+".join(data.pieces)
     n_frames = len(data.all_times)
     for t in data.times:
@@ -256,17 +265,19 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness)
         for name in list(bodies):
+            started = _time.perf_counter()
             try:
                 res = refitter.refit(bodies[name].mesh(t))
             except InputError as exc:
                 failed[name] = (type(exc).__name__, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
-                del bodies[name], results[name], convergence[name]
+                del bodies[name], results[name], convergence[name], stats[name]
                 continue
+            seconds = _time.perf_counter() - started
             parts = res.garment_points if len(pieces) > 1 else [res.points]
             if not all(np.isfinite(w).all() for w in parts):  # never write a corrupt output
                 failed[name] = ("InputError", f"frame {'default' if t is None else f'{t:g}'}: the refit to "
                                 f"{bodies[name].ref.stage} gave non-finite points (degenerate input geometry)")
-                del bodies[name], results[name], convergence[name]
+                del bodies[name], results[name], convergence[name], stats[name]
                 continue
             for (g, p), world in zip(owner, parts):
                 local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
@@ -276,6 +287,11 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                     # get the refit of the first frame instead
                     results[name][g][p.path][None] = local
             record = convergence[name][t] = res.convergence()
+            stats[name][t] = {"seconds": seconds, "edge_distortion_p95": {
+                g: edge_distortion_p95([m.points for m, (g2, _) in zip(meshes, owner) if g2 == g],
+                                       [w for w, (g2, _) in zip(parts, owner) if g2 == g],
+                                       [m.topology.edges for m, (g2, _) in zip(meshes, owner) if g2 == g])
+                for g in data.pieces}}
             if not record["converged"] and solver["mode"] == "full":
                 log.warning("%s -> %s frame %s: not converged (%d rounds, residual %.3g vs tolerance %.3g = "
                             "%.2fx, %d refused rebindings)", unit_name, name, "default" if t is None else f"{t:g}",
@@ -283,7 +299,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                             record["refused_rebindings"])
             if progress:
                 progress(name, 1.0 / n_frames)
-    return results, failed, convergence
+    return results, failed, convergence, stats
 
 
 def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
@@ -300,8 +316,8 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         data = UnitData(spec.garments, spec.frames, spec.times)
         cb = (lambda target, delta: progress(f"{spec.unit}__{target}{spec.task_suffix}",
                                              delta * spec.progress_scale)) if progress else None
-        result.samples, failed, result.convergence = refit_unit(data, spec.source, spec.targets, spec.solver,
-                                                                spec.units_policy, cb, unit=spec.unit)
+        result.samples, failed, result.convergence, result.stats = refit_unit(
+            data, spec.source, spec.targets, spec.solver, spec.units_policy, cb, unit=spec.unit)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
@@ -323,6 +339,8 @@ def merge_results(into: JobResult, other: JobResult) -> None:
     into.seconds += other.seconds
     for target, records in other.convergence.items():
         into.convergence.setdefault(target, {}).update(records)
+    for target, records in other.stats.items():
+        into.stats.setdefault(target, {}).update(records)
     for target, garments in other.samples.items():
         tgt = into.samples.setdefault(target, {})
         for g, prims in garments.items():
@@ -410,10 +428,13 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
 
     Returns
     -------
-    dict with ``frames`` (count), ``output`` (path) and ``convergence`` (the summary of
-    :func:`~refit_pipeline.pipeline.plan.convergence_summary`).
+    dict with ``frames`` (count), ``output`` (path), ``convergence`` (the summary of
+    :func:`~refit_pipeline.pipeline.plan.convergence_summary`), ``quality`` (the worst
+    frame's edge distortion, :func:`~refit_pipeline.pipeline.quality.quality_summary`)
+    and ``seconds`` (in the refits, over all frames).
     """
     from refit_pipeline.pipeline.plan import BodyRef, GarmentJob, convergence_summary
+    from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
     from refit_pipeline.usd.layers import build_refit_layer, export_atomic
 
     solver = solver or {"mode": "full", "clusters": True, "max_iterations": 25, "tolerance": 1e-4}
@@ -432,7 +453,7 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     src = BodyRef("source", source[0], source[1])
     tgt = BodyRef("target", target[0], target[1])
     cb = (lambda _t, frac: progress(frac)) if progress else None
-    results, failed, convergence = refit_unit(data, src, [tgt], solver, units_policy, cb,
+    results, failed, convergence, stats = refit_unit(data, src, [tgt], solver, units_policy, cb,
                                               unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}")
     if failed:
         kind, msg = failed["target"]
@@ -444,4 +465,5 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
                               convergence=convergence["target"])
     export_atomic(layer, out_path)
     return {"frames": len(data.times), "output": str(out_path),
-            "convergence": convergence_summary(convergence["target"])}
+            "convergence": convergence_summary(convergence["target"]),
+            "quality": quality_summary(stats["target"]).get("garment", {}), "seconds": refit_seconds(stats["target"])}

@@ -30,11 +30,12 @@ from pathlib import Path
 from refit_pipeline.errors import ConfigError
 from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
+from refit_pipeline.pipeline.executors import SerialExecutor, make_executor
 from refit_pipeline.pipeline.frame_ranges import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary, sha256_of
 from refit_pipeline.pipeline.progress import Progress
-from refit_pipeline.pipeline.executors import SerialExecutor, make_executor
-from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir
+from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
+from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir, task_record
 
 log = logging.getLogger(__name__)
 
@@ -244,6 +245,10 @@ def write_record(plan: Plan, ft: FarmTask, target: str, convergence: dict | None
     write_text_atomic(path, text)
 
 
+def _chunk_rel_outputs(plan: Plan, ft: FarmTask, target: str) -> dict[str, str]:
+    return {g: _rel(plan, p) for g, p in chunk_outputs(plan, ft, target).items()}
+
+
 def _remove_record(plan: Plan, ft: FarmTask, target: str) -> None:
     record_file(plan, ft.unit, target, ft.label).unlink(missing_ok=True)
 
@@ -267,6 +272,10 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             ids[(ft.unit, ft.label, target)] = tid
             if not force and chunk_done(plan, ft.unit, target, ft.times, ft.base[target], ft.label):
                 summary.skipped.append(tid)
+                conv = (_read_record(record_file(plan, ft.unit, target, ft.label)) or {}).get("convergence")
+                summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "up-to-date",
+                                                   frames=(conv or {}).get("frames", 0), convergence=conv,
+                                                   outputs=_chunk_rel_outputs(plan, ft, target))
                 log.info("up to date: %s", tid)
             else:
                 pending.append(target)
@@ -289,8 +298,13 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)
         for target in done:
-            write_record(plan, ft, target, result.convergence.get(target, {}))
+            conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
+            write_record(plan, ft, target, conv)
             tid = ids[(ft.unit, ft.label, target)]
+            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "ran", frames=len(conv),
+                                               seconds=refit_seconds(stats), convergence=convergence_summary(conv),
+                                               quality=quality_summary(stats),
+                                               outputs=_chunk_rel_outputs(plan, ft, target))
             summary.ran.append(tid)
             progress.update(tid, 1.0)
             progress.status(f"done: {tid} ({result.frames} frames)")
@@ -298,6 +312,7 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             _remove_record(plan, ft, target)
             tid = ids[(ft.unit, ft.label, target)]
             summary.failed[tid] = (kind, msg)
+            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "failed", error=(kind, msg))
             progress.update(tid, 1.0)
             if progress.mode == "openjd":
                 progress.status(f"FAILED: {tid}: {msg}")

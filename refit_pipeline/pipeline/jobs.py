@@ -55,7 +55,7 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
     if not argv:
         raise ConfigError("--command: empty")
     exe, pre = argv[0], argv[1:]
-    common = ["--output", "{{Param.Output}}", "--progress", "openjd"]
+    common = ["--output-dir", "{{Param.Output}}", "--progress", "openjd"]
     if threads:
         common += ["--threads", str(threads)]
     units: dict[str, list] = {}
@@ -84,7 +84,7 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
         "name": "Assemble",
         "dependencies": [{"dependsOn": s["name"]} for s in steps],
         "script": {"actions": {"onRun": {
-            "command": exe, "args": [*pre, "assemble", "{{Param.Config}}", "--output", "{{Param.Output}}"]}}},
+            "command": exe, "args": [*pre, "assemble", "{{Param.Config}}", "--output-dir", "{{Param.Output}}"]}}},
     })
     if plan.frames is not None:  # the tasks' key includes the frame selection: keep it
         expr = ",".join(str(f) for f in plan.frames)

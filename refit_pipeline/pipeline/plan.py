@@ -224,13 +224,17 @@ class Manifest:
                 return False
         return True
 
-    def record(self, task: Task, convergence: dict | None = None) -> None:
+    def record(self, task: Task, convergence: dict | None = None, stats: dict | None = None) -> None:
         """Record a finished task.
 
         Parameters
         ----------
         convergence : {time: convergence record}, optional
             The task's per-frame records; stored as :func:`convergence_summary`.
+        stats : {time: per-frame figures}, optional
+            :func:`~refit_pipeline.pipeline.execute.refit_unit`'s figures; their fit quality
+            is stored as :func:`~refit_pipeline.pipeline.quality.quality_summary` (not the
+            seconds: an unchanged re-run must leave the manifest byte-identical).
         """
         entry = {
             "key": task.key,
@@ -240,6 +244,10 @@ class Manifest:
         }
         if convergence is not None:
             entry["convergence"] = convergence_summary(convergence)
+        if stats:
+            from refit_pipeline.pipeline.quality import quality_summary
+
+            entry["quality"] = quality_summary(stats)
         self.tasks[task.id] = entry
         self._dirty.add(task.id)
 

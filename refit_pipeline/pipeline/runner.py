@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -25,7 +26,8 @@ from refit_pipeline.pipeline.execute import (
     write_task_files,
 )
 from refit_pipeline.pipeline.executors import Executor, make_executor
-from refit_pipeline.pipeline.plan import Plan, Task
+from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary
+from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
 from refit_pipeline.pipeline.progress import Progress
 
 log = logging.getLogger(__name__)
@@ -39,6 +41,7 @@ class RunSummary:
     skipped: list[str] = field(default_factory=list)
     failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # task id -> (kind, message)
     assemblies: list[str] = field(default_factory=list)
+    records: dict[str, dict] = field(default_factory=dict)  # task id -> task_record(), for `run --json`
 
     @property
     def exit_code(self) -> int:
@@ -46,6 +49,35 @@ class RunSummary:
             return 0
         kinds = {k for k, _ in self.failed.values()}
         return 3 if kinds <= INPUT_ERROR_KINDS else 4
+
+
+def task_record(task_id: str, unit: str, target: str, garments: list[str], state: str, *, frames: int = 0,
+                seconds: float | None = None, convergence: dict | None = None, quality: dict | None = None,
+                error: tuple[str, str] | None = None, outputs: dict[str, str] | None = None) -> dict:
+    """One task of ``run --json`` (docs/CLI.md#run-json): plain JSON values.
+
+    ``state`` is ``"ran"``, ``"up-to-date"`` or ``"failed"``; ``seconds`` the time in this
+    task's refits (None when it did not run); ``convergence`` the manifest's summary
+    (:func:`~refit_pipeline.pipeline.plan.convergence_summary`), ``quality`` per garment
+    the worst frame's edge distortion (:func:`~refit_pipeline.pipeline.quality.quality_summary`).
+    """
+    return {"id": task_id, "unit": unit, "target": target, "garments": list(garments), "state": state,
+            "frames": frames, "seconds": None if seconds is None else round(seconds, 3),
+            "convergence": convergence, "quality": quality,
+            "error": None if error is None else {"kind": error[0], "message": error[1]},
+            "outputs": outputs or {}}
+
+
+def run_report(plan: Plan, summary: RunSummary, seconds: float, exit_code: int) -> dict:
+    """The document ``run --json FILE`` writes: the run's counts and one record per task, in plan order."""
+    return {"version": 1, "config": str(plan.config.path), "output_dir": str(plan.out_dir), "exit_code": exit_code,
+            "seconds": round(seconds, 3),
+            "counts": {"ran": len(summary.ran), "up_to_date": len(summary.skipped), "failed": len(summary.failed)},
+            "tasks": list(summary.records.values())}
+
+
+def _outputs(plan: Plan, task: Task) -> dict[str, str]:
+    return {g: Path(os.path.relpath(p, plan.out_dir)).as_posix() for g, p in task.outputs.items()}
 
 
 def task_status(plan: Plan, force: bool) -> dict[str, bool]:
@@ -107,13 +139,20 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     status = task_status(plan, force)
     pending = [t for t in plan.selected if not status[t.id]]
     summary.skipped = [t.id for t in plan.selected if status[t.id]]
+    tasks_by_id = {t.id: t for t in plan.tasks}
+    for t in plan.selected:  # records in plan order; run or failed tasks replace theirs below
+        entry = plan.manifest.tasks.get(t.id, {}) if status[t.id] else {}
+        summary.records[t.id] = task_record(
+            t.id, t.unit, t.target, t.garments, "up-to-date" if status[t.id] else "pending",
+            frames=entry.get("convergence", {}).get("frames", 0), convergence=entry.get("convergence"),
+            quality=entry.get("quality"), outputs=_outputs(plan, t))
     for tid in summary.skipped:
         log.info("up to date: %s", tid)
-    tasks_by_id = {t.id: t for t in plan.tasks}
     prepare_output_dir(plan.out_dir, check=bool(pending))
     for t in [t for t in pending if t.error]:  # its inputs could not even be read for its key
         pending.remove(t)
         summary.failed[t.id] = t.error
+        summary.records[t.id] = task_record(t.id, t.unit, t.target, t.garments, "failed", error=t.error)
         plan.manifest.forget(t)
     progress = Progress(len(pending), progress_mode)
     jobs = make_jobs(plan, pending, runner.slots)  # frame chunks per unit: one per worker
@@ -141,7 +180,11 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
         result.failed.update(write_failed)
         for target in done:
             task = tasks_by_id[f"{unit}__{target}"]
-            plan.manifest.record(task, result.convergence.get(target, {}))
+            conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
+            plan.manifest.record(task, conv, stats)
+            summary.records[task.id] = task_record(
+                task.id, unit, target, task.garments, "ran", frames=len(conv), seconds=refit_seconds(stats),
+                convergence=convergence_summary(conv), quality=quality_summary(stats), outputs=_outputs(plan, task))
             summary.ran.append(task.id)
             progress.update(task.id, 1.0)
             progress.status(f"done: {task.id} ({result.frames} frames)")
@@ -149,6 +192,7 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             task = tasks_by_id[f"{unit}__{target}"]
             plan.manifest.forget(task)
             summary.failed[task.id] = (kind, msg)
+            summary.records[task.id] = task_record(task.id, unit, target, task.garments, "failed", error=(kind, msg))
             progress.update(task.id, 1.0)
             if progress.mode == "openjd":  # elsewhere the CLI lists failures at the end
                 progress.status(f"FAILED: {task.id}: {msg}")

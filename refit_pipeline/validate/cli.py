@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -17,6 +18,8 @@ def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, fr
                      prim: str | None, junit_file: str | None, json_file: str | None, strict: bool, jobs: int,
                      timeout: float) -> int:
     """Validate, print the summary on stdout, write the reports; returns the exit code (0 or 1).
+
+    ``json_file`` ``"-"`` prints the JSON report on stdout and the summary on stderr.
 
     Raises
     ------
@@ -34,7 +37,7 @@ def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, fr
                                  timeout=timeout, strict=strict)
     elif suffix in STAGE_SUFFIXES:
         if outputs or out_dir:
-            raise ConfigError("--outputs/--output: only for a config")
+            raise ConfigError("--outputs/--output-dir: only for a config")
         if prim is not None and not prim.startswith("/"):
             raise ConfigError(f"--prim: {prim!r} is not an absolute prim path")
         try:
@@ -46,10 +49,13 @@ def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, fr
     else:
         raise ConfigError(f"{path}: expected a config (.yaml/.yml) or a USD stage "
                           f"({', '.join(sorted(STAGE_SUFFIXES))})")
-    click.echo(report.summary())
+    # `--json -` puts the JSON report on stdout: the summary goes to stderr then
+    click.echo(report.summary(), err=json_file == "-")
     if junit_file:
         report.write_junit(junit_file)
-    if json_file:
+    if json_file == "-":
+        click.echo(json.dumps(report.to_json(), indent=2))
+    elif json_file:
         report.write_json(json_file)
     logging.getLogger("refit_pipeline").debug("validate: %s", report.counts())
     return report.exit_code

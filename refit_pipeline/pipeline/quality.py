@@ -1,0 +1,64 @@
+"""Fit-quality figures `run` records per task (``run --json``, the manifest).
+
+The edge distortion is the figure ``validate`` gates with ``quality.edge_distortion_p95``
+(:func:`refit_pipeline.validate.checks.edge_distortion`), computed here on the points the
+refit just made, so a run says how close each task came to its gate without a
+``validate`` pass. The other gates need ray casts against the target body and stay in
+``validate``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def edge_distortion_p95(rests: list[np.ndarray], points: list[np.ndarray], edges: list[np.ndarray]) -> float:
+    """95th percentile over a garment's edges of ``|r_e / median(r) - 1|``.
+
+    Parameters
+    ----------
+    rests, points : per mesh piece of the garment, (n_i, 3) float
+        The garment as modelled (on the source body) and refit, same frame, same space.
+    edges : per piece, (e_i, 2) int
+        Unique undirected edges of the piece. ``r_e`` is an edge's refit length over its
+        modelled length (edges of zero modelled length are left out); dividing by the
+        median leaves out the overall change of size (a child's shirt is smaller, not
+        distorted). 0 for a garment without edges.
+    """
+    ratios = []
+    for rest, pts, e in zip(rests, points, edges):
+        rest, pts = np.asarray(rest, dtype=np.float64), np.asarray(pts, dtype=np.float64)
+        e = np.asarray(e, dtype=np.int64).reshape(-1, 2)
+        l0 = np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1)
+        l1 = np.linalg.norm(pts[e[:, 1]] - pts[e[:, 0]], axis=1)
+        ratios.append(l1[l0 > 0] / l0[l0 > 0])
+    r = np.concatenate(ratios) if ratios else np.zeros(0)
+    if not r.size:
+        return 0.0
+    med = float(np.median(r))
+    return float(np.percentile(np.abs(r / med - 1.0), 95)) if med > 0 else 0.0
+
+
+def quality_summary(stats: dict) -> dict[str, dict[str, Any]]:
+    """Per garment, the worst frame's edge distortion: ``{garment: {"edge_distortion_p95", "worst_frame"}}``.
+
+    ``stats`` is ``{time: {"edge_distortion_p95": {garment: float}, ...}}`` (one task's
+    frames, :func:`~refit_pipeline.pipeline.execute.refit_unit`). Figures are rounded
+    like the convergence records, so the manifest stays byte-identical between re-runs.
+    """
+    from refit_pipeline.usd.layers import CONVERGENCE_DIGITS, frame_key
+
+    out: dict[str, dict[str, Any]] = {}
+    for t in sorted(stats, key=lambda t: float("-inf") if t is None else t):
+        for garment, value in stats[t].get("edge_distortion_p95", {}).items():
+            value = float(f"{value:.{CONVERGENCE_DIGITS}g}")
+            if garment not in out or value > out[garment]["edge_distortion_p95"]:
+                out[garment] = {"edge_distortion_p95": value, "worst_frame": frame_key(t)}
+    return out
+
+
+def refit_seconds(stats: dict) -> float:
+    """Seconds one task's refits took over its frames (not the shared per-frame preparation)."""
+    return float(sum(s.get("seconds", 0.0) for s in stats.values()))
