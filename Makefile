@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install browser test test-all demo report bench bench-blender assets clean
+.PHONY: install browser lint test test-all demo report bench bench-blender assets clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,12 +21,16 @@ browser:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
 	@chromium --version
 
+# ruff, rules in pyproject.toml (about a second, so `make test` runs it first)
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
 # default suite: fast (under ~10 minutes on 2 cores); slow tests are in test-all
 # the report tests need the browser: `make test` installs it first (apt; root or passwordless sudo)
-test: $(STAMP) browser
+test: $(STAMP) browser lint
 	$(PY) -m pytest -q
 
-test-all: $(STAMP) browser
+test-all: $(STAMP) browser lint
 	$(PY) -m pytest -q -m ''
 
 demo: $(STAMP)

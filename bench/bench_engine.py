@@ -99,7 +99,6 @@ def main(argv=None):
         print(json.dumps(measure(args.one)))
         return None
     body = body_13k()
-    targets = target_bodies(body)
     rows = []
 
     # binding throughput on the 13k body

@@ -277,8 +277,8 @@ def contact_sheet(rows: Iterable[Sequence[np.ndarray]], labels=None, pad=6, back
     from PIL import Image, ImageDraw
 
     rows = [list(r) for r in rows]
-    labels = [list(l) for l in labels] if labels is not None else [[""] * len(r) for r in rows]
-    lh = label_height if any(any(l) for l in labels) else 0
+    labels = [list(row) for row in labels] if labels is not None else [[""] * len(r) for r in rows]
+    lh = label_height if any(any(row) for row in labels) else 0
     widths = [sum(im.shape[1] for im in r) + pad * (len(r) + 1) for r in rows]
     heights = [max(im.shape[0] for im in r) + lh + pad for r in rows]
     W, H = max(widths), sum(heights) + pad

@@ -2,8 +2,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from refit_pipeline.geometry.affine import (affine_laplacian, affine_projectors, affine_residuals,
-                                            affine_set_terms, ring_weights)
+from refit_pipeline.geometry.affine import (affine_laplacian, affine_projectors, affine_set_terms, ring_weights)
 from refit_pipeline.geometry.refitter import tightness_weights
 from refit_pipeline.geometry.solver import SchurSolver, SPDSolver
 from refit_pipeline.geometry.stencils import layer_clusters, one_ring_stencils, panel_boundary_sets, panel_outlines

@@ -29,7 +29,6 @@ import numpy as np  # noqa: E402
 from characters import CHARACTER_NAMES, CHARACTERS, Character, usd_joint_name  # noqa: E402
 from garment_specs import build_hoodie, build_jeans, build_skirt, build_tshirt  # noqa: E402
 from garments import BodyInfo  # noqa: E402
-from geom import quads_to_tris  # noqa: E402
 from mh_data import ANNY_VERSION, MakeHumanData, ensure_wheel  # noqa: E402
 from posing import (_body_frame, count_crossings, layer_gap, percent_inside, pose_garment,  # noqa: E402
                     resolve_outfit, separate_inner_layer)
@@ -153,7 +152,6 @@ def main(argv=None):
     manifest["layers"]["upper"] = {"order_inner_to_outer": ["tshirt", "hoodie"],
                                    "min_gap_cm": {str(t): v for t, v in zip(POSE_TIMES, gaps)},
                                    "edge_crossings": {str(t): v for t, v in zip(POSE_TIMES, cross)}}
-    je = built["jeans"]
     outfit = {}
     for a, b in (("jeans", "tshirt"), ("jeans", "hoodie")):
         ga, gb = built[a], built[b]

@@ -28,7 +28,6 @@ class Garment:
     # ----------------------------------------------------------------- derived data
     def st(self):
         """Pack panels into UV space; returns (values (n,2), indices (4F,)) with islands = panels."""
-        F = len(self.faces)
         names = sorted(set(self.panel))
         uv = self.corner_uv.reshape(-1, 2).copy()
         pid = np.repeat(np.array([names.index(p) for p in self.panel]), 4)
@@ -288,7 +287,6 @@ def build_jeans(B, cuff_height=4.5, fold_radius=0.45):
     corner_uv = np.stack([sgn * P4[..., 0], P4[..., 1]], -1)
     wb = gface[:, 0] < 4.0
     panel[wb] = "waistband"
-    cw = C[wb] - np.array([0, 0, hip[2]])
     corner_uv[wb] = _cyl_uv(V, Q[wb], np.array([0.0, y_w0, hip[2]]), np.array([0.0, 1.0, 0.0]),
                             np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 18.0)[..., ::-1] * [1, -1]
     region = panel.copy()
@@ -442,7 +440,6 @@ def build_skirt(B, n_theta=160, row_step=0.9):
     hem = row >= ny - 1 - 4
     region[hem] = "hem"
     # UVs: arc length along each row (A-line panels come out as trapezoids)
-    arc = r * (2 * np.pi / n_theta)
     corner_uv = np.zeros((F, 4, 2))
     for c_, (da, di) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
         ra = row + da
@@ -496,7 +493,7 @@ def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, s
     ``clearance``. ``release`` (ny, nt) bool: only these vertices are solved, the others keep their
     skinned positions (e.g. release below the knees only, so a seated skirt keeps lying on the
     thighs and falls from the knees)."""
-    from geom import ClosestPoint, Inside
+    from geom import Inside
 
     ny, nt = g.grid_shape
     cp = ClosestPoint(body_pts, body_tris)

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from geom import (ClosestPoint, Inside, adjacency, boundary_edges, boundary_loops, compact,
-                  face_components, nonmanifold_vertices, quads_to_tris, surface_nets, vertex_normals)
+                  face_components, nonmanifold_vertices, quads_to_tris, surface_nets)
 
 HAND = ("wrist", "finger", "metacarpal")
 ARM = ("shoulder01", "upperarm", "lowerarm")
@@ -254,9 +254,9 @@ def weights_from_body(body: BodyInfo, P, smooth_adj=None, smooth_iters=0, K=8, d
     """Joint indices/weights for garment points from the closest rest-body point (barycentric blend),
     optionally smoothed over the garment; ``dense`` overrides the (N, J) starting weights."""
     if dense is None:
-        Wd, f = dense_body_weights(body, P)
+        Wd, _ = dense_body_weights(body, P)
     else:
-        Wd, f = dense, None
+        Wd = dense
     if smooth_adj is not None and smooth_iters:
         A = smooth_adj
         deg = np.asarray(A.sum(1)).ravel()

@@ -192,17 +192,17 @@ class MakeHumanData:
                 if b >= 0 and wt > 0:
                     rows[b].append((wt, j))
         K = max_influences
-        I = np.zeros((nb, K), dtype=np.int32)
+        idx = np.zeros((nb, K), dtype=np.int32)
         W = np.zeros((nb, K), dtype=np.float64)
         for b, r in enumerate(rows):
             r.sort(key=lambda t: (-t[0], t[1]))
             r = r[:K]
             for k, (wt, j) in enumerate(r):
-                I[b, k] = j
+                idx[b, k] = j
                 W[b, k] = wt
         s = W.sum(1, keepdims=True)
         assert np.all(s > 0), "every body vertex needs a weight"
-        return I, W / s
+        return idx, W / s
 
 
 def to_cm_yup(V_dm):

@@ -1,0 +1,91 @@
+"""The package's layers import one way: geometry <- usd <- pipeline <- validate/report <- cli.
+
+Every import in every module counts, including those inside functions (the lazy ones
+are most of them), so an arrow pointing up fails here however it is spelt.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "refit_pipeline"
+
+# what each part may import from the package (itself always); "refit_pipeline" is the
+# package's __init__, which re-exports the engine
+MAY_IMPORT = {
+    "errors": set(),
+    "files": {"errors"},
+    "geometry": {"errors"},
+    "refit_pipeline": {"geometry"},
+    "render": {"geometry", "errors"},
+    "usd": {"errors", "files", "geometry", "refit_pipeline"},
+    "pipeline": {"errors", "files", "geometry", "refit_pipeline", "usd"},
+    "validate": {"errors", "files", "geometry", "refit_pipeline", "usd", "pipeline"},
+    # the report shows validate's gates; validate never draws
+    "report": {"errors", "files", "geometry", "refit_pipeline", "render", "usd", "pipeline", "validate"},
+    "cli": {"errors", "files", "geometry", "refit_pipeline", "usd", "pipeline", "validate", "report"},
+    "__main__": {"cli"},
+}
+NO_PXR = {"errors", "files", "geometry", "refit_pipeline", "render"}
+
+
+def _part(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def _module(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = list(rel.parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports(path: Path, module: str) -> list[tuple[int, str]]:
+    """(line, imported module) for every import statement in the file, relative ones resolved."""
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            out.append((node.lineno, name))
+    return out
+
+
+def arrows_up(path: Path, module: str) -> list[str]:
+    """One line per import of ``path`` (the module ``module``) that points up the layers."""
+    part = _part(module)
+    assert part in MAY_IMPORT, f"{path}: a new part of the package; give it its place in MAY_IMPORT"
+    problems = []
+    for line, name in imports(path, module):
+        if name == "pxr" or name.startswith("pxr."):
+            if part in NO_PXR:
+                problems.append(f"{module}:{line}: {part} imports pxr")
+        elif name == "refit_pipeline" or name.startswith("refit_pipeline."):
+            target = _part(name)
+            if target != part and target not in MAY_IMPORT[part]:
+                problems.append(f"{module}:{line}: {part} imports {name}")
+    return problems
+
+
+def test_layer_arrows_point_one_way():
+    files = sorted(PACKAGE.rglob("*.py"))
+    assert len(files) > 40
+    assert [p for f in files for p in arrows_up(f, _module(f))] == []
+
+
+def test_the_check_sees_lazy_and_relative_imports(tmp_path):
+    # a geometry module importing pxr inside a function and usd through a relative import
+    probe = tmp_path / "probe.py"
+    probe.write_text("import numpy\nfrom . import mesh\n\ndef f():\n    from pxr import Usd\n"
+                     "    from ..usd import mesh as m\n    return Usd, m\n")
+    assert arrows_up(probe, "refit_pipeline.geometry.probe") == [
+        "refit_pipeline.geometry.probe:5: geometry imports pxr",
+        "refit_pipeline.geometry.probe:6: geometry imports refit_pipeline.usd"]
+    assert arrows_up(probe, "refit_pipeline.cli") == []  # the CLI may import anything
