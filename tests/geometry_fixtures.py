@@ -108,3 +108,17 @@ def random_rotation(rng) -> np.ndarray:
     if np.linalg.det(q) < 0:
         q[:, 0] *= -1
     return q
+
+
+def flat_patch(xs, zs, y: float = 0.0, name: str = "patch") -> Mesh:
+    """An open quad grid in the plane at height ``y`` over ``xs`` x ``zs``, normals +y."""
+    xs, zs = np.asarray(xs, dtype=float), np.asarray(zs, dtype=float)
+    pts = np.array([[x, y, z] for x in xs for z in zs])
+    idx = np.arange(len(xs) * len(zs)).reshape(len(xs), len(zs))
+    faces = []
+    for i in range(len(xs) - 1):
+        for j in range(len(zs) - 1):
+            faces += [idx[i, j], idx[i, j + 1], idx[i + 1, j + 1], idx[i + 1, j]]
+    m = Mesh(pts, [4] * (len(faces) // 4), faces, name=name)
+    return m if m.vertex_normals()[:, 1].mean() > 0 else Mesh(pts, [4] * (len(faces) // 4), _flip(
+        [4] * (len(faces) // 4), faces), name=name)

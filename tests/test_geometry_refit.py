@@ -6,7 +6,7 @@ from refit_pipeline.errors import ConnectivityMismatchError, InputError
 from refit_pipeline.geometry.binding import closest_points
 from refit_pipeline.geometry.metrics import signed_gaps
 
-from geometry_fixtures import band_garment, body_sphere, fold_over_garment, random_rotation
+from geometry_fixtures import band_garment, body_sphere, flat_patch, fold_over_garment, random_rotation
 
 BODY = body_sphere(32, 16)
 
@@ -121,23 +121,39 @@ def test_modes_differ_and_warp_is_the_first_stage():
     assert np.abs(full.points - warp.points).max() > 1e-6
 
 
-def test_warp_includes_the_in_plane_twist():
-    # twisting the body about its axis must twist the garment with it (not only align normals)
-    ang = np.radians(25)
+def _turn_about_y(points: np.ndarray, ang) -> np.ndarray:
+    """Rotate points about the y axis by ``ang`` (radians; one angle per point or one for all)."""
+    ang = np.broadcast_to(np.asarray(ang, dtype=float).reshape(-1), (len(points),))
     c, s = np.cos(ang), np.sin(ang)
-    y = BODY.points[:, 1:2]
-    x, z = BODY.points[:, 0:1], BODY.points[:, 2:3]
-    k = y * 1.0  # twist grows with height
-    twisted = np.hstack([x * np.cos(k * ang) - z * np.sin(k * ang), y, x * np.sin(k * ang) + z * np.cos(k * ang)])
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    return np.stack([x * c - z * s, y, x * s + z * c], axis=1)
+
+
+def test_warp_includes_the_in_plane_twist():
+    # The in-plane twist is the body's turn about its own normal. A closest-point displacement
+    # runs along the normal, where that turn changes nothing, so the twist only shows where a
+    # displacement has a tangential part: over an open edge of the body (a neck or wrist hole).
+    # A flat patch (normal +y) turned 25 degrees in its plane, a flap of garment hanging over its
+    # edge: the flap must turn with it, rigidly. Aligning normals alone leaves it where it was
+    # (0.17 off here), as does no rotation at all.
+    patch = flat_patch(np.linspace(-1, 1, 11), np.linspace(-1, 1, 11))
+    flap = flat_patch(np.linspace(0.6, 1.4, 9), np.linspace(-0.5, 0.5, 6), y=0.05, name="flap")
+    ang = np.radians(25)
+    w = refit(flap, patch, patch.with_points(_turn_about_y(patch.points, ang)), RefitOptions(mode="warp"))
+    assert np.abs(w.points - _turn_about_y(flap.points, ang)).max() < 1e-9
+
+
+def test_warp_follows_a_body_twisting_about_its_axis():
+    # a sphere twisted about y, more with height: a band around it twists along (its bound
+    # points do; its displacements run along the normals, so this does not see the in-plane
+    # twist: test_warp_includes_the_in_plane_twist does)
+    ang = np.radians(25)
+    twisted = _turn_about_y(BODY.points, BODY.points[:, 1] * ang)
     g = band_garment(gap=0.05)
     w = refit(g, BODY, BODY.with_points(twisted), RefitOptions(mode="warp"))
-    # compare with twisting the garment analytically (the band is thin in y)
-    gy = g.points[:, 1:2]
-    gk = gy * 1.0
-    gx, gz = g.points[:, 0:1], g.points[:, 2:3]
-    expected = np.hstack([gx * np.cos(gk * ang) - gz * np.sin(gk * ang), gy, gx * np.sin(gk * ang) + gz * np.cos(gk * ang)])
-    assert np.abs(w.points - expected).max() < 0.01
-    del c, s
+    # compared with twisting the garment analytically (the band is thin in y); unrotated
+    # displacements are 0.015 off
+    assert np.abs(w.points - _turn_about_y(g.points, g.points[:, 1] * ang)).max() < 0.01
 
 
 def test_bad_inputs_are_clear_errors():

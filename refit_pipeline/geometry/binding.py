@@ -5,8 +5,8 @@ fan triangle inside that face, barycentric coordinates in that triangle, and the
 displacement from that point to the vertex.
 
 Closest-point candidates come from Embree's BVH point query (through adobe-lagrange's
-``RayCaster.closest_point``, ~0.8 M queries/s on a 13k-vertex body; embreex exposes
-rays only). Embree works in float32, so each candidate triangle is re-solved exactly in
+``RayCaster.closest_point``; embreex exposes rays only; the query rate on the benchmark
+body is in docs/BENCHMARKS.md, "Engine speed"). Embree works in float32, so each candidate triangle is re-solved exactly in
 float64 (Ericson's point-triangle test): the returned point, coordinates and distance
 are exact for the returned triangle. Only when two triangles lie within float32
 round-off (~1e-7 of the body size) of the same distance may the other one be picked,

@@ -127,10 +127,11 @@ class RefitOptions:
         How rebinding carries a displacement to its new binding point. ``"normals"``
         (default): the smallest rotation between the two points' normals, the discrete
         parallel transport of a short step. On the sample refits it gives the same fits
-        as the frame fields and converges more often, without their 2-5 s per body pose.
+        as the frame fields and converges more often, without their field computation per
+        body pose (docs/BENCHMARKS.md, "Rebinding heuristics, on and off").
         ``"source"``: the source body's smoothest direction field carried to the target by
         the per-vertex body rotations (computed once per source pose). ``"target"``: the
-        target's own smoothest field (one field computation per target, ~1-2 s).
+        target's own smoothest field (one field computation per target).
     anchor : float
         Rebinding weight pulling each binding point back toward its initial-warp point
         (0 = the talk's plain closest point). Without it, a body with a near-symmetry

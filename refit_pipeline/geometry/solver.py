@@ -5,11 +5,13 @@ factored once per garment pose and reused for x, y, z, every iteration and every
 
 Backends, in the order ``"auto"`` tries them:
 
-- ``"cvxopt"``: CHOLMOD's *supernodal* Cholesky as shipped in cvxopt's wheels. On a
-  50k-vertex garment (1.2M non-zeros) it factors in ~0.6 s, then ~40 ms per 3-column solve.
-- ``"cholespy"``: CHOLMOD through cholespy (optional; its simplicial factor took ~2.4 s on
-  the same matrix, solves ~30 ms).
-- ``"scipy"``: SuperLU with COLAMD ordering (always available; ~6 s on that matrix).
+- ``"cvxopt"``: CHOLMOD's *supernodal* Cholesky as shipped in cvxopt's wheels: the
+  fastest factor of the three on the garments measured.
+- ``"cholespy"``: CHOLMOD through cholespy (optional; a simplicial factor, slower to
+  factor, about as fast to solve).
+- ``"scipy"``: SuperLU with COLAMD ordering (always available; the slowest).
+
+Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").
 """
 
 from __future__ import annotations
@@ -186,9 +188,9 @@ class DiagonalUpdate:
     vertex instead of a new factorisation (the post-pass pins more vertices every round).
 
     A back-substitution per column is not always cheaper than a new factor: on a layer
-    group's system (36k unknowns, a dense factor) one column costs ~20 ms and a factor
-    ~0.5 s. Where the new columns would cost more than ``refactor_ratio`` factorisations
-    (both measured on this machine, this matrix), ``A + diag(d)`` is factored instead.
+    group's system (a dense factor) a few dozen columns cost as much as a factorisation.
+    Where the new columns would cost more than ``refactor_ratio`` factorisations (both
+    timed at run time, on this machine and this matrix), ``A + diag(d)`` is factored instead.
     Both paths give the same solution to round-off.
 
     Parameters
