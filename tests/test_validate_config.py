@@ -196,7 +196,7 @@ def test_cli_exit_codes_on_a_stage(tmp_path, capsys):
     assert main(["validate", str(tmp_path / "missing.usda")]) == 2
     assert main(["validate", str(good), "--outputs"]) == 2
     err = capsys.readouterr().err
-    assert "Traceback" not in err and "--outputs/--output: only for a config" in err
+    assert "Traceback" not in err and "--outputs/--output-dir: only for a config" in err
 
 
 @pytest.mark.slow
