@@ -43,8 +43,18 @@ EXECUTORS = ["local", "dask"]
 WORK_ORDER = ["inspect", "validate", "plan", "run", "assemble", "report", "export-job"]
 
 
+class _Command(click.Command):
+    """A command whose old option spellings (:class:`_Option` aliases) the shell does not offer."""
+
+    def shell_complete(self, ctx: click.Context, incomplete: str):
+        hidden = {a for p in self.params for a in getattr(p, "aliases", ())}
+        return [item for item in super().shell_complete(ctx, incomplete) if item.value not in hidden]
+
+
 class _Commands(click.Group):
     """Commands listed in the order of the work, then the others, each with a one-line summary."""
+
+    command_class = _Command
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         rest = sorted(n for n in self.commands if n not in WORK_ORDER)

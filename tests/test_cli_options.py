@@ -177,12 +177,13 @@ def _complete(words: str, cwd: Path) -> list[str]:
     proc = subprocess.run([sys.executable, "-m", "refit_pipeline"], env=env, cwd=cwd, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
-    return [line.split(",", 1)[1] for line in proc.stdout.splitlines()]
+    return [line.split(",", 1)[1] for line in proc.stdout.splitlines() if line]
 
 
 def test_shell_completion_offers_config_names(config_file):
     cwd = config_file.parent
     assert _complete(f"refit-pipeline run {config_file.name} --garment ", cwd) == ["jacket", "shirt", "upper"]
     assert _complete(f"refit-pipeline report {config_file.name} -o r --target w", cwd) == ["wide"]
-    assert "--output-dir" in _complete(f"refit-pipeline plan {config_file.name} --out", cwd)
+    assert _complete(f"refit-pipeline plan {config_file.name} --out", cwd) == ["--output-dir"]  # not --output
+    assert _complete("refit-pipeline validate --jo", cwd) == []
     assert _complete("refit-pipeline as", cwd) == ["assemble"]
