@@ -57,6 +57,7 @@ def test_top_help_lists_commands_in_work_order_with_whole_summaries(capsys):
     assert names(work) == WORK_ORDER
     assert names(other) == ["refit", "schema"]
     assert "..." not in work + other
+    assert [p.name for p in cli.params if isinstance(p, click.Option) and not p.help] == []  # global options
     assert len([line for line in (work + other).splitlines() if line.strip()]) == len(cli.commands)  # one line each
 
 
