@@ -89,3 +89,14 @@ def test_the_check_sees_lazy_and_relative_imports(tmp_path):
         "refit_pipeline.geometry.probe:5: geometry imports pxr",
         "refit_pipeline.geometry.probe:6: geometry imports refit_pipeline.usd"]
     assert arrows_up(probe, "refit_pipeline.cli") == []  # the CLI may import anything
+
+
+def test_executors_know_nothing_of_the_work_they_run():
+    # the back ends are generic (no import of the runner, jobs or plans), so no cycle can form
+    # between the runner and any back end
+    for path in sorted((PACKAGE / "pipeline" / "executors").glob("*.py")):
+        module = _module(path)
+        used = {name for _, name in imports(path, module) if name.startswith("refit_pipeline.")}
+        assert used <= {"refit_pipeline.errors", "refit_pipeline.pipeline.executors",
+                        "refit_pipeline.pipeline.executors.dask", "refit_pipeline.pipeline.executors.local",
+                        "refit_pipeline.pipeline.threads", "refit_pipeline.pipeline.logs"}, (module, used)
