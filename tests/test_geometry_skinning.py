@@ -17,7 +17,6 @@ from refit_pipeline.geometry.skinning import (
     harmonic_fill,
     limit_influences,
     linear_blend_skinning,
-    opposite_side_weight,
     transfer_weights,
     unpose,
 )
