@@ -3,12 +3,18 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# the demo needs only the runtime dependencies; tests and benchmarks add the dev extra
+RUN_STAMP := $(VENV)/.installed-run
 
 .PHONY: install browser lint test test-all demo report bench bench-blender assets clean
 
-$(STAMP): pyproject.toml
+$(RUN_STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e .
+	touch $(RUN_STAMP)
+
+$(STAMP): pyproject.toml $(RUN_STAMP)
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
@@ -33,7 +39,7 @@ test: $(STAMP) browser lint
 test-all: $(STAMP) browser lint
 	$(PY) -m pytest -q -m ''
 
-demo: $(STAMP)
+demo: $(RUN_STAMP)
 	$(VENV)/bin/refit-pipeline run configs/sample.yaml --workers 2
 	@echo ""
 	@echo "Done. Outputs are in out/sample/:"
