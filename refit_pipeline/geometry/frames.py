@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import hashlib
+import logging
 
 import numpy as np
 
@@ -35,6 +36,9 @@ __all__ = [
     "smooth_normals",
     "transport",
 ]
+
+log = logging.getLogger(__name__)
+_WARNED: set[str] = set()  # bodies whose field failed, logged once each
 
 
 def _polar_rotation(h: np.ndarray) -> np.ndarray:
@@ -161,42 +165,65 @@ def apply_rotations(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.matmul(rot, v[:, :, None])[:, :, 0]
 
 
-_FIELD_CACHE: dict[str, np.ndarray] = {}
+_FIELD_CACHE: dict[str, np.ndarray | None] = {}
 _FIELD_CACHE_SIZE = 64
 
 
-def direction_field(body: Mesh) -> np.ndarray:
+def direction_field(body: Mesh) -> np.ndarray | None:
     """Globally smoothest unit tangent vector field on the body (one vector per vertex).
 
     Computed with adobe-lagrange (``polyddg.compute_smooth_direction_field``, nrosy=1) on
-    the polygon mesh, and cached by the body's points and connectivity, so refitting many
-    garments to the same body pose computes it once.
+    the polygon mesh of the points that faces use (points no face uses, such as a removed
+    head's, leave the operator singular and get a zero vector), and cached by the body's
+    points and connectivity, so refitting many garments to the same body pose computes it
+    once.
 
     Returns
     -------
-    (n,3) float unit vectors, tangent to the body.
+    (n,3) float unit vectors tangent to the body, or None where the field cannot be
+    computed on this body (its eigen solve fails, or gives non-finite vectors: degenerate
+    or odd meshes); callers then transport by normals alone. Logged once per body.
     """
     key = hashlib.sha1(body.points.tobytes() + body.fingerprint.encode()).hexdigest()
-    hit = _FIELD_CACHE.get(key)
-    if hit is not None:
-        return hit
+    if key in _FIELD_CACHE:
+        return _FIELD_CACHE[key]
     try:
         import lagrange  # noqa: PLC0415 - optional accelerator, imported on use
     except ImportError as exc:  # pragma: no cover - declared dependency
         raise ImportError("frame fields need adobe-lagrange (pip install adobe-lagrange)") from exc
-    m = lagrange.SurfaceMesh()
-    m.add_vertices(np.ascontiguousarray(body.points))
-    m.add_hybrid(body.face_vertex_counts.astype(np.uint32), body.face_vertex_indices.astype(np.uint32))
-    aid = lagrange.polyddg.compute_smooth_direction_field(m, nrosy=1)
-    field = np.array(m.attribute(m.get_attribute_name(aid)).data, dtype=np.float64).reshape(-1, 3)
+    idx = body.face_vertex_indices
+    used = np.unique(idx)
+    compact = np.full(body.n_vertices, -1, dtype=np.int64)
+    compact[used] = np.arange(used.size)
+    field = np.zeros((body.n_vertices, 3))
+    try:
+        m = lagrange.SurfaceMesh()
+        m.add_vertices(np.ascontiguousarray(body.points[used]))
+        m.add_hybrid(body.face_vertex_counts.astype(np.uint32), compact[idx].astype(np.uint32))
+        aid = lagrange.polyddg.compute_smooth_direction_field(m, nrosy=1)
+        field[used] = np.array(m.attribute(m.get_attribute_name(aid)).data, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(field)):
+            raise ValueError("non-finite field vectors")
+    except (ValueError, RuntimeError) as exc:  # lagrange reports a failed solve as either
+        if key not in _WARNED:
+            _WARNED.add(key)
+            log.warning("%s: no smooth direction field on this body (%s); displacements are transported "
+                        "by normals alone", body.name or "body", str(exc).splitlines()[0] if str(exc) else
+                        type(exc).__name__)
+        _cache(key, None)
+        return None
     n = body.vertex_normals()
     field -= np.einsum("va,va->v", field, n)[:, None] * n
     nrm = np.linalg.norm(field, axis=1, keepdims=True)
     field = np.where(nrm > 1e-12, field / np.where(nrm > 0, nrm, 1), 0.0)
+    _cache(key, field)
+    return field
+
+
+def _cache(key: str, value) -> None:
     if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
         _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
-    _FIELD_CACHE[key] = field
-    return field
+    _FIELD_CACHE[key] = value
 
 
 def interpolate_normals(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray) -> np.ndarray:

@@ -70,6 +70,16 @@ class Topology:
         return h.hexdigest()
 
     @cached_property
+    def used_vertices(self) -> np.ndarray:
+        """(u,) int: sorted indices of the vertices some face uses."""
+        return np.unique(self.face_vertex_indices)
+
+    @cached_property
+    def all_used(self) -> bool:
+        """Whether every vertex is used by a face."""
+        return self.used_vertices.size == self.n_vertices
+
+    @cached_property
     def corner_face(self) -> np.ndarray:
         """(k,) int: face of each face corner."""
         return np.repeat(np.arange(self.n_faces), self.face_vertex_counts)
@@ -243,8 +253,13 @@ class Mesh:
         return self.topology.fingerprint
 
     def bbox_diagonal(self) -> float:
-        """Length of the axis-aligned bounding box diagonal."""
-        return float(np.linalg.norm(self.points.max(0) - self.points.min(0)))
+        """Length of the axis-aligned bounding box diagonal of the points faces use.
+
+        Points no face uses (leftovers of a removed head, stray points far away) would
+        otherwise set every length derived from it (relaxation length, tolerance, clearance).
+        """
+        pts = self.points if self.topology.all_used else self.points[self.topology.used_vertices]
+        return float(np.linalg.norm(pts.max(0) - pts.min(0)))
 
     def face_vector_areas(self) -> np.ndarray:
         """(f,3) float: area-weighted normal of each polygon (see :func:`polygon_vector_areas`)."""

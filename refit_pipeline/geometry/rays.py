@@ -1,8 +1,15 @@
-"""Ray queries on a body through Embree (embreex): inside/outside tests.
+"""Inside/outside tests and ray queries on a body (Embree through embreex).
 
-A point is inside a closed body when a ray from it crosses the surface an odd number of
-times. One ray can be fooled by grazing hits or small holes, so three rays in fixed
-generic directions vote.
+Closed bodies (every edge shared by exactly two faces, in opposite directions) take the
+fast path: a point is inside when a ray from it crosses the surface an odd number of
+times; one ray can be fooled by grazing hits, so three rays in fixed generic directions
+vote. Bodies as studios ship them are often open (a neck where the head is a separate
+mesh, eye sockets, cut wrists), in several pieces or non-manifold; a ray leaving through
+a hole counts one crossing too few. For those the test is the generalised winding number
+(Jacobson et al. 2013): w(q) = Σ_t Ω_t(q) / 4π over the triangles' solid angles, 1 inside,
+0 outside, and close to either across holes much smaller than the body. It is summed
+exactly over nearby triangles and by each distant cluster's dipole (Barill et al. 2018's
+far field, one level of clusters), so it costs O(points × clusters) plus the near field.
 """
 
 from __future__ import annotations
@@ -11,7 +18,7 @@ import numpy as np
 
 from .mesh import Mesh
 
-__all__ = ["BodyRays", "points_inside", "exit_points"]
+__all__ = ["BodyRays", "points_inside", "exit_points", "is_closed", "winding_numbers"]
 
 _DIRECTIONS = np.array([
     [0.5773, 0.5774, 0.5774],
@@ -48,26 +55,212 @@ def _crossings(scene, origins: np.ndarray, direction: np.ndarray, eps: float, ma
     return count
 
 
-def _scene(body: Mesh):
+def _scene(body: Mesh, triangles: np.ndarray | None = None):
     rtcs, TriangleMesh = _embree()
     centre = 0.5 * (body.points.min(0) + body.points.max(0))
     scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, (body.points - centre)[body.triangles].astype(np.float32))
+    tri = body.points[body.triangles] if triangles is None else triangles
+    TriangleMesh(scene, (tri - centre).astype(np.float32))
     return scene, centre
 
 
+def is_closed(body: Mesh) -> bool:
+    """Whether every edge of ``body`` is shared by exactly two faces in opposite directions.
+
+    Such a surface (watertight, manifold along edges, consistently oriented) bounds a
+    volume, and ray parity is exact on it. Points no face uses do not matter.
+    """
+    t = body.topology
+    a = t.face_vertex_indices
+    b = a[t.corner_next]
+    n = np.int64(max(body.n_vertices, 1))
+    directed = a * n + b
+    if np.unique(directed).size != directed.size:  # an edge used twice the same way round
+        return False
+    return bool(np.all(np.isin(b * n + a, directed)))  # every edge has its twin
+
+
+def _capped(body: Mesh) -> np.ndarray | None:
+    """(t,3,3) triangles of ``body`` with every hole closed by a fan to its loop's centroid.
+
+    Only for a surface whose sole defect is holes (edges manifold and consistently
+    oriented, boundary vertices on one loop each); None otherwise or when capping does not
+    give a closed surface. A capped neck or wrist makes ray parity exact again, at the
+    closed body's speed.
+    """
+    t = body.topology
+    a = t.face_vertex_indices
+    b = a[t.corner_next]
+    n = np.int64(max(body.n_vertices, 1))
+    directed = a * n + b
+    if np.unique(directed).size != directed.size:
+        return None
+    open_ = ~np.isin(b * n + a, directed)
+    if not open_.any():
+        return body.points[body.triangles]
+    # boundary edges are the missing twins, walked b -> a so the caps face like the surface
+    start, end = b[open_], a[open_]
+    if np.unique(start).size != start.size:  # a vertex where two holes touch
+        return None
+    nxt = dict(zip(start.tolist(), end.tolist()))
+    caps, seen = [], set()
+    for v0 in nxt:
+        if v0 in seen:
+            continue
+        loop, v = [], v0
+        while v not in seen:
+            seen.add(v)
+            loop.append(v)
+            v = nxt.get(v, -1)
+            if v < 0:
+                return None
+        if v != v0:
+            return None
+        ring = body.points[loop]
+        c = ring.mean(0)
+        caps.append(np.stack([ring, np.roll(ring, -1, axis=0), np.broadcast_to(c, ring.shape)], axis=1))
+    return np.concatenate([body.points[body.triangles]] + caps)
+
+
+def _soup_closed(tri: np.ndarray) -> bool:
+    """Whether a triangle soup (t,3,3) is closed and oriented (edges matched by exact points)."""
+    pts, inv = np.unique(tri.reshape(-1, 3), axis=0, return_inverse=True)
+    f = inv.reshape(-1, 3).astype(np.int64)
+    a, b = f.reshape(-1), np.roll(f, -1, axis=1).reshape(-1)
+    n = np.int64(len(pts))
+    directed = a * n + b
+    return np.unique(directed).size == directed.size and bool(np.all(np.isin(b * n + a, directed)))
+
+
+def _solid_angles(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Signed solid angles of triangles (a, b, c) seen from q (van Oosterom & Strackee).
+
+    All arguments broadcast to (..., 3); returns (...) float.
+    """
+    va, vb, vc = a - q, b - q, c - q
+    la, lb, lc = (np.sqrt(np.einsum("...k,...k->...", v, v)) for v in (va, vb, vc))
+    num = np.einsum("...k,...k->...", va, np.cross(vb, vc))
+    den = (la * lb * lc + np.einsum("...k,...k->...", va, vb) * lc + np.einsum("...k,...k->...", vb, vc) * la
+           + np.einsum("...k,...k->...", vc, va) * lb)
+    return 2.0 * np.arctan2(num, den)
+
+
+class _WindingTree:
+    """Triangles of a body split into spatial clusters of at most ``leaf`` triangles.
+
+    Per cluster: its triangles (padded with degenerate ones, whose solid angle is 0), the
+    area-weighted centroid, the summed area vector (the dipole) and the radius around it.
+    """
+
+    def __init__(self, points: np.ndarray, triangles: np.ndarray, leaf: int = 64):
+        tri = points[triangles]  # (t,3,3)
+        centres = tri.mean(axis=1)
+        groups, stack = [], [np.arange(len(tri))]
+        while stack:  # median splits along the longest axis (a k-d tree's leaves)
+            ids = stack.pop()
+            if ids.size <= leaf:
+                groups.append(ids)
+                continue
+            c = centres[ids]
+            axis = int(np.argmax(c.max(0) - c.min(0)))
+            order = ids[np.argsort(c[:, axis], kind="stable")]
+            half = order.size // 2
+            stack += [order[:half], order[half:]]
+        g = len(groups)
+        self.tris = np.zeros((g, leaf, 3, 3))
+        self.tris[:] = centres.mean(0)  # degenerate padding (zero solid angle)
+        area_vec = 0.5 * np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = np.linalg.norm(area_vec, axis=1)
+        self.centre = np.empty((g, 3))
+        self.dipole = np.empty((g, 3))
+        self.radius = np.empty(g)
+        for k, ids in enumerate(groups):
+            self.tris[k, :ids.size] = tri[ids]
+            w = area[ids]
+            cen = (w @ centres[ids]) / w.sum() if w.sum() > 0 else centres[ids].mean(0)
+            self.centre[k] = cen
+            self.dipole[k] = area_vec[ids].sum(0)
+            self.radius[k] = np.sqrt(np.max(np.sum((tri[ids] - cen) ** 2, axis=2)))
+
+    def winding(self, q: np.ndarray, beta: float = 2.0, chunk: int = 1024) -> np.ndarray:
+        """(n,) float generalised winding numbers of points q (n,3)."""
+        out = np.empty(len(q))
+        for s in range(0, len(q), chunk):
+            qs = q[s:s + chunk]
+            rel = self.centre[None] - qs[:, None]  # (m,g,3)
+            dist = np.sqrt(np.einsum("mgk,mgk->mg", rel, rel))
+            near = dist <= beta * self.radius[None]
+            # far clusters: dipole term Ω ≈ (c - q)·N / |c - q|³
+            with np.errstate(divide="ignore", invalid="ignore"):
+                far = np.where(near, 0.0, np.einsum("mgk,gk->mg", rel, self.dipole) / dist ** 3)
+            w = far.sum(axis=1)
+            qi, gi = np.nonzero(near)
+            step = max(1, 200_000 // self.tris.shape[1])
+            for p in range(0, qi.size, step):  # near clusters: every triangle exactly
+                a, b = qi[p:p + step], gi[p:p + step]
+                t = self.tris[b]  # (p,leaf,3,3)
+                om = _solid_angles(qs[a][:, None], t[:, :, 0], t[:, :, 1], t[:, :, 2]).sum(axis=1)
+                w += np.bincount(a, weights=om, minlength=len(qs))
+            out[s:s + chunk] = w / (4.0 * np.pi)
+        return out
+
+
+def winding_numbers(body: Mesh, points: np.ndarray) -> np.ndarray:
+    """Generalised winding numbers of ``points`` with respect to ``body``'s surface.
+
+    Parameters
+    ----------
+    body : Mesh
+        Any polygon mesh (open, several pieces, non-manifold); faces are fan-triangulated.
+    points : (n,3) float
+
+    Returns
+    -------
+    (n,) float
+        About 1 inside a closed, outward-oriented body, 0 outside, 0.5 on the surface; a
+        hole lowers it smoothly near the hole only.
+    """
+    return _WindingTree(np.asarray(body.points, dtype=np.float64), body.triangles).winding(
+        np.asarray(points, dtype=np.float64))
+
+
 class BodyRays:
-    """An Embree scene of one body, built once for many inside/exit queries."""
+    """An Embree scene of one body, built once for many inside/exit queries.
+
+    ``method`` says which inside test runs: ``"parity"`` on a closed body (also pieces
+    whose open edges meet at equal point positions), ``"capped"``
+    (ray parity on a second scene whose holes are closed by fans) on a body whose only
+    defect is holes, ``"winding"`` (the generalised winding number, cluster tree built on
+    first use) on anything else. Exits are always cast against the body itself.
+    """
 
     def __init__(self, body: Mesh):
         self.body = body
         self.scene, self.centre = _scene(body)
         self.eps = 1e-5 * max(body.bbox_diagonal(), 1e-12)
+        self.closed = is_closed(body)
+        self._tree = None
+        self._parity_scene = self.scene
+        self.method = "parity"
+        if not self.closed and _soup_closed(body.points[body.triangles]):
+            # pieces that meet along seams (a head sharing the neck's point positions)
+            self.closed = True
+        if not self.closed:
+            capped = _capped(body)
+            if capped is not None and _soup_closed(capped):
+                self._parity_scene = _scene(body, capped)[0]
+                self.method = "capped"
+            else:
+                self.method = "winding"
 
     def inside(self, points: np.ndarray) -> np.ndarray:
         """(n,) bool, see :func:`points_inside`."""
+        if self.method == "winding":
+            if self._tree is None:
+                self._tree = _WindingTree(self.body.points - self.centre, self.body.triangles)
+            return self._tree.winding(np.asarray(points, dtype=np.float64) - self.centre) > 0.5
         pts = np.asarray(points, dtype=np.float64) - self.centre
-        votes = sum((_crossings(self.scene, pts, d, self.eps) % 2 == 1).astype(int) for d in _DIRECTIONS)
+        votes = sum((_crossings(self._parity_scene, pts, d, self.eps) % 2 == 1).astype(int) for d in _DIRECTIONS)
         return votes >= 2
 
     def exits(self, points, directions, clearance, max_hits=6):
@@ -131,12 +324,13 @@ def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
 
 
 def points_inside(body: Mesh, points: np.ndarray) -> np.ndarray:
-    """Which points lie inside the (closed) body surface.
+    """Which points lie inside the body surface.
 
     Parameters
     ----------
     body : Mesh
-        A closed surface (its fan triangulation is ray-cast).
+        Closed: ray parity on its fan triangulation. Open, in several pieces or
+        non-manifold: generalised winding number above 0.5.
     points : (n,3) float
 
     Returns

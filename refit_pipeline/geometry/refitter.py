@@ -36,6 +36,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from .affine import SetTerms, affine_laplacian, affine_set_terms, ring_weights
 from .binding import BodyProximity, SurfacePoints
+from .bodies import check_body
 from .frames import (
     apply_rotations,
     blend_rotations,
@@ -357,6 +358,7 @@ class GarmentRefitter:
         for g in garments:
             _require_area(g, "garment")
         _require_area(source_body, "source body")
+        check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         self.source = source_body
@@ -615,7 +617,9 @@ class _Rebinder:
         else:
             # the source body's smooth field carried over by the per-vertex body rotations
             # (smooth, corresponds to the source's, and computed once per source pose)
-            field = apply_rotations(rotations, direction_field(refitter.source))
+            field = direction_field(refitter.source)
+            field = None if field is None else apply_rotations(rotations, field)
+        # field None: the body has no field (frames.direction_field logged why), normals it is
         if field is not None:
             field -= np.sum(field * self.normals, axis=1)[:, None] * self.normals
             field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
