@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from refit_pipeline.errors import ConnectivityMismatchError, InputError, OutputError
+from refit_pipeline.errors import ConnectivityMismatchError, Failure, InputError, OutputError
 from refit_pipeline.pipeline.frames import format_frames, select_times
 from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
 
@@ -58,7 +58,7 @@ class JobResult:
     unit: str
     samples: dict = field(default_factory=dict)
     convergence: dict = field(default_factory=dict)
-    failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # target -> (kind, message)
+    failed: dict[str, Failure] = field(default_factory=dict)  # target -> (kind, message) + exit code
     meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
     frames: int = 0
     seconds: float = 0.0
@@ -77,8 +77,11 @@ class _Body:
     def mesh(self, time: float | None):
         from pxr import Usd
 
+        from refit_pipeline.usd.stage import usd_read_errors
+
         tc = Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time * self.time_scale)
-        pts = self.evaluator.points(tc) @ self.matrix
+        with usd_read_errors(self.ref.stage):
+            pts = self.evaluator.points(tc) @ self.matrix
         return self.base_mesh.with_points(pts)
 
 
@@ -89,19 +92,22 @@ class UnitData:
                  times: tuple[float | None, ...] | None = None):
         from refit_pipeline.usd.garment import GarmentPiece, garment_mesh_prims
         from refit_pipeline.usd.layers import LayerMetadata
-        from refit_pipeline.usd.stage import open_stage, stage_units
+        from refit_pipeline.usd.stage import open_stage, stage_units, usd_read_errors
 
         self.stages = {}
         self.pieces: dict[str, list[GarmentPiece]] = {}
         self.roots: dict[str, str] = {}
+        self.files: dict[str, str] = {}  # garment name -> stage file, for read errors
         for g in garments:
             stage = self.stages[g.name] = open_stage(g.stage)
+            self.files[g.name] = g.stage
             root, prims = garment_mesh_prims(stage, g.prims)
             self.roots[g.name] = root
             subsets = dict(g.tightness_subsets)
-            pieces = [GarmentPiece(p, seams=g.seams, uv_name=g.uv, tightness_default=g.tightness_default,
-                                   tightness_primvar=g.tightness_primvar, tightness_family=g.tightness_family,
-                                   tightness_subsets=subsets) for p in prims]
+            with usd_read_errors(g.stage):
+                pieces = [GarmentPiece(p, seams=g.seams, uv_name=g.uv, tightness_default=g.tightness_default,
+                                       tightness_primvar=g.tightness_primvar, tightness_family=g.tightness_family,
+                                       tightness_subsets=subsets) for p in prims]
             missing = set(subsets) - set().union(*(p.matched_subsets for p in pieces))
             if missing:
                 raise InputError(f"{g.stage}: garment {g.name!r}: no GeomSubset named "
@@ -162,11 +168,13 @@ def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> 
     from refit_pipeline.usd.garment import default_prim
     from refit_pipeline.usd.mesh import read_topology
     from refit_pipeline.usd.skel import BodyEvaluator, resolve_body_prim
-    from refit_pipeline.usd.stage import conversion_matrix, get_prim, open_stage, stage_units, units_differ
+    from refit_pipeline.usd.stage import (conversion_matrix, get_prim, open_stage, stage_units, units_differ,
+                                          usd_read_errors)
 
     stage = open_stage(ref.stage)
     prim = resolve_body_prim(get_prim(stage, ref.prim) if ref.prim else default_prim(stage))
-    topo = read_topology(prim)
+    with usd_read_errors(ref.stage):
+        topo = read_topology(prim)
     units = stage_units(stage)
     if units_differ(units, garment_units):
         msg = (f"{ref.stage}: character {ref.name!r} is in metersPerUnit={units.meters_per_unit:g}, "
@@ -202,6 +210,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         static garment's default value).
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
+    from refit_pipeline.usd.stage import usd_read_errors
 
     extra = {}
     if solver.get("relax_length") is not None:  # None: keep the engine's default
@@ -218,13 +227,13 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         try:
             b = open_body(t, data.units, data.tcps, policy)
         except InputError as exc:
-            failed[t.name] = (type(exc).__name__, str(exc))
+            failed[t.name] = Failure.of(exc)
             continue
         if b.fingerprint != src.fingerprint:
             exc = ConnectivityMismatchError(
                 f"{t.stage}: body of {t.name!r} does not share connectivity with source {source.name!r} "
                 f"({b.fingerprint} vs {src.fingerprint})")
-            failed[t.name] = (type(exc).__name__, str(exc))
+            failed[t.name] = Failure.of(exc)
             continue
         bodies[t.name] = b
     # an animated body without a sample at a garment frame would be held or interpolated
@@ -239,10 +248,10 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                "USD would hold or interpolate its pose")
         if b is src:
             for name in bodies:
-                failed[name] = ("InputError", msg)
+                failed[name] = Failure.of(InputError(msg))
             bodies.clear()
             break
-        failed[b.ref.name] = ("InputError", msg)
+        failed[b.ref.name] = Failure.of(InputError(msg))
         del bodies[b.ref.name]
     pieces = data.flat_pieces()
     owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
@@ -252,20 +261,24 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     n_frames = len(data.all_times)
     for t in data.times:
         tc = data.usd_time(t)
-        meshes = [p.engine_mesh(p.world_points(tc)) for p in pieces]
+        meshes = []
+        for g, p in owner:
+            with usd_read_errors(data.files[g]):
+                meshes.append(p.engine_mesh(p.world_points(tc)))
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness)
         for name in list(bodies):
             try:
                 res = refitter.refit(bodies[name].mesh(t))
             except InputError as exc:
-                failed[name] = (type(exc).__name__, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
+                failed[name] = Failure.of(exc, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
                 del bodies[name], results[name], convergence[name]
                 continue
             parts = res.garment_points if len(pieces) > 1 else [res.points]
             if not all(np.isfinite(w).all() for w in parts):  # never write a corrupt output
-                failed[name] = ("InputError", f"frame {'default' if t is None else f'{t:g}'}: the refit to "
-                                f"{bodies[name].ref.stage} gave non-finite points (degenerate input geometry)")
+                failed[name] = Failure.of(InputError(
+                    f"frame {'default' if t is None else f'{t:g}'}: the refit to {bodies[name].ref.stage} "
+                    "gave non-finite points (degenerate input geometry)"))
                 del bodies[name], results[name], convergence[name]
                 continue
             for (g, p), world in zip(owner, parts):
@@ -306,7 +319,7 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
         for t in spec.targets:
-            result.failed[t.name] = (type(exc).__name__, _describe(exc))
+            result.failed[t.name] = Failure.of(exc, _describe(exc))
         return result
     result.failed.update(failed)
     result.meta = data.meta
@@ -350,7 +363,7 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
                                                convergence=result.convergence.get(target)), outputs[target][g])
         except Exception as exc:  # noqa: BLE001 - reported per task; export_atomic left no partial file
             log.debug("writing %s -> %s failed", result.unit, target, exc_info=True)
-            failed[target] = (type(exc).__name__, _describe(exc))
+            failed[target] = Failure.of(exc, _describe(exc))
             continue
         done.append(target)
     return done, failed
@@ -435,10 +448,7 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     results, failed, convergence = refit_unit(data, src, [tgt], solver, units_policy, cb,
                                               unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}")
     if failed:
-        kind, msg = failed["target"]
-        from refit_pipeline import errors
-
-        raise getattr(errors, kind, InputError)(msg)
+        raise failed["target"].error()
     layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
                               samples=results["target"]["garment"], meta=data.meta,
                               convergence=convergence["target"])

@@ -293,10 +293,11 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             summary.ran.append(tid)
             progress.update(tid, 1.0)
             progress.status(f"done: {tid} ({result.frames} frames)")
-        for target, (kind, msg) in result.failed.items():
+        for target, failure in result.failed.items():
+            msg = failure[1]
             _remove_record(plan, ft, target)
             tid = ids[(ft.unit, ft.label, target)]
-            summary.failed[tid] = (kind, msg)
+            summary.failed[tid] = failure
             progress.update(tid, 1.0)
             if progress.mode == "openjd":
                 progress.status(f"FAILED: {tid}: {msg}")

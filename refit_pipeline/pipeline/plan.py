@@ -21,7 +21,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from refit_pipeline.errors import ConfigError, InputError
+from refit_pipeline.errors import ConfigError, Failure, InputError
 from refit_pipeline.files import directory_lock, ensure_dir, write_text_atomic
 from refit_pipeline.pipeline.config import LoadedConfig
 from refit_pipeline.pipeline.frames import parse_frames
@@ -64,7 +64,7 @@ class Task:
     outputs: dict[str, str]  # garment name -> absolute output path
     key: str = ""
     selected: bool = True  # False: only planned so assemblies know about it (--target filter)
-    error: tuple[str, str] | None = None  # (kind, message): an input stage could not be read for the key
+    error: Failure | None = None  # (kind, message): an input stage could not be read for the key
 
     @property
     def id(self) -> str:
@@ -348,7 +348,7 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
             try:
                 task.key = task_key(plan, task)
             except InputError as exc:  # an unreadable stage fails its tasks, not the whole plan
-                task.error = (type(exc).__name__, str(exc))
+                task.error = Failure.of(exc)
             plan.tasks.append(task)
     _refuse_overwriting_inputs(plan)
     plan.manifest = Manifest(base_out / MANIFEST_NAME)

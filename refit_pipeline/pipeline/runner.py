@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from refit_pipeline.errors import InputError, OutputError
+from refit_pipeline.errors import EXIT_INTERNAL, Failure, InputError, OutputError
 from refit_pipeline.files import check_writable, directory_lock, remove_quietly, sweep_stale_temporaries, temp_token
 from refit_pipeline.pipeline.execute import (
     JobResult,
@@ -32,22 +32,20 @@ from refit_pipeline.pipeline.progress import Progress
 
 log = logging.getLogger(__name__)
 
-INPUT_ERROR_KINDS = {"InputError", "TopologyError", "ConnectivityMismatchError"}
-
-
 @dataclass
 class RunSummary:
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
-    failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # task id -> (kind, message)
+    failed: dict[str, Failure] = field(default_factory=dict)  # task id -> (kind, message) + exit code
     assemblies: list[str] = field(default_factory=list)
 
     @property
     def exit_code(self) -> int:
-        if not self.failed:
+        """0; else the failures' exit code when they share one (3: bad inputs only), else 4."""
+        codes = {getattr(f, "exit_code", EXIT_INTERNAL) for f in self.failed.values()}
+        if not codes:
             return 0
-        kinds = {k for k, _ in self.failed.values()}
-        return 3 if kinds <= INPUT_ERROR_KINDS else 4
+        return codes.pop() if len(codes) == 1 else EXIT_INTERNAL
 
 
 def task_status(plan: Plan, force: bool) -> dict[str, bool]:
@@ -181,10 +179,11 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             summary.ran.append(task.id)
             progress.update(task.id, 1.0)
             progress.status(f"done: {task.id} ({result.frames} frames)")
-        for target, (kind, msg) in result.failed.items():
+        for target, failure in result.failed.items():
+            msg = failure[1]
             task = tasks_by_id[f"{unit}__{target}"]
             plan.manifest.forget(task)
-            summary.failed[task.id] = (kind, msg)
+            summary.failed[task.id] = failure
             progress.update(task.id, 1.0)
             if progress.mode == "openjd":  # elsewhere the CLI lists failures at the end
                 progress.status(f"FAILED: {task.id}: {msg}")
@@ -275,7 +274,7 @@ def _result_or_failure(future, job: JobSpec) -> JobResult:
         result = JobResult(job.unit)
         text = " ".join(str(exc).split()) or type(exc).__name__
         for t in job.targets:
-            result.failed[t.name] = (type(exc).__name__, f"worker failed: {type(exc).__name__}: {text}")
+            result.failed[t.name] = Failure.of(exc, f"worker failed: {type(exc).__name__}: {text}")
         return result
 
 

@@ -7,6 +7,7 @@ asset, even by accident.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -69,6 +70,20 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
         raise InputError(f"{path}: cannot open USD stage")
     lock_layers(stage)
     return stage
+
+
+@contextlib.contextmanager
+def usd_read_errors(path: str | os.PathLike):
+    """Turn a USD error raised while reading ``path``'s data into an :class:`InputError` naming it.
+
+    Crate files load values lazily, so a damaged compressed array (``TfFastCompression``)
+    surfaces at ``Get()`` time, not at open: it is a bad asset (exit 3) like a truncated
+    or unparsable file, not an internal error a farm would retry.
+    """
+    try:
+        yield
+    except Tf.ErrorException as exc:
+        raise InputError(f"{path}: cannot read USD data (damaged file?): {usd_error_text(exc)}") from None
 
 
 _TF_ERROR = re.compile(r"Error in '[^']*' at line \d+ in file \S+ : '(.*?)'(?= Error in '|$)")

@@ -253,6 +253,27 @@ def body_not_a_usd_file(p: Project) -> None:
     p.path("characters/wide.usdc").write_bytes(b"PXR-USDC\x00\x00\x00\x00 this is not a crate file" * 4)
 
 
+def garment_damaged_compressed_data(p: Project) -> None:
+    import subprocess
+    import sys
+
+    path = p.path("garments/shirt.usdc")
+    script = Path(__file__).with_name("damage_crate.py")
+    subprocess.run([sys.executable, str(script), str(path), str(path) + ".damaged", SHIRT], check=True)
+    os.replace(str(path) + ".damaged", path)
+
+
+def body_faces_wound_inconsistently(p: Project) -> None:
+    for name in ("base", "wide"):  # both: the bodies must still share connectivity
+        path = p.path(f"characters/{name}.usdc")
+        layer = Sdf.Layer.FindOrOpen(str(path))
+        counts = np.asarray(layer.GetAttributeAtPath(f"{BODY}.faceVertexCounts").default)
+        idx = np.asarray(layer.GetAttributeAtPath(f"{BODY}.faceVertexIndices").default)
+        faces = np.split(idx, np.cumsum(counts)[:-1])
+        flipped = np.concatenate([f[::-1] if k % 2 else f for k, f in enumerate(faces)])
+        set_array(path, BODY, "faceVertexIndices", Vt.IntArray.FromNumpy(flipped.astype(np.int32)))
+
+
 def usda_syntax_error(p: Project) -> None:
     path = p.path("characters/wide.usda")
     path.write_text('#usda 1.0\n(\n    defaultPrim = "Character"\n)\ndef Xform "Character" {\n  def Mesh "Body" {\n')
@@ -539,6 +560,12 @@ CASES: list[Case] = [
     Case("target-connectivity-mismatch", "connectivity", target_connectivity_mismatch, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/characters/wide\.usdc: body of 'wide' does not share connectivity "
          r"with source 'base'", "characters/wide.usdc"),
+    Case("garment-damaged-compressed-data", "parse", garment_damaged_compressed_data, EXIT_INPUT,
+         r"^error: task shirt__wide: {root}/garments/shirt\.usdc: cannot read USD data \(damaged file\?\): "
+         r".*decompress", "garments/shirt.usdc"),
+    Case("body-faces-wound-inconsistently", "topology", body_faces_wound_inconsistently, EXIT_INPUT,
+         r"^error: task shirt__wide: .*{root}/characters/base\.usdc:/Character/Body: \d+ edges join faces wound "
+         r"in opposite directions .*consistently oriented$", "characters/base.usdc"),
     Case("target-point-count-differs", "connectivity", target_point_count_differs, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/characters/wide\.usdc: body of 'wide' does not share connectivity",
          "characters/wide.usdc"),
