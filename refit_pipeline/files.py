@@ -1,4 +1,10 @@
-"""Atomic file writes, the output folder's write lock and leftovers of killed runs.
+"""Atomic, durable file writes, the output folder's write lock and leftovers of killed runs.
+
+Durability: :func:`atomic_file` fsyncs the temporary before it is renamed into place and
+the folder after (and :func:`ensure_dir` the parents of folders it creates), so a file
+that has appeared survives a power loss or kernel crash, not only a killed process.
+``REFIT_PIPELINE_FSYNC=0`` turns that off for scratch runs (files still appear whole after
+a kill; a power loss may then leave an older version, an empty file or none).
 
 Shared by every layer (USD layers have their own exporter, in usd/layers.py, built on
 the same helpers). Every temporary file is named ``<name>.<pid>@<host>.tmp...`` (or
@@ -10,6 +16,7 @@ while those of live writers, here or on other hosts sharing the folder, are left
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import os
 import re
@@ -26,7 +33,37 @@ log = logging.getLogger(__name__)
 KILL_AT_ENV = "REFIT_PIPELINE_KILL_AT_WRITE_STEP"
 _write_steps = 0
 
-__all__ = ["atomic_file", "write_text_atomic", "ensure_dir", "check_writable", "output_error", "directory_lock",
+#: ``REFIT_PIPELINE_FSYNC=0``: no fsync of files and folders (scratch runs; see the module doc)
+FSYNC_ENV = "REFIT_PIPELINE_FSYNC"
+
+
+def durable() -> bool:
+    """Whether writes are fsynced (``REFIT_PIPELINE_FSYNC`` is not ``0``/``false``/``no``/``off``)."""
+    return os.environ.get(FSYNC_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def fsync_path(path: str | os.PathLike, *, directory: bool = False) -> None:
+    """fsync a file's data, or a folder's entries (``directory=True``), by path.
+
+    A folder that cannot be opened or synced (some network file systems refuse
+    directory fsync with EINVAL) is skipped: the rename is still atomic there.
+    """
+    flags = os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError:
+        if directory:
+            return
+        raise
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if not directory or exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):
+            raise
+    finally:
+        os.close(fd)
+
+__all__ = ["atomic_file", "write_text_atomic", "ensure_dir", "durable", "fsync_path", "check_writable", "output_error", "directory_lock",
            "sweep_stale_temporaries", "temp_token", "TEMP_NAME"]
 
 #: temporary files of :func:`write_text_atomic`, ``export_atomic`` and the assembly probe
@@ -65,7 +102,11 @@ def ensure_dir(path: str | os.PathLike) -> Path:
     """``mkdir -p`` that reports a failure as an :class:`OutputError` naming the folder."""
     path = Path(path)
     try:
+        missing = [] if path.is_dir() else [p for p in [path, *path.parents] if not p.exists()]
         path.mkdir(parents=True, exist_ok=True)
+        if missing and durable():  # the new folders' entries in their parents
+            for p in missing:
+                fsync_path(p.parent, directory=True)
     except FileExistsError:  # exist_ok covers folders only: a file has that name
         raise OutputError(f"cannot write {path}: it exists and is not a folder") from None
     except OSError as exc:
@@ -95,6 +136,9 @@ def check_writable(directory: str | os.PathLike) -> None:
 def atomic_file(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; when the block ends, ``os.replace`` it over ``path``.
 
+    The temporary is fsynced before the replace and the folder after it (unless
+    ``REFIT_PIPELINE_FSYNC=0``), so the new file survives a power loss once this returns.
+
     The temporary is ``<name>.<pid>@<host>.tmp`` (``<stem>.<pid>@<host>.tmp<suffix>`` with
     ``keep_suffix``, for writers that pick the format from the extension), so
     :func:`sweep_stale_temporaries` recognises it if the process is killed. On any failure it
@@ -105,10 +149,15 @@ def atomic_file(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterat
     ensure_dir(path.parent)
     token = temp_token()
     tmp = path.with_name(f"{path.stem}.{token}.tmp{path.suffix}" if keep_suffix else f"{path.name}.{token}.tmp")
+    sync = durable()
     try:
         yield tmp
+        if sync:  # the data on disk before the name points at it
+            fsync_path(tmp)
         write_step()
         os.replace(tmp, path)
+        if sync:  # the rename itself on disk
+            fsync_path(path.parent, directory=True)
         write_step()
     except OutputError:
         remove_quietly(tmp)
