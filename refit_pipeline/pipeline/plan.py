@@ -130,12 +130,14 @@ def code_version() -> str:
 
 
 def layer_files(stage_path: str) -> list[str]:
-    """Real paths of every layer a stage uses (root, sublayers, references, payloads)."""
-    from refit_pipeline.usd.stage import open_stage
+    """Real paths of every layer a stage uses (root, sublayers, references, payloads).
 
-    stage = open_stage(stage_path)
-    paths = {layer.realPath for layer in stage.GetUsedLayers() if layer.realPath}
-    return sorted(paths)
+    Found by the isolated pre-flight reader (:mod:`.preflight`): a file that crashes the
+    USD parser fails its tasks here instead of taking the process down.
+    """
+    from refit_pipeline.pipeline import preflight
+
+    return preflight.layer_files(stage_path)
 
 
 def inputs_digest(stage_paths: list[str]) -> str:
@@ -334,6 +336,11 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
     bodies = {n: BodyRef(n, str(cfg.resolve(c.stage)), c.prim) for n, c in model.characters.items()}
     solver = model.solver.model_dump()
     plan = Plan(cfg, base_out, frame_sel, [], {}, bodies, {}, solver)
+    from refit_pipeline.pipeline import preflight
+
+    # every input stage read once, in one isolated process, before this one opens any
+    preflight.check_stages([str(cfg.resolve(g.stage)) for g in model.garments.values()]
+                           + [b.stage for b in bodies.values()])
     for unit, members in units:
         source = model.garments[members[0]].source
         plan.sources[unit] = source

@@ -305,6 +305,7 @@ def write_assemblies(plan: Plan, *, done: set[str] | None = None, task_file=None
 
 
 def _write_assemblies(plan: Plan, *, done, task_file, decorate) -> list[Path]:
+    from refit_pipeline.pipeline import preflight
     from refit_pipeline.usd.garment import garment_mesh_prims
     from refit_pipeline.usd.layers import LayerMetadata, Variant, build_assembly_layer
     from refit_pipeline.usd.stage import open_stage, stage_units
@@ -323,6 +324,8 @@ def _write_assemblies(plan: Plan, *, done, task_file, decorate) -> list[Path]:
             continue
         for g in members:
             gj = plan.garments[g]
+            if preflight.crashed(gj.stage):  # opening it here would crash this process
+                continue
             try:
                 stage = open_stage(gj.stage)
                 root, _ = garment_mesh_prims(stage, gj.prims)

@@ -51,6 +51,7 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
+    _injected_crash(path)
     # USD's own warnings (e.g. an unresolved reference) become one log line each that
     # names the stage, instead of multi-line reports on stderr
     with Tf.DiagnosticTrap() as trap:
@@ -70,6 +71,26 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
         raise InputError(f"{path}: cannot open USD stage")
     lock_layers(stage)
     return stage
+
+
+#: test hook: ``REFIT_PIPELINE_READ_FAULT=[abort:]TEXT`` makes ANY process that opens a stage
+#: whose path contains TEXT really crash (SIGSEGV, or SIGABRT with ``abort:``), as a malformed
+#: file can in the parser (tests/test_crash_isolation.py). Never set it otherwise.
+READ_FAULT_ENV = "REFIT_PIPELINE_READ_FAULT"
+
+
+def _injected_crash(path: Path) -> None:
+    fault = os.environ.get(READ_FAULT_ENV)
+    if not fault:
+        return
+    mode, _, text = fault.partition(":") if fault.startswith("abort:") else ("segv", "", fault)
+    if text and text in str(path):
+        import faulthandler
+
+        faulthandler.disable()
+        if mode == "abort":
+            os.abort()
+        faulthandler._sigsegv()
 
 
 @contextlib.contextmanager
