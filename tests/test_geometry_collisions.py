@@ -56,3 +56,62 @@ def test_outer_layer_pushed_back_above_the_inner_one():
     pts[sink] *= (1.0 - 0.06)
     fixed, report = resolve_intersections(refitter, pts, BODY, rounds=8)
     assert report.layer_before > 10 and report.layer_after == 0
+
+
+def _dented_case(n_around=60, n_down=14):
+    g = band_garment(gap=0.03, n_around=n_around, n_down=n_down)
+    target = BODY.with_points(BODY.points * [1.1, 1.0, 0.95])
+    refitter = GarmentRefitter(g, BODY)
+    r = refitter.refit(target)
+    bad, _ = _dented(r.points, r.points[0], 0.4, 0.12)
+    return refitter, target, bad
+
+
+def test_pinned_update_solves_exactly_and_keeps_only_the_pinned_block(monkeypatch):
+    import scipy.sparse as sp
+
+    import refit_pipeline.geometry.collisions as collisions
+    from refit_pipeline.geometry.collisions import PinnedUpdate
+
+    monkeypatch.setattr(collisions, "_BLOCK_BYTES", 1)  # the smallest blocks: several per growth
+
+    refitter, _, _ = _dented_case()
+    n = refitter.garment.n_vertices
+    update = PinnedUpdate(refitter.solver, n)
+    rng = np.random.default_rng(0)
+    rhs = rng.normal(size=(n, 3))
+    pinned = np.zeros(0, dtype=np.int64)
+    for grow in (5, 70, 150):  # sets grow round by round (blocks of 8 columns here)
+        new = rng.choice(np.setdiff1d(np.arange(n), pinned), grow, replace=False)
+        pinned = np.concatenate([pinned, new])
+        d = refitter.mass[pinned] * 999.0
+        x = update.solve(pinned, d, rhs)
+        direct = refitter.factor(refitter.mass + np.bincount(pinned, weights=d, minlength=n)).solve(rhs)
+        np.testing.assert_allclose(x, direct, rtol=1e-7, atol=1e-9 * np.abs(direct).max())
+        # memory: the k x k block only, no array with a row per garment vertex
+        assert update.s.shape == (pinned.size, pinned.size)
+        assert not any(isinstance(v, np.ndarray) and v.shape and v.shape[0] == n for v in vars(update).values())
+    assert sp.issparse(refitter.system)
+
+
+def test_refactoring_past_the_low_rank_limit_gives_the_same_result(monkeypatch):
+    import refit_pipeline.geometry.collisions as collisions
+
+    refitter, target, bad = _dented_case()
+    monkeypatch.setattr(collisions, "MAX_LOW_RANK", 10 ** 6)  # updates of the refit's factor only
+    low_rank, report = resolve_intersections(refitter, bad, target)
+    monkeypatch.setattr(collisions, "MAX_LOW_RANK", 3)  # every round past the limit: refactor then update
+    refactored, report2 = resolve_intersections(refitter, bad, target)
+    assert report.moved > 3 and report2.moved == report.moved
+    np.testing.assert_allclose(refactored, low_rank, atol=1e-8)
+
+
+def test_happy_path_does_no_work_beyond_one_inside_test():
+    g = band_garment(gap=0.03, n_around=40, n_down=10)
+    refitter = GarmentRefitter(g, BODY)
+    r = refitter.refit(BODY)
+    assert not points_inside(BODY, r.points).any()
+    out, report = resolve_intersections(refitter, r.points, BODY)
+    np.testing.assert_array_equal(out, r.points)
+    assert (report.inside_before, report.rounds, report.moved) == (0, 0, 0)
+    assert getattr(refitter, "_inside_source", None) is None  # the source was never ray-cast

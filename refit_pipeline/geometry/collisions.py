@@ -14,10 +14,19 @@ our open replacement. Each round:
 
 The modified system L + diag(w), w boosted on the pinned vertices, differs from the
 refit's own matrix only on the pinned diagonal, so it is solved with the refit's factor
-through the Woodbury identity (:class:`.solver.DiagonalUpdate`: one back-substitution per
-newly pinned vertex, kept across rounds); above ``MAX_LOW_RANK`` pinned vertices it is
-factored anew. Conjugate gradients preconditioned with the refit's factor needed too many
-iterations at the boost that pins vertices.
+through the Woodbury identity (:class:`PinnedUpdate`: one back-substitution per newly
+pinned vertex, of which only the k × k block on the pinned vertices is kept, so memory does
+not grow with the garment: no dense n × k block). When the back-substitutions a round
+needs would cost more than a factorisation (more than ``MAX_LOW_RANK`` new pins), the
+system is factored anew with every pin so far (sparse, linear memory) and later pins
+update that factor. Conjugate gradients
+preconditioned with the refit's factor needed too many iterations at the boost that pins
+vertices.
+
+On the happy path (no vertex inside the target, no layer below another) the pass costs one
+inside test: the target's ray scene is shared by every refit to the same pose
+(:func:`.rays.body_rays`) and the source's inside test is only run when something is
+inside.
 """
 
 from __future__ import annotations
@@ -28,12 +37,92 @@ import numpy as np
 
 from .binding import BodyProximity
 from .mesh import Mesh
-from .rays import BodyRays
-from .solver import DiagonalUpdate
+from .rays import body_rays
 
-MAX_LOW_RANK = 1500  # pinned vertices solved through the refit's factor; more: refactor
+#: back-substitutions a round may add to a factor's update; more: factor anew. One costs 1/17 to
+#: 1/33 of a factorisation at 13k-54k vertices (docs/BENCHMARKS.md, "Memory"): deterministic,
+#: so a re-run gives the same bytes, unlike a timed choice
+MAX_LOW_RANK = 24
+_BLOCK_BYTES = 128 << 20  # back-substitutions solved together: an n x b block of at most this, dropped after use
 
-__all__ = ["IntersectionReport", "resolve_intersections"]
+__all__ = ["IntersectionReport", "PinnedUpdate", "resolve_intersections"]
+
+
+class PinnedUpdate:
+    """Solves with ``A + diag(d)``, ``d`` nonzero on a growing set of pinned vertices.
+
+    Woodbury with U = the identity's columns at the pinned vertices:
+    ``(A + U D Uᵀ)⁻¹ b = x₀ - A⁻¹ U (D⁻¹ + S)⁻¹ Uᵀ x₀``, ``x₀ = A⁻¹ b``, S = Uᵀ A⁻¹ U the
+    k × k block of A⁻¹ on the pinned vertices. S is kept and grown as vertices are pinned
+    (their columns of A⁻¹ are solved in blocks of at most ``_BLOCK_BYTES`` and only their
+    pinned rows kept); ``A⁻¹ U y`` is one more solve with the sparse right-hand side ``U y``.
+    Memory: k² floats plus one block, whatever n.
+
+    Parameters
+    ----------
+    solver
+        A factor of A with ``solve(rhs)`` for (n,) or (n, m) right-hand sides.
+    n : int
+        Unknowns.
+    """
+
+    def __init__(self, solver, n: int):
+        self.solver = solver
+        self.n = int(n)
+        self.index: dict[int, int] = {}  # vertex -> row/column of S
+        self.s = np.zeros((0, 0))
+
+    def _grow(self, idx: np.ndarray) -> None:
+        new = [int(i) for i in idx if int(i) not in self.index]
+        if not new:
+            return
+        k0 = len(self.index)
+        for i in new:
+            self.index[i] = len(self.index)
+        k = len(self.index)
+        s = np.zeros((k, k))
+        s[:k0, :k0] = self.s
+        rows = np.fromiter(self.index, dtype=np.int64, count=k)  # pinned vertices in S's order
+        block = max(8, _BLOCK_BYTES // (8 * self.n))
+        for b in range(0, len(new), block):
+            cols = new[b:b + block]
+            e = np.zeros((self.n, len(cols)))
+            e[cols, np.arange(len(cols))] = 1.0
+            z = self.solver.solve(e).reshape(self.n, len(cols))
+            j = k0 + b + np.arange(len(cols))
+            s[:, j] = z[rows]
+            s[j, :k0] = s[:k0, j].T
+        self.s = 0.5 * (s + s.T)
+
+    def solve(self, idx: np.ndarray, d: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Solve ``(A + diag(d at idx)) x = rhs``.
+
+        Parameters
+        ----------
+        idx : (k,) int
+            Updated vertices (distinct).
+        d : (k,) float
+            Their added diagonal weights, > 0.
+        rhs : (n,) or (n, m) float
+
+        Returns
+        -------
+        Same shape as ``rhs``.
+        """
+        from scipy.linalg import cho_factor, cho_solve  # noqa: PLC0415
+
+        x0 = self.solver.solve(rhs)
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.size == 0:
+            return x0
+        self._grow(idx)
+        pos = np.array([self.index[int(i)] for i in idx])
+        c = self.s[np.ix_(pos, pos)] + np.diag(1.0 / np.asarray(d, dtype=np.float64))
+        x0_2d = x0.reshape(self.n, -1)
+        y = cho_solve(cho_factor(0.5 * (c + c.T)), x0_2d[idx])
+        uy = np.zeros_like(x0_2d)
+        uy[idx] = y
+        return (x0_2d - self.solver.solve(uy).reshape(self.n, -1)).reshape(x0.shape)
 
 
 @dataclass
@@ -87,6 +176,14 @@ def _layer_offenders(refitter, points, proximity, normals_tri, clearance):
     return np.concatenate(idx_out), np.concatenate(need)
 
 
+def update_pinned(update: "PinnedUpdate", base_pinned: np.ndarray) -> np.ndarray:
+    """(n,) bool: vertices whose back-substitution ``update`` holds, or that its factor includes."""
+    held = base_pinned.copy()
+    if update.index:
+        held[np.fromiter(update.index, dtype=np.int64)] = True
+    return held
+
+
 def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, clearance: float | None = None,
                           rounds: int = 6, boost: float = 1000.0,
                           max_push_ratio: float = 5.0,
@@ -123,18 +220,26 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         clearance = 1.5e-3 * target_body.bbox_diagonal()
     max_push = max_push_ratio * clearance
     x = np.array(points, dtype=np.float64)
-    inside_src = refitter.inside_source()
+    rays = body_rays(target_body)
+    inside = rays.inside(x)
+    single = len(refitter.garment_sizes) < 2
+    if single and not inside.any():  # the happy path: nothing to detect against the source
+        return x, IntersectionReport(0, 0, 0, 0, 0, 0)
     proximity = proximity or BodyProximity(target_body)
-    rays = BodyRays(target_body)
     tri_normals = target_body.triangle_normals()
     m = refitter.mass
     pinned = np.zeros(len(x), dtype=bool)
     push = np.zeros_like(x)
-    update = DiagonalUpdate(refitter.solver)
+    base_w = m  # the diagonal the current factor was built with
+    base_pinned = np.zeros(len(x), dtype=bool)  # pins inside that factor
+    update = PinnedUpdate(refitter.solver, len(x))
     before = after = layer_before = layer_after = None
     done = 0
-    for _ in range(rounds + 1):
-        inside = rays.inside(x) & ~inside_src
+    for k in range(rounds + 1):
+        if k:
+            inside = rays.inside(x)
+        if inside.any():  # tucked-in vertices (inside the source too) stay; asked only now
+            inside &= ~refitter.inside_source()
         lay_idx, lay_h = _layer_offenders(refitter, x, proximity, tri_normals, clearance)
         if before is None:
             before, layer_before = int(inside.sum()), int(lay_idx.size)
@@ -177,11 +282,12 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         w[pinned] *= boost
         goal = np.where(moved_now[:, None], push, 0.0)
 
-        pin = np.flatnonzero(pinned)
-        if pin.size <= MAX_LOW_RANK:
-            delta = update.solve(pin, w[pin] - m[pin], w[:, None] * goal)
-        else:
-            delta = refitter.factor(w).solve(w[:, None] * goal)
+        if np.count_nonzero(pinned & ~update_pinned(update, base_pinned)) > MAX_LOW_RANK:
+            # a new factor with every pin so far is cheaper than that many back-substitutions
+            update = PinnedUpdate(refitter.factor(w), len(x))
+            base_w, base_pinned = w, pinned.copy()
+        pin = np.flatnonzero(pinned & ~base_pinned)
+        delta = update.solve(pin, w[pin] - base_w[pin], w[:, None] * goal)
         x = x + delta
     report = IntersectionReport(before, after, layer_before, layer_after, done, int(pinned.sum()))
     return x, report

@@ -18,7 +18,7 @@ import numpy as np
 
 from .mesh import Mesh
 
-__all__ = ["BodyRays", "points_inside", "exit_points", "is_closed", "winding_numbers"]
+__all__ = ["BodyRays", "body_rays", "points_inside", "exit_points", "is_closed", "winding_numbers"]
 
 _DIRECTIONS = np.array([
     [0.5773, 0.5774, 0.5774],
@@ -323,6 +323,28 @@ def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
     return out, found
 
 
+_RAYS_CACHE: dict[str, BodyRays] = {}
+_RAYS_CACHE_SIZE = 4
+
+
+def body_rays(body: Mesh) -> BodyRays:
+    """:class:`BodyRays` of ``body``, shared by every query on the same body pose.
+
+    A batch refits every garment unit to the same target poses; the scene (about 0.1 s for
+    the 27k-triangle sample body) is built once per pose instead of once per refit. Keyed
+    by the points and the connectivity; the last few poses are kept.
+    """
+    import hashlib  # noqa: PLC0415
+
+    key = hashlib.sha1(np.ascontiguousarray(body.points).tobytes() + body.fingerprint.encode()).hexdigest()
+    hit = _RAYS_CACHE.get(key)
+    if hit is None:
+        if len(_RAYS_CACHE) >= _RAYS_CACHE_SIZE:
+            _RAYS_CACHE.pop(next(iter(_RAYS_CACHE)))
+        hit = _RAYS_CACHE[key] = BodyRays(body)
+    return hit
+
+
 def points_inside(body: Mesh, points: np.ndarray) -> np.ndarray:
     """Which points lie inside the body surface.
 
@@ -337,4 +359,4 @@ def points_inside(body: Mesh, points: np.ndarray) -> np.ndarray:
     -------
     (n,) bool
     """
-    return BodyRays(body).inside(points)
+    return body_rays(body).inside(points)
