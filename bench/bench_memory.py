@@ -26,13 +26,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-#: (garment, frame, levels of subdivision)
-SIZES = [("skirt", 2, 0), ("jeans", 4, 0), ("jeans", 4, 1), ("jeans", 4, 2), ("tshirt", 1, 3)]
+#: (garment, frame, levels of subdivision, target)
+SIZES = [("skirt", 2, 0, "heavy_adult"), ("jeans", 4, 0, "heavy_adult"), ("jeans", 4, 1, "heavy_adult"),
+         ("jeans", 4, 2, "heavy_adult"), ("tshirt", 1, 3, "heavy_adult"), ("tshirt", 1, 3, "elder")]
 SOURCE = {"skirt": "adult_female", "jeans": "adult_male", "tshirt": "adult_male"}
-TARGET = "heavy_adult"
 
 
-def one(garment: str, frame: int, levels: int) -> dict:
+def one(garment: str, frame: int, levels: int, target: str) -> dict:
     from refit_pipeline import GarmentRefitter, RefitOptions
     from refit_pipeline.geometry.subdivision import subdivide
     from refit_pipeline.usd.mesh import load_mesh
@@ -40,7 +40,7 @@ def one(garment: str, frame: int, levels: int) -> dict:
     a = REPO / "sample_assets"
     g, w = load_mesh(a / "garments" / f"{garment}.usdc", f"/Garment/{garment.capitalize()}", frame)
     src = load_mesh(a / "characters" / f"{SOURCE[garment]}_baked.usdc", "/Character/Body", frame)[0]
-    tgt = load_mesh(a / "characters" / f"{TARGET}_baked.usdc", "/Character/Body", frame)[0]
+    tgt = load_mesh(a / "characters" / f"{target}_baked.usdc", "/Character/Body", frame)[0]
     if levels:
         g, s = subdivide(g, levels)
         w = None if w is None else s @ w
@@ -51,7 +51,7 @@ def one(garment: str, frame: int, levels: int) -> dict:
     r = refitter.refit(tgt)
     t2 = time.perf_counter()
     rep = r.intersections
-    return {"garment": garment, "frame": frame, "levels": levels, "vertices": g.n_vertices,
+    return {"garment": garment, "frame": frame, "levels": levels, "target": target, "vertices": g.n_vertices,
             "body_vertices": tgt.n_vertices, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "rss_after_reading_mb": rss_read, "prepare_s": t1 - t0, "refit_s": t2 - t1,
             "post_pass_s": r.timings.get("intersections", 0.0), "inside_before": rep.inside_before,
@@ -61,25 +61,29 @@ def one(garment: str, frame: int, levels: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default=str(REPO / "docs/bench_memory.json"))
-    ap.add_argument("--one", nargs=3, metavar=("GARMENT", "FRAME", "LEVELS"))
+    ap.add_argument("--one", nargs=4, metavar=("GARMENT", "FRAME", "LEVELS", "TARGET"))
     ap.add_argument("--only", type=int, help="run only this index of SIZES")
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(one(args.one[0], int(args.one[1]), int(args.one[2]))))
+        print(json.dumps(one(args.one[0], int(args.one[1]), int(args.one[2]), args.one[3])))
         return 0
     rows = []
-    for i, (garment, frame, levels) in enumerate(SIZES):
+    for i, (garment, frame, levels, target) in enumerate(SIZES):
         if args.only is not None and i != args.only:
             continue
-        res = subprocess.run([sys.executable, __file__, "--one", garment, str(frame), str(levels)],
+        res = subprocess.run([sys.executable, __file__, "--one", garment, str(frame), str(levels), target],
                              capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH=str(REPO)))
         row = json.loads(res.stdout.strip().splitlines()[-1])
         rows.append(row)
-        print(f"{row['vertices']:>8d} vertices ({garment} x{4 ** levels}): peak RSS {row['peak_rss_mb']:7.0f} MB "
+        print(f"{row['vertices']:>8d} vertices ({garment} x{4 ** levels} -> {target}): peak RSS {row['peak_rss_mb']:7.0f} MB "
               f"(after reading {row['rss_after_reading_mb']:.0f} MB), prepare {row['prepare_s']:.1f} s, "
               f"refit {row['refit_s']:.1f} s (post-pass {row['post_pass_s']:.1f} s), inside "
               f"{row['inside_before']} -> {row['inside_after']}, {row['pinned']} pinned", flush=True)
-    if args.only is None:
+    if args.only is not None:  # one row: merged into the JSON file's rows
+        old = json.loads(Path(args.json).read_text())["rows"] if Path(args.json).is_file() else []
+        key = lambda r: (r["garment"], r["frame"], r["levels"], r.get("target", "heavy_adult"))  # noqa: E731
+        rows = [r for r in old if key(r) != key(rows[0])] + rows
+    if True:
         Path(args.json).write_text(json.dumps({"rows": rows, "load_average": os.getloadavg()}, indent=2) + "\n")
     return 0
 
