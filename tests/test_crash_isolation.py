@@ -81,3 +81,21 @@ def test_without_the_preflight_the_hook_really_crashes(tmp_path):
     res = subprocess.run([sys.executable, "-m", "refit_pipeline", "inspect", str(tmp_path / "pants_crashes.usdc")],
                          capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode < 0 or res.returncode == 139, (res.returncode, res.stderr[-500:])
+
+
+def test_a_worker_that_dies_mid_refit_fails_only_its_jobs(tmp_path):
+    # a crash below Python during the refit (not while reading): the pool breaks, every job it
+    # took down runs again alone, and only the crashing unit's tasks fail
+    p = _project(tmp_path)
+    env = dict(os.environ, PYTHONPATH=str(REPO), REFIT_PIPELINE_JOB_FAULT="pants")
+    res = subprocess.run([sys.executable, "-m", "refit_pipeline", "-q", *p.argv, "--workers", "2"],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 4, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert sorted(line.removeprefix("error: task ").split(":")[0] for line in lines) == ["pants__tall", "pants__wide"]
+    assert all("the worker process died refitting pants" in line for line in lines)
+    manifest = json.loads((p.out / "manifest.json").read_text())
+    assert sorted(manifest["tasks"]) == ["shirt__tall", "shirt__wide"]
+    assembly = (p.out / "garments" / "shirt.usda").read_text()
+    assert '"wide"' in assembly and '"tall"' in assembly
+    assert not (p.out / "garments" / "pants.usda").exists() or '"wide"' not in (p.out / "garments" / "pants.usda").read_text()

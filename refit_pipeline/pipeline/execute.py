@@ -308,6 +308,7 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
     its unit is done (:func:`write_task_files`).
     """
     t0 = _time.perf_counter()
+    _injected_crash(spec.unit)
     result = JobResult(spec.unit)
     try:
         data = UnitData(spec.garments, spec.frames, spec.times)
@@ -326,6 +327,19 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
     result.frames = len(data.times)
     result.seconds = _time.perf_counter() - t0
     return result
+
+
+#: test hook: ``REFIT_PIPELINE_JOB_FAULT=UNIT`` makes the process running a job of that unit
+#: really crash (SIGSEGV) as native code can mid-refit (tests/test_crash_isolation.py).
+JOB_FAULT_ENV = "REFIT_PIPELINE_JOB_FAULT"
+
+
+def _injected_crash(unit: str) -> None:
+    if os.environ.get(JOB_FAULT_ENV) == unit:
+        import faulthandler
+
+        faulthandler.disable()
+        faulthandler._sigsegv()
 
 
 def merge_results(into: JobResult, other: JobResult) -> None:

@@ -13,6 +13,7 @@ import math
 import os
 import queue as _queue
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -247,23 +248,52 @@ def _run_parallel(jobs, workers, progress, finish, log_level, log_json, threads=
                                      initargs=(log_level, log_json, threads or _threads_per_worker(workers))) as pool:
                 futures = {pool.submit(_run_job_with_queue, job, q): job for job in jobs}
                 pending = set(futures)
+                broken = []  # jobs lost with a worker that died (a crash below Python)
                 try:
                     while pending:
                         done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
                         _drain(q, progress)
                         for f in done:
-                            finish(_result_or_failure(f, futures[f]), futures[f])
+                            if not f.cancelled() and isinstance(f.exception(), BrokenProcessPool):
+                                broken.append(futures[f])
+                            else:
+                                finish(_result_or_failure(f, futures[f]), futures[f])
                     _drain(q, progress)
                 except BaseException:
                     for f in pending:
                         f.cancel()
                     raise
+            # a dead worker breaks the whole pool: every job it took down runs again, alone in
+            # a fresh worker, so only the job that crashes again fails (no cost without a crash)
+            for job in broken:
+                finish(_run_alone(job, ctx, q, progress, log_level, log_json,
+                                  threads or _threads_per_worker(workers)), job)
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _run_alone(job: JobSpec, ctx, q, progress: Progress, log_level, log_json, threads) -> JobResult:
+    """Run one job in a worker process of its own; its death fails only this job's tasks."""
+    with ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init,
+                             initargs=(log_level, log_json, threads)) as pool:
+        future = pool.submit(_run_job_with_queue, job, q)
+        while True:
+            done, _ = wait([future], timeout=0.25)
+            _drain(q, progress)
+            if done:
+                break
+    if isinstance(future.exception(), BrokenProcessPool):
+        result = JobResult(job.unit)
+        for t in job.targets:
+            result.failed[t.name] = Failure(
+                "WorkerCrash", f"the worker process died refitting {job.unit} (a crash below Python, "
+                "e.g. in USD or a native library); its tasks are skipped", EXIT_INTERNAL)
+        return result
+    return _result_or_failure(future, job)
 
 
 def _result_or_failure(future, job: JobSpec) -> JobResult:
