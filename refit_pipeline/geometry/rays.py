@@ -9,7 +9,7 @@ a hole counts one crossing too few. For those the test is the generalised windin
 (Jacobson et al. 2013): w(q) = Σ_t Ω_t(q) / 4π over the triangles' solid angles, 1 inside,
 0 outside, and close to either across holes much smaller than the body. It is summed
 exactly over nearby triangles and by each distant cluster's dipole (Barill et al. 2018's
-far field, one level of clusters), so it costs O(points × clusters) plus the near field.
+far field, on a two-level cluster tree), so it costs O(points × clusters) plus the near field.
 """
 
 from __future__ import annotations
@@ -146,17 +146,19 @@ def _solid_angles(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) ->
 
 
 class _WindingTree:
-    """Triangles of a body split into spatial clusters of at most ``leaf`` triangles.
+    """Triangles of a body in a two-level cluster tree for fast winding numbers.
 
-    Per cluster: its triangles (padded with degenerate ones, whose solid angle is 0), the
+    Leaves: spatial clusters of at most ``leaf`` triangles (a k-d tree's leaves, in
+    depth-first order), padded with degenerate triangles (solid angle 0). Parents: runs of
+    ``fan`` consecutive leaves (subtrees, so spatially compact). Per cluster: the
     area-weighted centroid, the summed area vector (the dipole) and the radius around it.
     """
 
-    def __init__(self, points: np.ndarray, triangles: np.ndarray, leaf: int = 64):
+    def __init__(self, points: np.ndarray, triangles: np.ndarray, leaf: int = 16, fan: int = 16):
         tri = points[triangles]  # (t,3,3)
         centres = tri.mean(axis=1)
         groups, stack = [], [np.arange(len(tri))]
-        while stack:  # median splits along the longest axis (a k-d tree's leaves)
+        while stack:  # median splits along the longest axis, depth first
             ids = stack.pop()
             if ids.size <= leaf:
                 groups.append(ids)
@@ -165,44 +167,83 @@ class _WindingTree:
             axis = int(np.argmax(c.max(0) - c.min(0)))
             order = ids[np.argsort(c[:, axis], kind="stable")]
             half = order.size // 2
-            stack += [order[:half], order[half:]]
-        g = len(groups)
+            stack += [order[half:], order[:half]]
+        n_par = -(-len(groups) // fan)
+        g = n_par * fan  # leaves, padded with empty ones (no dipole, no radius, no triangles)
+        self.fan = fan
         self.tris = np.zeros((g, leaf, 3, 3))
-        self.tris[:] = centres.mean(0)  # degenerate padding (zero solid angle)
+        self.tris[:] = centres.mean(0)
         area_vec = 0.5 * np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         area = np.linalg.norm(area_vec, axis=1)
-        self.centre = np.empty((g, 3))
-        self.dipole = np.empty((g, 3))
-        self.radius = np.empty(g)
+        self.centre = np.zeros((g, 3))
+        self.centre[:] = centres.mean(0)
+        self.dipole = np.zeros((g, 3))
+        self.radius = np.zeros(g)
+        members = [np.zeros(0, dtype=np.int64)] * g
         for k, ids in enumerate(groups):
+            members[k] = ids
             self.tris[k, :ids.size] = tri[ids]
-            w = area[ids]
-            cen = (w @ centres[ids]) / w.sum() if w.sum() > 0 else centres[ids].mean(0)
-            self.centre[k] = cen
-            self.dipole[k] = area_vec[ids].sum(0)
-            self.radius[k] = np.sqrt(np.max(np.sum((tri[ids] - cen) ** 2, axis=2)))
+            self.centre[k], self.dipole[k], self.radius[k] = _cluster(tri[ids], centres[ids], area[ids],
+                                                                      area_vec[ids])
+        self.p_centre = np.empty((n_par, 3))
+        self.p_dipole = np.empty((n_par, 3))
+        self.p_radius = np.empty(n_par)
+        for k in range(n_par):
+            ids = np.concatenate(members[k * fan:(k + 1) * fan])
+            self.p_centre[k], self.p_dipole[k], self.p_radius[k] = _cluster(tri[ids], centres[ids], area[ids],
+                                                                            area_vec[ids])
 
-    def winding(self, q: np.ndarray, beta: float = 2.0, chunk: int = 1024) -> np.ndarray:
+    def winding(self, q: np.ndarray, beta: float = 2.0, chunk: int = 2048) -> np.ndarray:
         """(n,) float generalised winding numbers of points q (n,3)."""
         out = np.empty(len(q))
+        fan = self.fan
         for s in range(0, len(q), chunk):
             qs = q[s:s + chunk]
-            rel = self.centre[None] - qs[:, None]  # (m,g,3)
-            dist = np.sqrt(np.einsum("mgk,mgk->mg", rel, rel))
-            near = dist <= beta * self.radius[None]
-            # far clusters: dipole term Ω ≈ (c - q)·N / |c - q|³
-            with np.errstate(divide="ignore", invalid="ignore"):
-                far = np.where(near, 0.0, np.einsum("mgk,gk->mg", rel, self.dipole) / dist ** 3)
-            w = far.sum(axis=1)
-            qi, gi = np.nonzero(near)
+            # parents: far ones by their dipole Ω ≈ (c - q)·N / |c - q|³
+            # (a parent's dipole is a coarser summary: it needs 1.5x the distance for the same error)
+            w = _dipoles(qs, self.p_centre, self.p_dipole, self.p_radius, 1.5 * beta)
+            qi, pi = np.nonzero(_near(qs, self.p_centre, self.p_radius, 1.5 * beta))
+            # near parents: their leaves, far ones by dipole, near ones triangle by triangle
+            qi = np.repeat(qi, fan)
+            li = (pi[:, None] * fan + np.arange(fan)).reshape(-1)
+            rel = self.centre[li] - qs[qi]
+            dist = np.sqrt(np.einsum("pk,pk->p", rel, rel))
+            near = dist <= beta * self.radius[li]
+            far = ~near & (dist > 0)
+            w += np.bincount(qi[far], weights=np.einsum("pk,pk->p", rel[far], self.dipole[li[far]]) / dist[far] ** 3,
+                             minlength=len(qs))
+            a_all, b_all = qi[near], li[near]
             step = max(1, 200_000 // self.tris.shape[1])
-            for p in range(0, qi.size, step):  # near clusters: every triangle exactly
-                a, b = qi[p:p + step], gi[p:p + step]
+            for p in range(0, a_all.size, step):
+                a, b = a_all[p:p + step], b_all[p:p + step]
                 t = self.tris[b]  # (p,leaf,3,3)
                 om = _solid_angles(qs[a][:, None], t[:, :, 0], t[:, :, 1], t[:, :, 2]).sum(axis=1)
                 w += np.bincount(a, weights=om, minlength=len(qs))
             out[s:s + chunk] = w / (4.0 * np.pi)
         return out
+
+
+def _cluster(tri, centres, area, area_vec):
+    """(centroid (3,), dipole (3,), radius) of a cluster of triangles (k,3,3)."""
+    if len(tri) == 0:
+        return np.zeros(3), np.zeros(3), 0.0
+    cen = (area @ centres) / area.sum() if area.sum() > 0 else centres.mean(0)
+    return cen, area_vec.sum(0), float(np.sqrt(np.max(np.sum((tri - cen) ** 2, axis=2))))
+
+
+def _near(qs, centre, radius, beta):
+    rel = centre[None] - qs[:, None]
+    return np.einsum("mgk,mgk->mg", rel, rel) <= (beta * radius[None]) ** 2
+
+
+def _dipoles(qs, centre, dipole, radius, beta):
+    """(m,) summed far-field dipole terms of the clusters farther than ``beta`` radii."""
+    rel = centre[None] - qs[:, None]  # (m,g,3)
+    d2 = np.einsum("mgk,mgk->mg", rel, rel)
+    far = d2 > (beta * radius[None]) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        term = np.einsum("mgk,gk->mg", rel, dipole) / (d2 * np.sqrt(d2))
+    return np.where(far, term, 0.0).sum(axis=1)
 
 
 def winding_numbers(body: Mesh, points: np.ndarray) -> np.ndarray:
