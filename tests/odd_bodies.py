@@ -186,3 +186,29 @@ def flipped_faces(src: Mesh, tgt: Mesh, fraction: float = 0.5, seed: int = 0):
 
 
 EDITS["flipped_faces"] = flipped_faces
+
+
+def garment_pieces(m: Mesh):
+    """The garment cut in two along a line of edges: the faces right of the median x get their
+    own copies of the points they share with the rest (two pieces, coincident seam points)."""
+    faces = _faces(m)
+    cx = np.array([m.points[f, 0].mean() for f in faces])
+    right = cx > np.median(cx)
+    rv = np.unique(np.concatenate([f for f, r in zip(faces, right) if r]))
+    lv = np.unique(np.concatenate([f for f, r in zip(faces, right) if not r]))
+    shared = np.intersect1d(rv, lv)
+    remap = np.arange(m.n_vertices)
+    remap[shared] = m.n_vertices + np.arange(shared.size)
+    new = [remap[f] if r else f for f, r in zip(faces, right)]
+    return _mesh(np.vstack([m.points, m.points[shared]]), new, m.name + "+pieces"), shared
+
+
+def garment_fins(m: Mesh, count: int = 40, seed: int = 0):
+    """Non-manifold garment edges: ``count`` edges get a third, small face (a stray flap)."""
+    rng = np.random.default_rng(seed)
+    e = m.topology.edges[rng.choice(len(m.topology.edges), count, replace=False)]
+    n = m.vertex_normals()
+    length = np.linalg.norm(m.points[e[:, 0]] - m.points[e[:, 1]], axis=1)[:, None]
+    tip = m.points[e].mean(1) + 0.2 * length * n[e].mean(1)
+    faces = list(_faces(m)) + [np.array([a, b, m.n_vertices + k]) for k, (a, b) in enumerate(e)]
+    return _mesh(np.vstack([m.points, tip]), faces, m.name + "+fins")

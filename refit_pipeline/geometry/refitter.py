@@ -411,6 +411,10 @@ class GarmentRefitter:
             self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
+        # points no face uses (modelling leftovers) follow the warp and never rebind: far from
+        # the garment they would swing on a long lever and keep the loop from converging
+        self.unused = np.ones(self.garment.n_vertices, dtype=bool)
+        self.unused[self.garment.topology.used_vertices] = False
         self.timings["prepare"] = time.perf_counter() - t0
 
     def _vertex_sets(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -497,6 +501,7 @@ class GarmentRefitter:
 
         t1 = time.perf_counter()
         rebinder = _Rebinder(self, target_body, rotations, z, d)
+        rebinder.locked |= self.unused
         timings["frames"] = time.perf_counter() - t1
 
         m = self.mass[:, None]
@@ -572,7 +577,7 @@ class GarmentRefitter:
         return RefitResult(x, self.split(x), len(steps), residual < tol, steps, warp_points, timings,
                            rebinder.fallbacks, report, residual=residual, rebind_residual=rebind_residual,
                            tolerance=tol, refused=rebinder.refused,
-                           locked=int(rebinder.locked.sum()))
+                           locked=int((rebinder.locked & ~self.unused).sum()))
 
     def factor(self, diagonal: np.ndarray) -> SchurSolver:
         """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.

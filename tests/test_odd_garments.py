@@ -1,0 +1,82 @@
+"""Garments as studios ship them (issue #17, item 2, first part): unused points, mixed
+polygons, several pieces, non-manifold flaps, inconsistent winding, slivers.
+
+Each edit of the sample tshirt (UVs dropped, so the baseline is the clean tshirt refit
+without seams too) is refit adult_male → child with the post-pass on and compared, on the
+tshirt's own vertices, with the clean refit. "Close", set before measuring: the mean gap
+error within 10 % of the clean refit's and 99 % of the vertices within 0.25 % of the
+garment's bbox diagonal; the refit converges in no more rounds than the clean one + 3.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import odd_bodies as ob
+from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
+from refit_pipeline.geometry.metrics import gap_change
+
+ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
+pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists(),
+                                reason="sample assets not generated")
+OPTS = RefitOptions(resolve_intersections=True)
+
+
+@pytest.fixture(scope="module")
+def sample():
+    from refit_pipeline.usd.mesh import load_mesh
+
+    src = load_mesh(ASSETS / "characters" / "adult_male_baked.usdc", "/Character/Body", 1)[0]
+    tgt = load_mesh(ASSETS / "characters" / "child_baked.usdc", "/Character/Body", 1)[0]
+    g, w = load_mesh(ASSETS / "garments" / "tshirt.usdc", "/Garment/Tshirt", 1)
+    g = Mesh(g.points, g.face_vertex_counts, g.face_vertex_indices, name="tshirt")  # no UV panels
+    clean = GarmentRefitter(g, src, OPTS, tightness=w).refit(tgt)
+    return src, tgt, g, w, clean
+
+
+def _pad(w, n):
+    return np.concatenate([w, np.ones(n - w.size)])
+
+
+def _edits(g):
+    stray, _ = ob.stray_points(g, g)
+    far, _ = ob.stray_points(g, g, far=5.0)
+    mixed, _ = ob.mixed_polygons(g, g)
+    flipped, _ = ob.flipped_faces(g, g)
+    pieces, _ = ob.garment_pieces(g)
+    return {"stray_points": stray, "stray_points_far": far, "mixed_polygons": mixed, "flipped_faces": flipped,
+            "pieces": pieces, "fins": ob.garment_fins(g)}
+
+
+@pytest.mark.parametrize("edit", ["stray_points", "stray_points_far", "mixed_polygons", "flipped_faces", "pieces",
+                                  "fins"])
+def test_odd_garment_refits_close_to_the_clean_garment(sample, edit):
+    src, tgt, g, w, clean = sample
+    gg = _edits(g)[edit]
+    r = GarmentRefitter(gg, src, OPTS, tightness=_pad(w, gg.n_vertices)).refit(tgt)
+    assert np.all(np.isfinite(r.points))
+    p = r.points[:g.n_vertices]
+    gap = np.mean(np.abs(gap_change(g, p, src, tgt)))
+    gap0 = np.mean(np.abs(gap_change(g, clean.points, src, tgt)))
+    assert gap <= 1.10 * gap0, (gap, gap0)
+    dev = np.linalg.norm(p - clean.points, axis=1)
+    assert np.percentile(dev, 99) <= 2.5e-3 * g.bbox_diagonal()
+    assert r.iterations <= clean.iterations + 3
+    if edit == "pieces":  # the cut's two copies of each seam point stay together
+        _, shared = ob.garment_pieces(g)
+        copies = r.points[g.n_vertices:]
+        assert np.percentile(np.linalg.norm(copies - r.points[shared], axis=1), 99) <= 2.5e-3 * g.bbox_diagonal()
+
+
+def test_unused_garment_points_do_not_hold_up_the_loop(sample):
+    # 40 points no face uses, 5 bbox diagonals away: before, they swung on their long lever
+    # every round and the refit ran to the 25-round cap (measured: 25 rounds vs 5)
+    src, tgt, g, w, clean = sample
+    gg, _ = ob.stray_points(g, g, far=5.0)
+    r = GarmentRefitter(gg, src, OPTS, tightness=_pad(w, gg.n_vertices)).refit(tgt)
+    assert np.all(np.isfinite(r.points))
+    assert r.converged == clean.converged and r.iterations <= clean.iterations + 3
+    assert r.convergence()["locked_vertices"] == clean.convergence()["locked_vertices"]  # not reported as locked
