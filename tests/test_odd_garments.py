@@ -80,3 +80,21 @@ def test_unused_garment_points_do_not_hold_up_the_loop(sample):
     assert np.all(np.isfinite(r.points))
     assert r.converged == clean.converged and r.iterations <= clean.iterations + 3
     assert r.convergence()["locked_vertices"] == clean.convergence()["locked_vertices"]  # not reported as locked
+
+
+def test_damaged_garment_values_are_bad_input(tmp_path):
+    # values a damaged file still parses as finite numbers: the sample skirt with 500 bytes of
+    # its point data flipped reads at frame 3 as points up to 1.4e23 and leaves the system
+    # unfactorable (was: LinAlgError, exit 4); one line naming the garment, InputError
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.usd.mesh import load_mesh
+
+    data = bytearray((ASSETS / "garments" / "skirt.usdc").read_bytes())
+    start = int(len(data) * 0.7)
+    data[start:start + 500] = bytes(b ^ 0x5A for b in data[start:start + 500])
+    (tmp_path / "skirt.usdc").write_bytes(data)
+    g, w = load_mesh(tmp_path / "skirt.usdc", "/Garment/Skirt", 3)
+    assert np.all(np.isfinite(g.points)) and np.abs(g.points).max() > 1e20
+    src = load_mesh(ASSETS / "characters" / "adult_female_baked.usdc", "/Character/Body", 3)[0]
+    with pytest.raises(InputError, match=r"skirt\.usdc:/Garment/Skirt: its relaxation system cannot be factored"):
+        GarmentRefitter(g, src, RefitOptions(), tightness=w)

@@ -408,7 +408,14 @@ class GarmentRefitter:
             t3 = time.perf_counter()
             self.timings["assemble"] = t3 - t2
             self.system = self.set_terms.system(self.laplacian + sp.diags(self.mass))
-            self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
+            try:
+                self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
+            except np.linalg.LinAlgError as exc:
+                # SPD by construction for any sane garment: points like 1e23 (damaged values
+                # a file still parses) are bad input, not an internal error
+                raise InputError(f"{self.garment.name or 'garment'}: its relaxation system cannot be factored "
+                                 f"({exc}); the garment's points are degenerate or damaged (bounding-box "
+                                 f"diagonal {self.garment.bbox_diagonal():.3g})") from None
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
