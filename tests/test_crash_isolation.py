@@ -99,3 +99,12 @@ def test_a_worker_that_dies_mid_refit_fails_only_its_jobs(tmp_path):
     assembly = (p.out / "garments" / "shirt.usda").read_text()
     assert '"wide"' in assembly and '"tall"' in assembly
     assert not (p.out / "garments" / "pants.usda").exists() or '"wide"' not in (p.out / "garments" / "pants.usda").read_text()
+
+
+def test_dry_run_reports_a_crashing_body_instead_of_crashing(tmp_path):
+    p = _project(tmp_path)
+    res = _run(p, "abort:tall_crashes", "--dry-run")
+    assert res.returncode == 3, res.stderr
+    rows = [line for line in res.stdout.splitlines() if "__tall" in line]
+    assert rows and all(line.startswith("bad-input") and "the USD reader crashed on this file (SIGABRT)" in line
+                        for line in rows), res.stdout

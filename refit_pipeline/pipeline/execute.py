@@ -388,8 +388,10 @@ def body_fingerprint(ref: BodyRef) -> str:
     from refit_pipeline.usd.garment import default_prim
     from refit_pipeline.usd.mesh import read_topology
     from refit_pipeline.usd.skel import resolve_body_prim
+    from refit_pipeline.pipeline import preflight
     from refit_pipeline.usd.stage import get_prim, open_stage
 
+    preflight.layer_files(ref.stage)  # a file that crashes the reader: InputError, not a crash here
     stage = open_stage(ref.stage)
     prim = resolve_body_prim(get_prim(stage, ref.prim) if ref.prim else default_prim(stage))
     return read_topology(prim).fingerprint
