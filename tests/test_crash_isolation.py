@@ -39,8 +39,8 @@ def _project(tmp_path: Path):
     return p
 
 
-def _run(p, fault: str, *extra: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(REPO), REFIT_PIPELINE_READ_FAULT=fault)
+def _run(p, fault: str, *extra: str, **env_extra) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO), REFIT_PIPELINE_READ_FAULT=fault, **env_extra)
     return subprocess.run([sys.executable, "-m", "refit_pipeline", "-q", *p.argv, *extra], capture_output=True,
                           text=True, env=env, timeout=300)
 
@@ -108,3 +108,13 @@ def test_dry_run_reports_a_crashing_body_instead_of_crashing(tmp_path):
     rows = [line for line in res.stdout.splitlines() if "__tall" in line]
     assert rows and all(line.startswith("bad-input") and "the USD reader crashed on this file (SIGABRT)" in line
                         for line in rows), res.stdout
+
+
+def test_a_file_that_hangs_the_reader_fails_only_its_tasks(tmp_path):
+    p = _project(tmp_path)
+    res = _run(p, "hang:pants_crashes", REFIT_PIPELINE_READ_TIMEOUT="3")
+    assert res.returncode == 3, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert sorted(line.removeprefix("error: task ").split(":")[0] for line in lines) == ["pants__tall", "pants__wide"]
+    assert all("pants_crashes.usdc: the USD reader did not finish reading this file in 3 s" in line for line in lines)
+    assert sorted(json.loads((p.out / "manifest.json").read_text())["tasks"]) == ["shirt__tall", "shirt__wide"]

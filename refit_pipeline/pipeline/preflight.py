@@ -12,7 +12,9 @@ a new worker takes the remaining files, and the tasks using that file fail with 
 
 Cost on the happy path: one process start and one read of the inputs per command (figures
 in docs/BENCHMARKS.md), not one per task. Not covered: a crash that happens only later,
-in work the pre-flight does not do (skinning a body at a frame, the engine itself).
+in work the pre-flight does not do (skinning a body at a frame, the engine itself). A file
+that hangs the reader for ``REFIT_PIPELINE_READ_TIMEOUT`` seconds (600) is treated like one
+that crashes it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,11 @@ import sys
 from refit_pipeline.errors import InputError, RefitError
 
 log = logging.getLogger(__name__)
+
+#: seconds one file may take to read before the reader is taken as hung and killed
+TIMEOUT_ENV = "REFIT_PIPELINE_READ_TIMEOUT"
+DEFAULT_TIMEOUT = 600.0
+HUNG = "hung"  # _run_worker's exit code for a worker killed on the timeout
 
 _results: dict[str, dict] = {}  # path as given -> {"layers": [...]} | {"error": msg} | {"crashed": msg}
 
@@ -58,7 +65,11 @@ def check_stages(paths) -> dict[str, dict]:
         if started is None:
             raise RefitError(f"the stage pre-flight worker failed before reading any file "
                              f"({_describe_exit(code)}): {err.strip().splitlines()[-1] if err.strip() else ''}")
-        msg = f"{started}: the USD reader crashed on this file ({_describe_exit(code)}); its tasks are skipped"
+        if code == HUNG:
+            msg = (f"{started}: the USD reader did not finish reading this file in "
+                   f"{float(os.environ.get(TIMEOUT_ENV) or DEFAULT_TIMEOUT):g} s (hung?); its tasks are skipped")
+        else:
+            msg = f"{started}: the USD reader crashed on this file ({_describe_exit(code)}); its tasks are skipped"
         log.debug("%s", msg)  # each task using it reports the line
         _results[started] = {"crashed": msg}
         todo = [p for p in todo if p not in _results]
@@ -84,8 +95,8 @@ def crashed(path: str) -> bool:
     return "crashed" in _results.get(str(path), {})
 
 
-def _describe_exit(code: int) -> str:
-    if code < 0:
+def _describe_exit(code) -> str:
+    if isinstance(code, int) and code < 0:
         try:
             return signal.Signals(-code).name
         except ValueError:
@@ -94,12 +105,46 @@ def _describe_exit(code: int) -> str:
 
 
 def _run_worker(paths: list[str]):
-    """One worker over ``paths``: (results, file being read when it died or None, exit code, stderr)."""
+    """One worker over ``paths``: (results, file being read when it died or hung, exit code, stderr).
+
+    A file that takes longer than ``REFIT_PIPELINE_READ_TIMEOUT`` seconds (default 600) to
+    read is taken as hanging the reader: the worker is killed (exit code ``HUNG``).
+    """
+    import threading
+    import time
+
     env = dict(os.environ, PYTHONIOENCODING="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "refit_pipeline.pipeline.preflight"], input=json.dumps(paths),
-                          capture_output=True, text=True, encoding="utf-8", errors="replace", env=env)
+    timeout = float(os.environ.get(TIMEOUT_ENV) or DEFAULT_TIMEOUT)
+    proc = subprocess.Popen([sys.executable, "-m", "refit_pipeline.pipeline.preflight"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, encoding="utf-8",
+                            errors="replace", env=env)
+    lines: list[str] = []
+    err: list[str] = []
+    last = [time.monotonic()]
+
+    def pump(stream, into, touch):
+        for line in stream:
+            into.append(line)
+            if touch:
+                last[0] = time.monotonic()
+
+    readers = [threading.Thread(target=pump, args=(proc.stdout, lines, True), daemon=True),
+               threading.Thread(target=pump, args=(proc.stderr, err, False), daemon=True)]
+    for r in readers:
+        r.start()
+    proc.stdin.write(json.dumps(paths))
+    proc.stdin.close()
+    hung = False
+    while proc.poll() is None:
+        # the clock runs per file; before the first line (imports) a slow start is not a hang
+        if time.monotonic() - last[0] > (timeout if lines else max(timeout, 120.0)):
+            proc.kill()
+            hung = True
+        time.sleep(0.02)
+    for r in readers:
+        r.join()
     done, started = {}, None
-    for line in proc.stdout.splitlines():
+    for line in lines:
         try:
             rec = json.loads(line)
         except ValueError:
@@ -109,7 +154,7 @@ def _run_worker(paths: list[str]):
         elif "path" in rec:
             done[rec["path"]] = rec["result"]
             started = None
-    return done, started, proc.returncode, proc.stderr
+    return done, started, HUNG if hung else proc.returncode, "".join(err)
 
 
 def _read_stage(path: str) -> dict:

@@ -73,8 +73,8 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
     return stage
 
 
-#: test hook: ``REFIT_PIPELINE_READ_FAULT=[abort:]TEXT`` makes ANY process that opens a stage
-#: whose path contains TEXT really crash (SIGSEGV, or SIGABRT with ``abort:``), as a malformed
+#: test hook: ``REFIT_PIPELINE_READ_FAULT=[abort:|hang:]TEXT`` makes ANY process that opens a stage
+#: whose path contains TEXT really crash (SIGSEGV, SIGABRT with ``abort:``) or hang, as a malformed
 #: file can in the parser (tests/test_crash_isolation.py). Never set it otherwise.
 READ_FAULT_ENV = "REFIT_PIPELINE_READ_FAULT"
 
@@ -83,8 +83,12 @@ def _injected_crash(path: Path) -> None:
     fault = os.environ.get(READ_FAULT_ENV)
     if not fault:
         return
-    mode, _, text = fault.partition(":") if fault.startswith("abort:") else ("segv", "", fault)
+    mode, _, text = fault.partition(":") if fault.startswith(("abort:", "hang:")) else ("segv", "", fault)
     if text and text in str(path):
+        if mode == "hang":
+            import time
+
+            time.sleep(3600)
         import faulthandler
 
         faulthandler.disable()
