@@ -39,6 +39,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from .affine import SetTerms, affine_laplacian, affine_set_terms, ring_weights
 from .binding import BodyProximity, SurfacePoints
+from .bodies import check_body
 from .frames import (
     apply_rotations,
     blend_rotations,
@@ -390,6 +391,7 @@ class GarmentRefitter:
         for g in garments:
             _require_area(g, "garment")
         _require_area(source_body, "source body")
+        check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         self.source = source_body
@@ -440,9 +442,20 @@ class GarmentRefitter:
             t3 = time.perf_counter()
             self.timings["assemble"] = t3 - t2
             self.system = self.set_terms.system(self.laplacian + sp.diags(self.mass))
-            self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
+            try:
+                self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
+            except np.linalg.LinAlgError as exc:
+                # SPD by construction for any sane garment: points like 1e23 (damaged values
+                # a file still parses) are bad input, not an internal error
+                raise InputError(f"{self.garment.name or 'garment'}: its relaxation system cannot be factored "
+                                 f"({exc}); the garment's points are degenerate or damaged (bounding-box "
+                                 f"diagonal {self.garment.bbox_diagonal():.3g})") from None
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
+        # points no face uses (modelling leftovers) follow the warp and never rebind: far from
+        # the garment they would swing on a long lever and keep the loop from converging
+        self.unused = np.ones(self.garment.n_vertices, dtype=bool)
+        self.unused[self.garment.topology.used_vertices] = False
         self.timings["prepare"] = time.perf_counter() - t0
 
     def _vertex_sets(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -533,6 +546,7 @@ class GarmentRefitter:
 
         t1 = time.perf_counter()
         rebinder = _Rebinder(self, target_body, rotations, z, d, target_key)
+        rebinder.locked |= self.unused
         timings["frames"] = time.perf_counter() - t1
         loop = _RelaxRebindLoop(self, rebinder, z, tol)
         while loop.round():
@@ -549,7 +563,7 @@ class GarmentRefitter:
         return RefitResult(x, self.split(x), len(loop.steps), loop.residual < tol, loop.steps, z, timings,
                            rebinder.fallbacks, report, residual=loop.residual,
                            rebind_residual=loop.rebind_residual, tolerance=tol, refused=rebinder.refused,
-                           locked=int(rebinder.locked.sum()), round_residuals=loop.round_residuals)
+                           locked=int((rebinder.locked & ~self.unused).sum()), round_residuals=loop.round_residuals)
 
     def relax(self, targets: np.ndarray) -> np.ndarray:
         """Relaxation: the smooth affine-invariant fit to rebinding targets.
@@ -721,7 +735,9 @@ class _Rebinder:
         else:
             # the source body's smooth field carried over by the per-vertex body rotations
             # (smooth, corresponds to the source's, and computed once per source pose)
-            field = apply_rotations(rotations, direction_field(refitter.source))
+            field = direction_field(refitter.source)
+            field = None if field is None else apply_rotations(rotations, field)
+        # field None: the body has no field (frames.direction_field logged why), normals it is
         if field is not None:
             field -= np.sum(field * self.normals, axis=1)[:, None] * self.normals
             field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)

@@ -21,7 +21,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from refit_pipeline.errors import ConfigError, InputError
+from refit_pipeline.errors import ConfigError, Failure, InputError
 from refit_pipeline.files import directory_lock, ensure_dir, write_text_atomic
 from refit_pipeline.pipeline.config import LoadedConfig
 from refit_pipeline.pipeline.frame_ranges import parse_frames
@@ -64,7 +64,7 @@ class Task:
     outputs: dict[str, str]  # garment name -> absolute output path
     key: str = ""
     selected: bool = True  # False: only planned so assemblies know about it (--target filter)
-    error: tuple[str, str] | None = None  # (kind, message): an input stage could not be read for the key
+    error: Failure | None = None  # (kind, message): an input stage could not be read for the key
 
     @property
     def id(self) -> str:
@@ -130,12 +130,14 @@ def code_version() -> str:
 
 
 def layer_files(stage_path: str) -> list[str]:
-    """Real paths of every layer a stage uses (root, sublayers, references, payloads)."""
-    from refit_pipeline.usd.stage import open_stage
+    """Real paths of every layer a stage uses (root, sublayers, references, payloads).
 
-    stage = open_stage(stage_path)
-    paths = {layer.realPath for layer in stage.GetUsedLayers() if layer.realPath}
-    return sorted(paths)
+    Found by the isolated pre-flight reader (:mod:`.preflight`): a file that crashes the
+    USD parser fails its tasks here instead of taking the process down.
+    """
+    from refit_pipeline.pipeline import preflight
+
+    return preflight.layer_files(stage_path)
 
 
 def inputs_digest(stage_paths: list[str]) -> str:
@@ -344,6 +346,11 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
     if model.output.skinning != "none":  # carried with the solver options: workers see it, task hashes include it
         solver["skinning"] = {"mode": model.output.skinning, **model.output.skin_transfer.model_dump()}
     plan = Plan(cfg, base_out, frame_sel, [], {}, bodies, {}, solver)
+    from refit_pipeline.pipeline import preflight
+
+    # every input stage read once, in one isolated process, before this one opens any
+    preflight.check_stages([str(cfg.resolve(g.stage)) for g in model.garments.values()]
+                           + [b.stage for b in bodies.values()])
     for unit, members in units:
         source = model.garments[members[0]].source
         plan.sources[unit] = source
@@ -358,7 +365,7 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
             try:
                 task.key = task_key(plan, task)
             except InputError as exc:  # an unreadable stage fails its tasks, not the whole plan
-                task.error = (type(exc).__name__, str(exc))
+                task.error = Failure.of(exc)
             plan.tasks.append(task)
     _refuse_overwriting_inputs(plan)
     plan.manifest = Manifest(base_out / MANIFEST_NAME)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from refit_pipeline.errors import InputError, OutputError
+from refit_pipeline.errors import EXIT_INTERNAL, Failure, InputError, OutputError
 from refit_pipeline.files import check_writable, directory_lock, remove_quietly, sweep_stale_temporaries, temp_token
 from refit_pipeline.pipeline.execute import (
     JobResult,
@@ -32,23 +32,21 @@ from refit_pipeline.pipeline.progress import Progress
 
 log = logging.getLogger(__name__)
 
-INPUT_ERROR_KINDS = {"InputError", "TopologyError", "ConnectivityMismatchError"}
-
-
 @dataclass
 class RunSummary:
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
-    failed: dict[str, tuple[str, str]] = field(default_factory=dict)  # task id -> (kind, message)
+    failed: dict[str, Failure] = field(default_factory=dict)  # task id -> (kind, message) + exit code
     assemblies: list[str] = field(default_factory=list)
     records: dict[str, dict] = field(default_factory=dict)  # task id -> task_record(), for `run --json`
 
     @property
     def exit_code(self) -> int:
-        if not self.failed:
+        """0; else the failures' exit code when they share one (3: bad inputs only), else 4."""
+        codes = {getattr(f, "exit_code", EXIT_INTERNAL) for f in self.failed.values()}
+        if not codes:
             return 0
-        kinds = {k for k, _ in self.failed.values()}
-        return 3 if kinds <= INPUT_ERROR_KINDS else 4
+        return codes.pop() if len(codes) == 1 else EXIT_INTERNAL
 
 
 def task_record(task_id: str, unit: str, target: str, garments: list[str], state: str, *, frames: int = 0,
@@ -188,11 +186,13 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             summary.ran.append(task.id)
             progress.update(task.id, 1.0)
             progress.status(f"done: {task.id} ({result.frames} frames)")
-        for target, (kind, msg) in result.failed.items():
+        for target, failure in result.failed.items():
+            msg = failure[1]
             task = tasks_by_id[f"{unit}__{target}"]
             plan.manifest.forget(task)
-            summary.failed[task.id] = (kind, msg)
-            summary.records[task.id] = task_record(task.id, unit, target, task.garments, "failed", error=(kind, msg))
+            summary.failed[task.id] = failure
+            summary.records[task.id] = task_record(task.id, unit, target, task.garments, "failed",
+                                                   error=(failure[0], msg))
             progress.update(task.id, 1.0)
             if progress.mode == "openjd":  # elsewhere the CLI lists failures at the end
                 progress.status(f"FAILED: {task.id}: {msg}")
@@ -238,11 +238,23 @@ def execute_jobs(jobs: list[JobSpec], finish: Callable[[JobResult, JobSpec], Non
 
 
 def failed_job(job: JobSpec, exc: BaseException) -> JobResult:
-    """The result of a job whose worker failed (e.g. a parser crash): only its tasks fail."""
+    """The result of a job whose worker failed: only its tasks fail.
+
+    A worker that died (a crash below Python, e.g. in USD or a native library; the process
+    executor ran the job again alone first) is an internal failure of those tasks; an
+    exception a worker raised keeps its kind and exit code.
+    """
+    from concurrent.futures.process import BrokenProcessPool  # noqa: PLC0415
+
     result = JobResult(job.unit)
-    text = " ".join(str(exc).split()) or type(exc).__name__
     for t in job.targets:
-        result.failed[t.name] = (type(exc).__name__, f"worker failed: {type(exc).__name__}: {text}")
+        if isinstance(exc, BrokenProcessPool):
+            result.failed[t.name] = Failure(
+                "WorkerCrash", f"the worker process died refitting {job.unit} (a crash below Python, "
+                "e.g. in USD or a native library); its tasks are skipped", EXIT_INTERNAL)
+        else:
+            text = " ".join(str(exc).split()) or type(exc).__name__
+            result.failed[t.name] = Failure.of(exc, f"worker failed: {type(exc).__name__}: {text}")
     return result
 
 
@@ -270,6 +282,7 @@ def write_assemblies(plan: Plan, *, done: set[str] | None = None, task_file=None
 
 
 def _write_assemblies(plan: Plan, *, done, task_file, decorate) -> list[Path]:
+    from refit_pipeline.pipeline import preflight
     from refit_pipeline.usd.garment import garment_mesh_prims
     from refit_pipeline.usd.layers import LayerMetadata, Variant, build_assembly_layer
     from refit_pipeline.usd.stage import open_stage, stage_units
@@ -288,6 +301,8 @@ def _write_assemblies(plan: Plan, *, done, task_file, decorate) -> list[Path]:
             continue
         for g in members:
             gj = plan.garments[g]
+            if preflight.crashed(gj.stage):  # opening it here would crash this process
+                continue
             try:
                 stage = open_stage(gj.stage)
                 root, _ = garment_mesh_prims(stage, gj.prims)

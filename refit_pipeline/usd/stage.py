@@ -7,6 +7,7 @@ asset, even by accident.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -50,6 +51,7 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
+    _injected_crash(path)
     # USD's own warnings (e.g. an unresolved reference) become one log line each that
     # names the stage, instead of multi-line reports on stderr
     with Tf.DiagnosticTrap() as trap:
@@ -69,6 +71,44 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
         raise InputError(f"{path}: cannot open USD stage")
     lock_layers(stage)
     return stage
+
+
+#: test hook: ``REFIT_PIPELINE_READ_FAULT=[abort:|hang:]TEXT`` makes ANY process that opens a stage
+#: whose path contains TEXT really crash (SIGSEGV, SIGABRT with ``abort:``) or hang, as a malformed
+#: file can in the parser (tests/test_crash_isolation.py). Never set it otherwise.
+READ_FAULT_ENV = "REFIT_PIPELINE_READ_FAULT"
+
+
+def _injected_crash(path: Path) -> None:
+    fault = os.environ.get(READ_FAULT_ENV)
+    if not fault:
+        return
+    mode, _, text = fault.partition(":") if fault.startswith(("abort:", "hang:")) else ("segv", "", fault)
+    if text and text in str(path):
+        if mode == "hang":
+            import time
+
+            time.sleep(3600)
+        import faulthandler
+
+        faulthandler.disable()
+        if mode == "abort":
+            os.abort()
+        faulthandler._sigsegv()
+
+
+@contextlib.contextmanager
+def usd_read_errors(path: str | os.PathLike):
+    """Turn a USD error raised while reading ``path``'s data into an :class:`InputError` naming it.
+
+    Crate files load values lazily, so a damaged compressed array (``TfFastCompression``)
+    surfaces at ``Get()`` time, not at open: it is a bad asset (exit 3) like a truncated
+    or unparsable file, not an internal error a farm would retry.
+    """
+    try:
+        yield
+    except Tf.ErrorException as exc:
+        raise InputError(f"{path}: cannot read USD data (damaged file?): {usd_error_text(exc)}") from None
 
 
 _TF_ERROR = re.compile(r"Error in '[^']*' at line \d+ in file \S+ : '(.*?)'(?= Error in '|$)")

@@ -11,6 +11,7 @@ import logging
 import os
 import queue as _queue
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, as_completed, wait
+from concurrent.futures.process import BrokenProcessPool
 
 from refit_pipeline.pipeline.executors import SerialExecutor
 from refit_pipeline.pipeline.threads import THREAD_ENV
@@ -49,6 +50,10 @@ class ProcessExecutor:
     """``workers`` spawned processes on this machine; progress comes back through a queue.
 
     One item (or one worker) runs in this process: a pool would only add its start-up.
+
+    A worker that dies (a crash below Python) breaks the whole pool: every item it took
+    down runs again, alone in a fresh worker, so only an item that crashes again fails
+    (``on_done(item, None, BrokenProcessPool)``); without a crash this costs nothing.
     """
 
     streams_progress = True
@@ -72,12 +77,13 @@ class ProcessExecutor:
         env = thread_env(self.slots, self.threads)
         saved = {k: os.environ.get(k) for k in env}
         os.environ.update(env)  # spawned children inherit the environment at start
+        initargs = (self.log_level, self.log_json, self.threads or threads_per_worker(self.slots))
         try:
             with ctx.Manager() as manager:
                 q = manager.Queue()
+                broken = []  # items lost with a worker that died
                 with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                         initargs=(self.log_level, self.log_json,
-                                                   self.threads or threads_per_worker(self.slots))) as pool:
+                                         initargs=initargs) as pool:
                     futures = {pool.submit(_call_with_queue, fn, item, q): item for item in items}
                     pending = set(futures)
                     try:
@@ -86,12 +92,17 @@ class ProcessExecutor:
                             _drain(q, report)
                             for f in done:
                                 value, error = _outcome(f)
-                                on_done(futures[f], value, error)
+                                if isinstance(error, BrokenProcessPool):
+                                    broken.append(futures[f])
+                                else:
+                                    on_done(futures[f], value, error)
                         _drain(q, report)
                     except BaseException:
                         for f in pending:
                             f.cancel()
                         raise
+                for item in broken:
+                    on_done(item, *_run_alone(fn, item, ctx, q, report, initargs))
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -120,6 +131,16 @@ class ThreadExecutor:
 
     def close(self) -> None:
         pass
+
+
+def _run_alone(fn, item, ctx, q, report, initargs):
+    """(value, error) of ``fn(item)`` in a worker process of its own: its death fails only this item."""
+    with ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init, initargs=initargs) as pool:
+        future = pool.submit(_call_with_queue, fn, item, q)
+        while not wait([future], timeout=0.25)[0]:
+            _drain(q, report)
+        _drain(q, report)
+    return _outcome(future)
 
 
 def _outcome(future):
