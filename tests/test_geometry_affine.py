@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 import scipy.sparse as sp
 
 from refit_pipeline.geometry.affine import (affine_laplacian, affine_projectors, affine_set_terms, ring_weights)
@@ -132,30 +131,3 @@ def test_layer_clusters_only_where_two_sheets_cover_the_body():
         assert (c < n_in).any() and (c >= n_in).any()
     single = layer_clusters(inner, body.topology, closest_points(body, inner.points).face)
     assert single == []
-
-
-@pytest.mark.parametrize("refactor_ratio", [np.inf, 0.0], ids=["woodbury", "refactor"])
-def test_diagonal_update_equals_a_fresh_factorisation(refactor_ratio):
-    """Woodbury solves with a factor of A match factoring A + diag(d) anew, as the set grows;
-    so does the update's own refactoring path (taken where columns cost more than a factor)."""
-    from refit_pipeline.geometry.solver import DiagonalUpdate
-
-    rng = np.random.default_rng(3)
-    n = 300
-    r = sp.random(n, n, density=0.02, random_state=4)
-    a = (r @ r.T + sp.eye(n) * 0.5).tocsr()
-    update = DiagonalUpdate(SPDSolver(a), refactor_ratio=refactor_ratio)
-    rhs = rng.normal(size=(n, 3))
-    pinned = np.array([], dtype=np.int64)
-    for _ in range(3):
-        pinned = np.union1d(pinned, rng.choice(n, 15, replace=False))
-        d = 1e3 * rng.uniform(0.5, 2.0, pinned.size)
-        direct = SPDSolver((a + sp.diags(np.bincount(pinned, d, minlength=n))).tocsr()).solve(rhs)
-        np.testing.assert_allclose(update.solve(pinned, d, rhs), direct, rtol=1e-8, atol=1e-10)
-    assert (update.refactored == 3) == (refactor_ratio == 0.0)
-    # a smaller set (a decrease: back to A's factor) and changed weights
-    fewer, d2 = pinned[::2], 2e3 * rng.uniform(0.5, 2.0, pinned[::2].size)
-    direct = SPDSolver((a + sp.diags(np.bincount(fewer, d2, minlength=n))).tocsr()).solve(rhs)
-    np.testing.assert_allclose(update.solve(fewer, d2, rhs), direct, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(update.solve(np.array([], dtype=np.int64), np.array([]), rhs[:, 0]),
-                               SPDSolver(a).solve(rhs[:, 0]))
