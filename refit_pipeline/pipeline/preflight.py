@@ -62,6 +62,9 @@ def check_stages(paths) -> dict[str, dict]:
             if todo:  # pragma: no cover - the worker always answers for every file
                 raise RefitError(f"stage pre-flight did not report on {todo[0]}")
             break
+        if started is None and done:  # died between two files: nothing to blame, go on
+            todo = [p for p in todo if p not in _results]
+            continue
         if started is None:
             raise RefitError(f"the stage pre-flight worker failed before reading any file "
                              f"({_describe_exit(code)}): {err.strip().splitlines()[-1] if err.strip() else ''}")
