@@ -15,13 +15,13 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
 
 import numpy as np
 
 from .binding import SurfacePoints
 from .mesh import Mesh
+from .pose_cache import PoseCache, pose_key
 
 __all__ = [
     "vertex_rotations",
@@ -164,8 +164,7 @@ def apply_rotations(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.matmul(rot, v[:, :, None])[:, :, 0]
 
 
-_FIELD_CACHE: dict[str, np.ndarray | None] = {}
-_FIELD_CACHE_SIZE = 64
+_FIELDS = PoseCache(size=64)
 
 
 def direction_field(body: Mesh) -> np.ndarray | None:
@@ -183,9 +182,11 @@ def direction_field(body: Mesh) -> np.ndarray | None:
     computed on this body (its eigen solve fails, or gives non-finite vectors: degenerate
     or odd meshes); callers then transport by normals alone. Logged once per body.
     """
-    key = hashlib.sha1(body.points.tobytes() + body.fingerprint.encode()).hexdigest()
-    if key in _FIELD_CACHE:
-        return _FIELD_CACHE[key]
+    key = pose_key(body)
+    return _FIELDS.get((key,), lambda: _direction_field(body, key))
+
+
+def _direction_field(body: Mesh, key: str) -> np.ndarray | None:
     try:
         import lagrange  # noqa: PLC0415 - optional accelerator, imported on use
     except ImportError as exc:  # pragma: no cover - declared dependency
@@ -209,20 +210,13 @@ def direction_field(body: Mesh) -> np.ndarray | None:
             log.warning("%s: no smooth direction field on this body (%s); displacements are transported "
                         "by normals alone", body.name or "body", str(exc).splitlines()[0] if str(exc) else
                         type(exc).__name__)
-        _cache(key, None)
         return None
     n = body.vertex_normals()
     field -= np.einsum("va,va->v", field, n)[:, None] * n
     nrm = np.linalg.norm(field, axis=1, keepdims=True)
     field = np.where(nrm > 1e-12, field / np.where(nrm > 0, nrm, 1), 0.0)
-    _cache(key, field)
     return field
 
-
-def _cache(key: str, value) -> None:
-    if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
-        _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
-    _FIELD_CACHE[key] = value
 
 
 def interpolate_normals(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .mesh import Mesh
+from .pose_cache import PoseCache, pose_key
 
 __all__ = ["BodyRays", "body_rays", "points_inside", "exit_points", "is_closed", "winding_numbers"]
 
@@ -364,26 +365,17 @@ def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
     return out, found
 
 
-_RAYS_CACHE: dict[str, BodyRays] = {}
-_RAYS_CACHE_SIZE = 4
+_RAYS = PoseCache(size=4)
 
 
 def body_rays(body: Mesh) -> BodyRays:
     """:class:`BodyRays` of ``body``, shared by every query on the same body pose.
 
-    A batch refits every garment unit to the same target poses; the scene (about 0.1 s for
-    the 27k-triangle sample body) is built once per pose instead of once per refit. Keyed
-    by the points and the connectivity; the last few poses are kept.
+    A batch refits every garment unit to the same target poses; the scene is built once per
+    pose instead of once per refit. Keyed
+    by the points and the connectivity (:mod:`.pose_cache`); the last few poses are kept.
     """
-    import hashlib  # noqa: PLC0415
-
-    key = hashlib.sha1(np.ascontiguousarray(body.points).tobytes() + body.fingerprint.encode()).hexdigest()
-    hit = _RAYS_CACHE.get(key)
-    if hit is None:
-        if len(_RAYS_CACHE) >= _RAYS_CACHE_SIZE:
-            _RAYS_CACHE.pop(next(iter(_RAYS_CACHE)))
-        hit = _RAYS_CACHE[key] = BodyRays(body)
-    return hit
+    return _RAYS.get((pose_key(body),), lambda: BodyRays(body))
 
 
 def points_inside(body: Mesh, points: np.ndarray) -> np.ndarray:

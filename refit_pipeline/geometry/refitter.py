@@ -732,6 +732,7 @@ class _Rebinder:
             field = None  # transport by the smallest rotation between normals alone
         elif opts.frame_field == "target":
             field = direction_field(target_body)  # the target's own smoothest field
+            field = None if field is None else field.copy()  # cached: projected in place below
         else:
             # the source body's smooth field carried over by the per-vertex body rotations
             # (smooth, corresponds to the source's, and computed once per source pose)
