@@ -6,9 +6,29 @@ the same way, so they still share connectivity. No USD here: meshes in, meshes o
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from refit_pipeline import Mesh
+from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
+
+ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
+
+
+def tshirt_on_child(options: RefitOptions, uv: bool = True):
+    """The sample t-shirt (frame 1) on adult_male and child, and its clean refit.
+
+    Returns (source body, target body, garment, tightness, clean RefitResult); ``uv=False``
+    drops the garment's UV panels.
+    """
+    from refit_pipeline.usd.mesh import load_mesh
+
+    src = load_mesh(ASSETS / "characters" / "adult_male_baked.usdc", "/Character/Body", 1)[0]
+    tgt = load_mesh(ASSETS / "characters" / "child_baked.usdc", "/Character/Body", 1)[0]
+    g, w = load_mesh(ASSETS / "garments" / "tshirt.usdc", "/Garment/Tshirt", 1)
+    if not uv:
+        g = Mesh(g.points, g.face_vertex_counts, g.face_vertex_indices, name="tshirt")
+    return src, tgt, g, w, GarmentRefitter(g, src, options, tightness=w).refit(tgt)
 
 
 def _faces(m: Mesh) -> list[np.ndarray]:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from odd_bodies import EDITS, flipped_faces, head_faces, open_neck
+from odd_bodies import EDITS, flipped_faces, head_faces, open_neck, tshirt_on_child
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.errors import TopologyError
 from refit_pipeline.geometry.metrics import edge_length_distortion, gap_change
@@ -31,13 +31,7 @@ OPTS = RefitOptions(resolve_intersections=True)
 
 @pytest.fixture(scope="module")
 def sample():
-    from refit_pipeline.usd.mesh import load_mesh
-
-    src = load_mesh(ASSETS / "characters" / "adult_male_baked.usdc", "/Character/Body", 1)[0]
-    tgt = load_mesh(ASSETS / "characters" / "child_baked.usdc", "/Character/Body", 1)[0]
-    g, w = load_mesh(ASSETS / "garments" / "tshirt.usdc", "/Garment/Tshirt", 1)
-    clean = GarmentRefitter(g, src, OPTS, tightness=w).refit(tgt)
-    return src, tgt, g, w, clean
+    return tshirt_on_child(OPTS)
 
 
 def _quality(g, points, src, tgt):

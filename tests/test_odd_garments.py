@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import odd_bodies as ob
-from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
+from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.geometry.metrics import gap_change
 
 ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
@@ -27,14 +27,7 @@ OPTS = RefitOptions(resolve_intersections=True)
 
 @pytest.fixture(scope="module")
 def sample():
-    from refit_pipeline.usd.mesh import load_mesh
-
-    src = load_mesh(ASSETS / "characters" / "adult_male_baked.usdc", "/Character/Body", 1)[0]
-    tgt = load_mesh(ASSETS / "characters" / "child_baked.usdc", "/Character/Body", 1)[0]
-    g, w = load_mesh(ASSETS / "garments" / "tshirt.usdc", "/Garment/Tshirt", 1)
-    g = Mesh(g.points, g.face_vertex_counts, g.face_vertex_indices, name="tshirt")  # no UV panels
-    clean = GarmentRefitter(g, src, OPTS, tightness=w).refit(tgt)
-    return src, tgt, g, w, clean
+    return ob.tshirt_on_child(OPTS, uv=False)  # no UV panels
 
 
 def _pad(w, n):
