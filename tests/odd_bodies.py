@@ -232,3 +232,52 @@ def garment_fins(m: Mesh, count: int = 40, seed: int = 0):
     tip = m.points[e].mean(1) + 0.2 * length * n[e].mean(1)
     faces = list(_faces(m)) + [np.array([a, b, m.n_vertices + k]) for k, (a, b) in enumerate(e)]
     return _mesh(np.vstack([m.points, tip]), faces, m.name + "+fins")
+
+
+def garment_slivers(m: Mesh, count: int = 100, fraction: float = 0.999, seed: int = 0):
+    """Sliver faces on a garment: ``count`` vertices moved ``fraction`` of the way onto a
+    neighbour, UVs kept. Returns (mesh, the moved vertices)."""
+    rng = np.random.default_rng(seed)
+    e = m.topology.edges[rng.choice(len(m.topology.edges), count * 4, replace=False)]
+    taken: set[int] = set()
+    moves = []
+    for a, b in e:
+        if a not in taken and b not in taken:
+            taken |= {int(a), int(b)}
+            moves.append((a, b))
+        if len(moves) == count:
+            break
+    a, b = np.array(moves).T
+    p = m.points.copy()
+    p[a] += fraction * (p[b] - p[a])
+    return Mesh(p, m.face_vertex_counts, m.face_vertex_indices, m.uv, m.uv_indices, m.name + "+slivers"), a
+
+
+def uv_defect(m: Mesh, kind: str, count: int = 100, seed: int = 0) -> Mesh:
+    """A garment with UV defects of ``kind``, geometry untouched:
+
+    - ``"flipped"``: one UV island mirrored (its faces wind backwards in UV space);
+    - ``"overlapping"``: the second-largest island moved onto the largest;
+    - ``"collapsed"``: ``count`` faces whose corners all sit on one UV point (zero UV area).
+    """
+    islands = m.uv_islands()
+    corner_island = islands[m.topology.corner_face]
+    sizes = np.bincount(islands)
+    uv, uvi = m.uv.copy(), m.uv_indices.copy()
+    if kind in ("flipped", "overlapping"):
+        big, second = np.argsort(sizes)[::-1][:2]
+        idx = np.unique(uvi[corner_island == second])
+        if kind == "flipped":
+            uv[idx, 0] = 2 * uv[idx, 0].mean() - uv[idx, 0]
+        else:
+            target = np.unique(uvi[corner_island == big])
+            uv[idx] += uv[target].mean(0) - uv[idx].mean(0)
+    elif kind == "collapsed":
+        faces = np.sort(np.random.default_rng(seed).choice(m.n_faces, count, replace=False))
+        corners = np.flatnonzero(np.isin(m.topology.corner_face, faces))
+        # new uv entries so neighbouring faces keep theirs
+        uvi[corners] = uv.shape[0] + np.searchsorted(faces, m.topology.corner_face[corners])
+        uv = np.vstack([uv, uv[m.uv_indices[m.topology.face_offsets[faces]]]])
+    else:
+        raise ValueError(kind)
+    return Mesh(m.points, m.face_vertex_counts, m.face_vertex_indices, uv, uvi, m.name + f"+uv_{kind}")

@@ -91,3 +91,42 @@ def test_damaged_garment_values_are_bad_input(tmp_path):
     src = load_mesh(ASSETS / "characters" / "adult_female_baked.usdc", "/Character/Body", 3)[0]
     with pytest.raises(InputError, match=r"skirt\.usdc:/Garment/Skirt: its relaxation system cannot be factored"):
         GarmentRefitter(g, src, RefitOptions(), tightness=w)
+
+
+@pytest.fixture(scope="module")
+def sample_uv():
+    return ob.tshirt_on_child(OPTS)  # with its UV panels: the seam terms
+
+
+def test_garment_slivers_refit_close_to_the_clean_garment(sample_uv):
+    # 100 vertices moved 99.9 % onto a neighbour: near-zero-area faces and one-rings
+    src, tgt, g, w, clean = sample_uv
+    gg, moved = ob.garment_slivers(g)
+    r = GarmentRefitter(gg, src, OPTS, tightness=w).refit(tgt)
+    assert np.all(np.isfinite(r.points))
+    keep = np.setdiff1d(np.arange(g.n_vertices), moved)
+    dev = np.linalg.norm(r.points[keep] - clean.points[keep], axis=1)
+    assert np.percentile(dev, 99) <= 2.5e-3 * g.bbox_diagonal()
+    gap = np.mean(np.abs(gap_change(gg, r.points, src, tgt)))
+    gap0 = np.mean(np.abs(gap_change(g, clean.points, src, tgt)))
+    assert gap <= 1.10 * gap0, (gap, gap0)
+    assert r.iterations <= clean.iterations + 3
+
+
+@pytest.mark.parametrize("kind", ["flipped", "overlapping", "collapsed"])
+def test_uv_defects_refit_close_to_the_clean_garment(sample_uv, kind):
+    src, tgt, g, w, clean = sample_uv
+    gg = ob.uv_defect(g, kind)
+    r = GarmentRefitter(gg, src, OPTS, tightness=w).refit(tgt)
+    assert np.all(np.isfinite(r.points))
+    if kind != "collapsed":  # mirrored or stacked panels are still the same panels: the same refit
+        assert np.array_equal(gg.uv_islands(), g.uv_islands())
+        np.testing.assert_array_equal(r.points, clean.points)
+        return
+    # 100 faces with no UV area become one-face islands, too small for a seam set (measured:
+    # 105 islands, the refit 5e-5 of the bbox diagonal from the clean one at p99)
+    dev = np.linalg.norm(r.points - clean.points, axis=1)
+    assert np.percentile(dev, 99) <= 2.5e-3 * g.bbox_diagonal()
+    gap = np.mean(np.abs(gap_change(g, r.points, src, tgt)))
+    gap0 = np.mean(np.abs(gap_change(g, clean.points, src, tgt)))
+    assert gap <= 1.10 * gap0, (gap, gap0)
