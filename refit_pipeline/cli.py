@@ -551,6 +551,7 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
           --garment-prim sample_assets/garments/tshirt.usdc:/Garment/Tshirt -o tshirt_child.usda --frames 1
     """
     from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
+    from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
     from refit_pipeline.pipeline.frame_ranges import parse_frames
     from refit_pipeline.pipeline.progress import Progress
 
@@ -569,9 +570,9 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          target=parse_stage_prim(target, "--target-prim"), out=output, frames=frame_sel,
                          tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
                          seams="auto" if seams else False,
-                         solver={"mode": mode, "clusters": True, "max_iterations": 25, "tolerance": 5e-4,
-                                 "resolve_intersections": _post_default() if resolve_intersections is None
-                                 else resolve_intersections,
+                         solver={**SOLVER_DEFAULTS, "mode": mode,
+                                 **({} if resolve_intersections is None else
+                                    {"resolve_intersections": resolve_intersections}),
                                  **({"skinning": {"mode": "transfer"}} if skinning == "transfer" else {})},
                          units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))
     finally:
@@ -678,12 +679,6 @@ def _refuse_unreadable_inputs(plan) -> None:
 
 def _one_line(exc: BaseException) -> str:
     return str(exc).strip() or type(exc).__name__
-
-
-def _post_default() -> bool:
-    from refit_pipeline.pipeline.config import RESOLVE_INTERSECTIONS_DEFAULT
-
-    return RESOLVE_INTERSECTIONS_DEFAULT
 
 
 def _adopt_usd_thread_limit() -> None:

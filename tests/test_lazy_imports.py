@@ -24,3 +24,9 @@ def test_cli_help_loads_no_engine():
     code = ("from refit_pipeline.cli import main\n"
             "try:\n    main(['--help'])\nexcept SystemExit:\n    pass")
     assert _loaded_after(code) == set()
+
+
+def test_one_off_refit_path_loads_no_config_schema():
+    probe = "import refit_pipeline.pipeline.execute, sys\nprint('LOADED:', 'pydantic' in sys.modules, file=sys.stderr)"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stderr.strip().splitlines()[-1] == "LOADED: False"

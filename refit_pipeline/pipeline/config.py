@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from refit_pipeline.errors import ConfigError
 from refit_pipeline.pipeline.frame_ranges import parse_frames
+from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
 
 SCHEMA_VERSION = 1
 
@@ -127,18 +128,21 @@ class GarmentSpec(_Strict):
 
 
 #: whether the intersection post-pass runs unless a config says otherwise (see docs/BENCHMARKS.md)
-RESOLVE_INTERSECTIONS_DEFAULT = True
+RESOLVE_INTERSECTIONS_DEFAULT = SOLVER_DEFAULTS["resolve_intersections"]
 
 
 class SolverSpec(_Strict):
     """Options passed to the refit engine (RefitOptions)."""
 
     mode: Literal["full", "warp", "relax"] = Field(
-        "full", description="full: warp + relaxation iterations; warp: initial warp only; relax: one relaxation.")
-    clusters: bool = Field(True, description="Keep layers and fold-overs apart (binding-face clusters).")
-    max_iterations: int = Field(25, ge=1, le=1000)
-    tolerance: float = Field(5e-4, gt=0, lt=1, description="Stop when the largest point change is below "
-                                                           "this fraction of the garment's bbox diagonal.")
+        SOLVER_DEFAULTS["mode"],
+        description="full: warp + relaxation iterations; warp: initial warp only; relax: one relaxation.")
+    clusters: bool = Field(SOLVER_DEFAULTS["clusters"],
+                           description="Keep layers and fold-overs apart (binding-face clusters).")
+    max_iterations: int = Field(SOLVER_DEFAULTS["max_iterations"], ge=1, le=1000)
+    tolerance: float = Field(SOLVER_DEFAULTS["tolerance"], gt=0, lt=1,
+                             description="Stop when the largest point change is below this fraction of the "
+                                         "garment's bbox diagonal.")
     resolve_intersections: bool = Field(
         RESOLVE_INTERSECTIONS_DEFAULT, description="Post-pass: move garment vertices that ended inside the target "
         "body (and outer layers that sank below inner ones) out, smoothly. Vertices already inside the source "

@@ -505,7 +505,9 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
     from refit_pipeline.usd.layers import build_refit_layer, export_atomic
 
-    solver = solver or {"mode": "full", "clusters": True, "max_iterations": 25, "tolerance": 5e-4}
+    from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
+
+    solver = solver or dict(SOLVER_DEFAULTS)
     gjob = GarmentJob(name="garment", stage=garment[0], prims=(garment[1],) if garment[1] else None,
                       tightness_default=tightness, tightness_primvar=tightness_primvar, tightness_family=None,
                       tightness_subsets=(), seams=seams, uv="st")

@@ -19,12 +19,14 @@ import os
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from refit_pipeline.errors import ConfigError, Failure, InputError
 from refit_pipeline.files import directory_lock, ensure_dir, write_text_atomic
-from refit_pipeline.pipeline.config import LoadedConfig
 from refit_pipeline.pipeline.frame_ranges import parse_frames
+
+if TYPE_CHECKING:  # annotations only: a one-off refit needs no config schema (pydantic)
+    from refit_pipeline.pipeline.config import LoadedConfig
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1
