@@ -365,7 +365,7 @@ def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
     return out, found
 
 
-_RAYS = PoseCache(size=4)
+_RAYS = PoseCache(size=32)  # every target pose of a batch like the sample's (28), a few MB each
 
 
 def body_rays(body: Mesh) -> BodyRays:

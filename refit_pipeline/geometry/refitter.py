@@ -340,8 +340,10 @@ def _require_area(mesh: Mesh, role: str) -> None:
 
 
 # per-pose body data (closest-point index, smoothed normals, vertex rotations) shared by
-# every refit to the same pose in this process: a batch refits each unit to the same targets
-_BODY_POSES = PoseCache(size=48)
+# every refit to the same pose in this process: a batch refits each unit to the same targets.
+# Sized for the sample batch's 28 target poses (3 entries each, plus the source poses and
+# pose pairs): a few MB per pose of a 13k-vertex body
+_BODY_POSES = PoseCache(size=160)
 
 
 def _cached(key: tuple, build):
