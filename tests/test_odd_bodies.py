@@ -12,7 +12,6 @@ A body that cannot be refit (faces wound inconsistently) fails with one line nam
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,9 +22,6 @@ from refit_pipeline.errors import TopologyError
 from refit_pipeline.geometry.metrics import edge_length_distortion, gap_change
 from refit_pipeline.geometry.rays import BodyRays, _DIRECTIONS, _crossings, _solid_angles, is_closed, winding_numbers
 
-ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
-pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists(),
-                                reason="sample assets not generated")
 OPTS = RefitOptions(resolve_intersections=True)
 
 

@@ -10,18 +10,15 @@ garment's bbox diagonal; the refit converges in no more rounds than the clean on
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import odd_bodies as ob
+from odd_bodies import ASSETS
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.geometry.metrics import gap_change
 
-ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
-pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists(),
-                                reason="sample assets not generated")
 OPTS = RefitOptions(resolve_intersections=True)
 
 
