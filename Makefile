@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the runtime dependencies; tests and benchmarks add the dev extra
 RUN_STAMP := $(VENV)/.installed-run
 
-.PHONY: install browser lint test test-all demo report bench bench-blender assets clean
+.PHONY: install browser strace lint test test-all demo report bench bench-blender assets clean
 
 $(RUN_STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,16 +27,23 @@ browser:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
 	@chromium --version
 
+# strace for the durable-write test, which watches the fsync calls (Debian's package)
+strace:
+	@command -v strace >/dev/null 2>&1 || { \
+	  SUDO=""; [ "$$(id -u)" -eq 0 ] || SUDO="sudo -n"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq strace; }
+
 # ruff, rules in pyproject.toml (about a second, so `make test` runs it first)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 # default suite: fast (under ~10 minutes on 2 cores); slow tests are in test-all
-# the report tests need the browser: `make test` installs it first (apt; root or passwordless sudo)
-test: $(STAMP) browser lint
+# the report tests need the browser and the durable-write test strace: `make test` installs
+# both first (apt; root or passwordless sudo)
+test: $(STAMP) browser strace lint
 	$(PY) -m pytest -q
 
-test-all: $(STAMP) browser lint
+test-all: $(STAMP) browser strace lint
 	$(PY) -m pytest -q -m ''
 
 demo: $(RUN_STAMP)

@@ -6,15 +6,13 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.skipif(shutil.which("strace") is None, reason="needs strace to watch the system calls")
+# strace watches the system calls; `make test` installs it (a missing strace fails, never skips)
 
 SCRIPT = """
 import sys
