@@ -65,7 +65,6 @@ def hashes():
 
 @pytest.fixture
 def sample_assets() -> Path:
-    """The generated sample assets, or skip when they are not there yet."""
-    if not (SAMPLE_ASSETS / "manifest.json").is_file():
-        pytest.skip("sample_assets not generated")
+    """The sample assets (committed; a missing one is a failure, never a skip)."""
+    assert (SAMPLE_ASSETS / "manifest.json").is_file(), "sample_assets/manifest.json missing (make assets)"
     return SAMPLE_ASSETS

@@ -10,7 +10,6 @@ the coarse relaxation), on a synthetic band and on a sample garment.
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.geometry.metrics import panel_affine_deviation
@@ -71,7 +70,6 @@ def test_synthetic_band_refits_the_same_at_any_density():
     assert max(devs) <= 1.25 * min(devs)
 
 
-@pytest.mark.skipif(not (ASSETS / "garments" / "skirt.usdc").exists(), reason="sample assets not generated")
 def test_sample_skirt_refits_the_same_at_any_density():
     from refit_pipeline.usd.mesh import load_mesh
 

@@ -16,8 +16,6 @@ from refit_pipeline.geometry.metrics import laplacian_growth, signed_gaps, stack
 from refit_pipeline.geometry.stencils import one_ring_stencils
 
 ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
-pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "tshirt.usdc").exists(),
-                                reason="sample assets not generated")
 
 
 def _read(path: Path, prim_path: str, frame: int, name: str) -> tuple[Mesh, np.ndarray | None]:

@@ -5,10 +5,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 ASSETS = Path(__file__).resolve().parent.parent / "sample_assets"
-pytestmark = pytest.mark.skipif(not (ASSETS / "garments" / "jeans.usdc").exists(), reason="sample assets missing")
 
 
 def _refit(tmp_path, flag):
