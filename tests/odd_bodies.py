@@ -69,16 +69,23 @@ def stray_points(src: Mesh, tgt: Mesh, count: int = 40, far: float = 0.0):
     return tuple(out)
 
 
+def _cut(m: Mesh, mask: np.ndarray):
+    """Faces where ``mask`` get their own copies of the points they share with the rest.
+
+    Returns (new face list, the shared points' indices; copy k of them is point n + k).
+    """
+    faces = _faces(m)
+    inside = np.unique(np.concatenate([f for f, c in zip(faces, mask) if c]))
+    rest = np.unique(np.concatenate([f for f, c in zip(faces, mask) if not c]))
+    shared = np.intersect1d(inside, rest)
+    remap = np.arange(m.n_vertices)
+    remap[shared] = m.n_vertices + np.arange(shared.size)
+    return [remap[f] if c else f for f, c in zip(faces, mask)], shared
+
+
 def split_head(src: Mesh, tgt: Mesh):
     """Two pieces: the head's faces get their own copies of the neck points (a seam, no gap)."""
-    mask = head_faces(src)
-    faces = _faces(src)
-    head_v = np.unique(np.concatenate([f for f, h in zip(faces, mask) if h]))
-    body_v = np.unique(np.concatenate([f for f, h in zip(faces, mask) if not h]))
-    shared = np.intersect1d(head_v, body_v)
-    remap = np.arange(src.n_vertices)
-    remap[shared] = src.n_vertices + np.arange(shared.size)
-    new_faces = [remap[f] if h else f for f, h in zip(faces, mask)]
+    new_faces, shared = _cut(src, head_faces(src))
     return tuple(_mesh(np.vstack([m.points, m.points[shared]]), new_faces, m.name + "+pieces")
                  for m in (src, tgt))
 
@@ -211,15 +218,8 @@ EDITS["flipped_faces"] = flipped_faces
 def garment_pieces(m: Mesh):
     """The garment cut in two along a line of edges: the faces right of the median x get their
     own copies of the points they share with the rest (two pieces, coincident seam points)."""
-    faces = _faces(m)
-    cx = np.array([m.points[f, 0].mean() for f in faces])
-    right = cx > np.median(cx)
-    rv = np.unique(np.concatenate([f for f, r in zip(faces, right) if r]))
-    lv = np.unique(np.concatenate([f for f, r in zip(faces, right) if not r]))
-    shared = np.intersect1d(rv, lv)
-    remap = np.arange(m.n_vertices)
-    remap[shared] = m.n_vertices + np.arange(shared.size)
-    new = [remap[f] if r else f for f, r in zip(faces, right)]
+    cx = np.array([m.points[f, 0].mean() for f in _faces(m)])
+    new, shared = _cut(m, cx > np.median(cx))
     return _mesh(np.vstack([m.points, m.points[shared]]), new, m.name + "+pieces"), shared
 
 

@@ -33,6 +33,9 @@ def pose_key(mesh: Mesh) -> str:
 class PoseCache:
     """A small least-recently-used map from pose keys to built values (thread-safe).
 
+    Arrays it holds are made read-only: every refit to the pose shares them, so a caller
+    that wrote into one would corrupt the next refit (copy before changing one).
+
     Parameters
     ----------
     size : int
@@ -51,6 +54,8 @@ class PoseCache:
                 self._items.move_to_end(key)
                 return self._items[key]
         value = build()  # outside the lock: builds may take a while
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
         with self._lock:
             self._items[key] = value
             self._items.move_to_end(key)

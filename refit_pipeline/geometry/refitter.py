@@ -346,16 +346,6 @@ def _require_area(mesh: Mesh, role: str) -> None:
 _BODY_POSES = PoseCache(size=160)
 
 
-def _cached(key: tuple, build):
-    """A read-only value of the per-pose cache (arrays are frozen: shared between refits)."""
-    def frozen():
-        value = build()
-        if isinstance(value, np.ndarray):
-            value.setflags(write=False)
-        return value
-    return _BODY_POSES.get(key, frozen)
-
-
 # The fixed-point residual is solved for only once the last step is below this many
 # tolerances: over 324 rounds of the sample refits at tolerances 1e-4 and 5e-4
 # (bench/bench_rounds.py) it was never below tolerance while the step was above 4, and
@@ -401,7 +391,7 @@ class GarmentRefitter:
         self.timings: dict[str, float] = {}
 
         # 1. binding to the source body
-        self._source_proximity = _cached(("proximity", self.source_key), lambda: BodyProximity(source_body))
+        self._source_proximity = _BODY_POSES.get(("proximity", self.source_key), lambda: BodyProximity(source_body))
         self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
         self.displacement = self.garment.points - self.binding.point
         t1 = time.perf_counter()
@@ -538,7 +528,7 @@ class GarmentRefitter:
         check_same_connectivity(self.source, target_body)
         _require_area(target_body, "target body")
         target_key = pose_key(target_body)
-        rotations = _cached(("rotations", self.source_key, target_key),
+        rotations = _BODY_POSES.get(("rotations", self.source_key, target_key),
                             lambda: vertex_rotations(self.source, target_body))
         z, d = self.warp(target_body, rotations)
         timings = {"warp": time.perf_counter() - t0}
@@ -727,8 +717,8 @@ class _Rebinder:
         self.opts = opts
         self.body = target_body
         key = target_key or pose_key(target_body)
-        self.proximity = _cached(("proximity", key), lambda: BodyProximity(target_body))
-        self.normals = _cached(("normals", key, opts.normal_smoothing),
+        self.proximity = _BODY_POSES.get(("proximity", key), lambda: BodyProximity(target_body))
+        self.normals = _BODY_POSES.get(("normals", key, opts.normal_smoothing),
                                lambda: smooth_normals(target_body, opts.normal_smoothing))
         if opts.frame_field == "normals":
             field = None  # transport by the smallest rotation between normals alone

@@ -7,8 +7,8 @@ Backends, in the order ``"auto"`` tries them:
 
 - ``"cvxopt"``: CHOLMOD's *supernodal* Cholesky as shipped in cvxopt's wheels: the
   fastest factor of the three on the garments measured.
-- ``"cholespy"``: CHOLMOD through cholespy (optional; a simplicial factor, slower to
-  factor, about as fast to solve).
+- ``"cholespy"``: CHOLMOD through cholespy (optional; slower to factor, faster on
+  several right-hand sides at once, which cvxopt solves one by one).
 - ``"scipy"``: SuperLU with COLAMD ordering (always available; the slowest).
 
 Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").

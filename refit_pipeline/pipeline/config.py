@@ -127,9 +127,6 @@ class GarmentSpec(_Strict):
         return [self.prim] if isinstance(self.prim, str) else list(self.prim)
 
 
-#: whether the intersection post-pass runs unless a config says otherwise (see docs/BENCHMARKS.md)
-RESOLVE_INTERSECTIONS_DEFAULT = SOLVER_DEFAULTS["resolve_intersections"]
-
 
 class SolverSpec(_Strict):
     """Options passed to the refit engine (RefitOptions)."""
@@ -144,7 +141,7 @@ class SolverSpec(_Strict):
                              description="Stop when the largest point change is below this fraction of the "
                                          "garment's bbox diagonal.")
     resolve_intersections: bool = Field(
-        RESOLVE_INTERSECTIONS_DEFAULT, description="Post-pass: move garment vertices that ended inside the target "
+        SOLVER_DEFAULTS["resolve_intersections"], description="Post-pass: move garment vertices that ended inside the target "
         "body (and outer layers that sank below inner ones) out, smoothly. Vertices already inside the source "
         "body (tucked in) stay.")
     clearance: Optional[float] = Field(
