@@ -219,19 +219,24 @@ def test_one_off_refit_records_and_reports_convergence(assets, tmp_path, capsys)
     assert f"wrote {out} (3 frames; converged {converged}/3, worst residual" in err
 
 
-def test_relax_length_reaches_the_engine(config_file, assets, capsys):
+@pytest.mark.parametrize("name, value, bad, message", [
+    # a ten times longer smoothing length makes the tightness 10^4 times weaker
+    ("relax_length", "0.2", ("0", "-0.1"), "Input should be greater than 0"),
+    # the same tightness across the body as along it
+    ("normal_tightness", "1", ("0.5", "-2"), "Input should be greater than or equal to 1"),
+])
+def test_solver_weights_reach_the_engine(config_file, assets, capsys, name, value, bad, message):
     assert _run(config_file, "--target", "wide") == 0
     out = assets["root"] / "out"
     default = Sdf.Layer.FindOrOpen(str(out / "tasks/shirt/wide.usdc"))
     base = np.asarray(default.QueryTimeSample("/Garment/Shirt.points", 2.0))
     config_file.write_text(SYNTHETIC_CONFIG.replace("solver: {max_iterations: 10}",
-                                                    "solver: {max_iterations: 10, relax_length: 0.2}"))
-    assert _run(config_file, "--target", "wide", "--output", assets["root"] / "relaxed") == 0
-    relaxed = Sdf.Layer.FindOrOpen(str(assets["root"] / "relaxed/tasks/shirt/wide.usdc"))
-    # a ten times longer smoothing length makes the tightness 10^4 times weaker: other points
-    assert not np.array_equal(np.asarray(relaxed.QueryTimeSample("/Garment/Shirt.points", 2.0)), base)
-    for bad in ("0", "-0.1"):
+                                                    f"solver: {{max_iterations: 10, {name}: {value}}}"))
+    assert _run(config_file, "--target", "wide", "--output", assets["root"] / "other") == 0
+    other = Sdf.Layer.FindOrOpen(str(assets["root"] / "other/tasks/shirt/wide.usdc"))
+    assert not np.array_equal(np.asarray(other.QueryTimeSample("/Garment/Shirt.points", 2.0)), base)
+    for text in bad:
         config_file.write_text(SYNTHETIC_CONFIG.replace("solver: {max_iterations: 10}",
-                                                        f"solver: {{max_iterations: 10, relax_length: {bad}}}"))
+                                                        f"solver: {{max_iterations: 10, {name}: {text}}}"))
         assert _run(config_file) == 2
-        assert "solver.relax_length: Input should be greater than 0" in capsys.readouterr().err
+        assert f"solver.{name}: {message}" in capsys.readouterr().err

@@ -3,7 +3,9 @@ import pytest
 
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions, refit
 from refit_pipeline.errors import ConnectivityMismatchError, InputError
+from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
+from refit_pipeline.geometry.stencils import one_ring_stencils
 from refit_pipeline.geometry.metrics import signed_gaps
 
 from geometry_fixtures import band_garment, body_sphere, flat_patch, fold_over_garment, random_rotation
@@ -224,3 +226,26 @@ def test_whole_body_coverage_crosses_field_singularities_sanely():
     gap = closest_points(target, r.points).distance
     assert np.abs(gap - 0.05).max() < 0.02
     assert r.converged
+
+
+def test_normal_tightness_keeps_the_gap_where_the_body_changes_within_the_relax_length():
+    # lobes 8 around the equator: the body changes shape over less than the relaxation
+    # length, so smoothing the garment's layout over it also smooths away its gap
+    g = band_garment(gap=0.05, n_around=64, n_down=16)
+    p = BODY.points
+    lobes = 1.0 + 0.06 * np.cos(8 * np.arctan2(p[:, 2], p[:, 0]))
+    target = BODY.with_points(p * lobes[:, None])
+    gap_src = closest_points(BODY, g.points).distance
+    errors, distortion = {}, {}
+    for kappa in (1.0, 16.0):
+        opts = RefitOptions(relax_length=0.15, normal_tightness=kappa)
+        r = refit(g, BODY, target, opts)
+        assert r.converged and np.all(np.isfinite(r.points))
+        errors[kappa] = np.abs(closest_points(target, r.points).distance - gap_src).mean()
+        distortion[kappa] = affine_residuals(g.points, r.points, one_ring_stencils(g)).mean()
+    warp = refit(g, BODY, target, RefitOptions(mode="warp")).points
+    warp_distortion = affine_residuals(g.points, warp, one_ring_stencils(g)).mean()
+    assert errors[16.0] < 0.5 * errors[1.0], errors
+    # following the lobes is distortion to this measure, yet the layout stays smoother
+    # than the warp's
+    assert distortion[1.0] < distortion[16.0] < warp_distortion, (distortion, warp_distortion)

@@ -4,7 +4,7 @@ polygons, slivers, unused points.
 Each edit of tests/odd_bodies.py is applied to the sample source and target bodies alike
 and the sample tshirt is refit (intersection post-pass on); the result is compared with the
 clean bodies' refit. "Close" means, set before measuring: the mean gap error within 10 % of
-the clean refit's, the mean edge distortion within 2 %, and 99 % of the vertices within
+the clean refit's (both measured on the edited bodies), the mean edge distortion within 2 %, and 99 % of the vertices within
 0.25 % of the garment's bounding-box diagonal (2 mm on the shirt) of the clean refit.
 A body that cannot be refit (faces wound inconsistently) fails with one line naming it.
 """
@@ -41,9 +41,12 @@ def test_odd_body_refits_close_to_the_clean_body(sample, edit):
     s, t = EDITS[edit](src, tgt)
     r = GarmentRefitter(g, s, OPTS, tightness=w).refit(t)
     assert np.all(np.isfinite(r.points))
-    # quality measured against the clean bodies: the edit must not change the garment's fit
-    gap, edge = _quality(g, r.points, src, tgt)
-    gap0, edge0 = _quality(g, clean.points, src, tgt)
+    # the edit must not change the garment's fit: both refits' gaps are measured against the
+    # edited bodies (triangulating quads the other way moves the body's surface itself, by
+    # up to a tenth of a millimetre; measured on the clean bodies, that would count as the
+    # refit's error)
+    gap, edge = _quality(g, r.points, s, t)
+    gap0, edge0 = _quality(g, clean.points, s, t)
     assert gap <= 1.10 * gap0, (edit, gap, gap0)
     assert edge <= 1.02 * edge0, (edit, edge, edge0)
     dev = np.linalg.norm(r.points - clean.points, axis=1)

@@ -11,7 +11,8 @@ Per target (:meth:`GarmentRefitter.refit`):
    face, same coordinates) and its displacement rotated by the blended source→target
    rotation;
 2. :meth:`~GarmentRefitter.relax`: solve A X = diag(m) Z, A = L + diag(m) (smooth,
-   affine-invariant);
+   affine-invariant), then restore the gap: the offsets n·(Z − X) across the body,
+   relaxed with the tightness κ m, are added back along n;
 3. rebinding (:class:`_Rebinder`): closest point of X on the target; the displacement is
    carried to the new point (smallest rotation between the normals, or a body frame
    field); Z = new point + displacement;
@@ -24,7 +25,9 @@ Weights (resolution independent, see :mod:`.affine`): ring v weighs area_v / (k_
 tightness m_v = w_v area_v / ℓ⁴ with ℓ = ``relax_length`` × the source body's bounding-box
 diagonal, so the energy approximates ∫ |D²φ|² + (w / ℓ⁴) |φ − z|² dA and the relaxation
 reaches about ℓ · w^(-1/4) at any mesh density. Seam outlines and layer clusters are
-whole-set terms with their own affine fit.
+whole-set terms with their own affine fit. The offsets across the body are then relaxed
+again with tightness κ m (``normal_tightness``): the gap follows the body over
+ℓ κ^(-1/4), the layout is smoothed over ℓ.
 """
 
 from __future__ import annotations
@@ -124,6 +127,14 @@ class RefitOptions:
     cluster_weight : float
         Stiffness of each layer cluster's affine fit, relative to the bending energy of
         the garment area it covers.
+    normal_tightness : float
+        κ, how much tighter the garment keeps its gap to the body than its place along
+        it: each relaxation is followed by one of the offsets across the body (along the
+        smoothed body normals) with tightness κ w, so the gap follows the body's new
+        shape over ℓ κ^(-1/4) (16: half of ℓ) while the layout is smoothed over ℓ. 1
+        turns it off (one factorisation fewer). On the sample refits, 16 keeps the gap
+        error at or below that of the old weights with 1.3-1.6x less distortion
+        (docs/BENCHMARKS.md, "Gap and layout: the normal tightness").
     resolve_intersections : bool
         Run the intersection post-pass (:mod:`.collisions`) after the loop: vertices
         inside the target body (that were outside the source) move out smoothly, outer
@@ -171,6 +182,7 @@ class RefitOptions:
     refuse_flips: bool = True
     set_weight: float = 1.0
     cluster_weight: float = 1.0
+    normal_tightness: float = 16.0
     solver: str = "auto"
 
     def __post_init__(self):
@@ -190,6 +202,8 @@ class RefitOptions:
             raise ValueError("RefitOptions.relax_length must be > 0")
         if not (self.set_weight >= 0 and self.cluster_weight >= 0):
             raise ValueError("RefitOptions.set_weight and cluster_weight must be >= 0")
+        if not self.normal_tightness >= 1:
+            raise ValueError("RefitOptions.normal_tightness must be >= 1")
 
     @property
     def use_seams(self) -> bool:
@@ -426,6 +440,7 @@ class GarmentRefitter:
         self.laplacian = None
         self.set_terms: SetTerms | None = None
         self.solver = None
+        self.normal_solver = None
         if self.options.mode != "warp":
             pts = self.garment.points
             self.laplacian = affine_laplacian(pts, self.stencils,
@@ -442,6 +457,8 @@ class GarmentRefitter:
                 raise InputError(f"{self.garment.name or 'garment'}: its relaxation system cannot be factored "
                                  f"({exc}); the garment's points are degenerate or damaged (bounding-box "
                                  f"diagonal {self.garment.bbox_diagonal():.3g})") from None
+            if self.options.normal_tightness > 1.0:
+                self.normal_solver = self.factor(self.options.normal_tightness * self.mass)
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
@@ -557,21 +574,44 @@ class GarmentRefitter:
                            rebind_residual=loop.rebind_residual, tolerance=tol, refused=rebinder.refused,
                            locked=int((rebinder.locked & ~self.unused).sum()), round_residuals=loop.round_residuals)
 
-    def relax(self, targets: np.ndarray) -> np.ndarray:
+    def relax(self, targets: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
         """Relaxation: the smooth affine-invariant fit to rebinding targets.
 
-        Solves (L + diag(m) + set terms) X = diag(m) Z with the prepared factor.
+        Solves (L + diag(m) + set terms) X = diag(m) Z with the prepared factor. With
+        ``normals`` and ``normal_tightness`` κ > 1, the gap to the body is then restored
+        over a shorter length: the normal offsets s = n·(Z − X) are relaxed with the
+        tightness κ m (length ℓ κ^(-1/4)) and added back along n.
 
         Parameters
         ----------
         targets : (n,3k) float
             k sets of targets Z side by side (one solve for all).
+        normals : (n,3) float, optional
+            Unit body normals at the binding points.
 
         Returns
         -------
         (n,3k) float
         """
-        return self.solver.solve(self.mass[:, None] * targets)
+        x = self.solver.solve(self.mass[:, None] * targets)
+        if normals is None or self.normal_solver is None:
+            return x
+        n, k = len(x), targets.shape[1] // 3
+        offsets = np.einsum("nkc,nc->nk", (targets - x).reshape(n, k, 3), normals)
+        offsets = self.normal_solver.solve((self.options.normal_tightness * self.mass)[:, None] * offsets)
+        return x + (offsets[:, :, None] * normals[:, None, :]).reshape(n, 3 * k)
+
+    def gap_normals(self, normals: np.ndarray) -> np.ndarray | None:
+        """(n,3) directions along which :meth:`relax` restores the gap (None if it does not).
+
+        The body normals at the warp's binding points, relaxed over ℓ like the garment:
+        raw normals turn from vertex to vertex where neighbours bind to different body
+        parts, and offsets along them would put those turns into the garment as spikes.
+        """
+        if self.normal_solver is None:
+            return None
+        smooth = self.solver.solve(self.mass[:, None] * normals)
+        return smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-300)
 
     def settle(self, points: np.ndarray, target_body: Mesh, proximity: BodyProximity | None = None):
         """The intersection post-pass (:func:`.collisions.resolve_intersections`).
@@ -625,6 +665,7 @@ class _RelaxRebindLoop:
         self.refitter, self.rebinder, self.opts, self.tol = refitter, rebinder, refitter.options, tol
         self.t_solve = self.t_rebind = 0.0
         self.z = warp
+        self.gap_normals = refitter.gap_normals(rebinder.frames[:, :, 2])
         self.x = self._relax(warp)
         self.steps = [float(np.max(np.linalg.norm(self.x - warp, axis=1)))]
         n = len(warp)
@@ -638,7 +679,7 @@ class _RelaxRebindLoop:
 
     def _relax(self, targets: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
-        out = self.refitter.relax(targets)
+        out = self.refitter.relax(targets, self.gap_normals)
         self.t_solve += time.perf_counter() - t0
         return out
 

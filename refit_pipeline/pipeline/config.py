@@ -151,6 +151,10 @@ class SolverSpec(_Strict):
         None, gt=0, description="Length over which the relaxation smooths the warp at tightness 1, as a "
         "fraction of the source body's bounding-box diagonal (default: the engine's, "
         "RefitOptions.relax_length).")
+    normal_tightness: Optional[float] = Field(
+        None, ge=1, description="Tightness across the body relative to along it: the garment keeps its gap to "
+        "the body over a length normal_tightness^(-1/4) times the relaxation length (default: the engine's, "
+        "RefitOptions.normal_tightness; 1: the same both ways).")
 
 
 class SkinTransferSpec(_Strict):

@@ -227,8 +227,9 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     from refit_pipeline.usd.stage import usd_read_errors
 
     extra = {}
-    if solver.get("relax_length") is not None:  # None: keep the engine's default
-        extra["relax_length"] = solver["relax_length"]
+    for name in ("relax_length", "normal_tightness"):
+        if solver.get(name) is not None:  # None: keep the engine's default
+            extra[name] = solver[name]
     opts = RefitOptions(mode=solver["mode"], seams=any(p.uv is not None for p in data.flat_pieces()),
                         clusters=solver["clusters"], max_iterations=solver["max_iterations"],
                         tolerance=solver["tolerance"],
