@@ -132,9 +132,10 @@ class RefitOptions:
         it: each relaxation is followed by one of the offsets across the body (along the
         smoothed body normals) with tightness κ w, so the gap follows the body's new
         shape over ℓ κ^(-1/4) (16: half of ℓ) while the layout is smoothed over ℓ. 1
-        turns it off (one factorisation fewer). On the sample refits, 16 keeps the gap
-        error at or below that of the old weights with 1.3-1.6x less distortion
-        (docs/BENCHMARKS.md, "Gap and layout: the normal tightness").
+        turns it off (one factorisation fewer). On the sample refits, 16 brings the gap
+        error back to the old area-weighted discretisation's (within 0.02 mm) with
+        1.25-1.7x less distortion (docs/BENCHMARKS.md, "Gap and layout: the normal
+        tightness").
     resolve_intersections : bool
         Run the intersection post-pass (:mod:`.collisions`) after the loop: vertices
         inside the target body (that were outside the source) move out smoothly, outer
@@ -587,7 +588,7 @@ class GarmentRefitter:
         targets : (n,3k) float
             k sets of targets Z side by side (one solve for all).
         normals : (n,3) float, optional
-            Unit body normals at the binding points.
+            Unit directions across the body (:meth:`gap_normals`).
 
         Returns
         -------
