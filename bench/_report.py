@@ -1,8 +1,10 @@
-"""Write one '## Section' of docs/BENCHMARKS.md, leaving the other sections as they are."""
+"""Helpers the bench scripts share: BENCHMARKS.md sections, --set options, means, plotting."""
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 HEADER = "# Benchmarks\n\nFigures measured by the scripts in `bench/` (not part of the test suite).\n"
 
@@ -35,3 +37,20 @@ def parse_refit_options(pairs: list[str]) -> dict:
         default = getattr(defaults, name)
         out[name] = text.lower() in ("1", "true", "yes", "on") if isinstance(default, bool) else type(default)(text)
     return out
+
+
+def finite_mean(values) -> float:
+    """Mean of the finite values (NaN marks a figure a refit does not have), NaN if none."""
+    v = np.asarray(list(values), dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (matplotlib is a dev dependency)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt

@@ -165,10 +165,9 @@ def markdown_table(info) -> str:
 
 
 def plot_scale(info, path) -> None:
-    import matplotlib  # noqa: PLC0415 - dev-only
+    from _report import pyplot  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     n = np.array([r["vertices"] for r in info["rows"]], float)
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _report import finite_mean
+
 COLUMNS = [  # (key in a bench_sample_refits row, header, format)
     ("converged", "converged", None),
     ("rounds", "rounds", "{:.1f}"),
@@ -42,8 +44,7 @@ def summarise(rows: list[dict], mode: str = "full") -> dict[str, dict[str, float
             continue
         s = {"n": len(sel), "converged": sum(bool(r["converged"]) for r in sel)}
         for key, _, _ in COLUMNS[1:]:
-            vals = [r[key] for r in sel if r.get(key) is not None and np.isfinite(r[key])]
-            s[key] = float(np.mean(vals)) if vals else float("nan")
+            s[key] = finite_mean(np.nan if r.get(key) is None else r[key] for r in sel)
         out[g] = s
     return out
 
@@ -65,10 +66,9 @@ def table(runs: dict[float, dict]) -> str:
 
 
 def plot(runs: dict[float, dict], path: str, before: dict[str, dict] | None = None) -> None:
-    import matplotlib  # noqa: PLC0415
+    from _report import pyplot  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     garments = list(dict.fromkeys(g for s in runs.values() for g in s))

@@ -107,10 +107,9 @@ def table(info) -> str:
 
 
 def plot(info, path, before=None) -> None:
-    import matplotlib  # noqa: PLC0415 - dev-only
+    from _report import pyplot  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=110)
     keys = sorted({(r["garment"], r["target"]) for r in info["rows"]})

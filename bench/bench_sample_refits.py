@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _report import parse_refit_options
+from _report import finite_mean, parse_refit_options
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
@@ -201,9 +201,7 @@ def main(argv=None):
 
 
 def _stats(sel, key):
-    v = np.array([r[key] for r in sel], float)
-    v = v[np.isfinite(v)]
-    return v.mean() if v.size else float("nan")
+    return finite_mean(r[key] for r in sel)
 
 
 def summary_table(info) -> str:
@@ -260,10 +258,9 @@ def postpass_table(info) -> str:
 
 
 def plot_quality(info, path) -> None:
-    import matplotlib  # noqa: PLC0415 - dev-only
+    from _report import pyplot  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     keys = [("nonaffine_mean", "non-affine distortion"), ("bend_mean", "bending (deg)"),
             ("gap_err_p95", "gap error p95 (cm)"), ("new_inside_pct", "new inside (%)")]

@@ -166,10 +166,9 @@ def table(info) -> str:
 
 
 def plot(info, path) -> None:
-    import matplotlib  # noqa: PLC0415 - dev-only
+    from _report import pyplot  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     names = list(dict.fromkeys(r["garment"] for r in info["rows"]))
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2), dpi=110)

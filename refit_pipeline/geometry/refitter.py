@@ -459,7 +459,8 @@ class GarmentRefitter:
                                  f"({exc}); the garment's points are degenerate or damaged (bounding-box "
                                  f"diagonal {self.garment.bbox_diagonal():.3g})") from None
             if self.options.normal_tightness > 1.0:
-                self.normal_solver = self.factor(self.options.normal_tightness * self.mass)
+                self.normal_mass = self.options.normal_tightness * self.mass
+                self.normal_solver = self.factor(self.normal_mass)
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
@@ -599,7 +600,7 @@ class GarmentRefitter:
             return x
         n, k = len(x), targets.shape[1] // 3
         offsets = np.einsum("nkc,nc->nk", (targets - x).reshape(n, k, 3), normals)
-        offsets = self.normal_solver.solve((self.options.normal_tightness * self.mass)[:, None] * offsets)
+        offsets = self.normal_solver.solve(self.normal_mass[:, None] * offsets)
         return x + (offsets[:, :, None] * normals[:, None, :]).reshape(n, 3 * k)
 
     def gap_normals(self, normals: np.ndarray) -> np.ndarray | None:
