@@ -12,6 +12,9 @@ our open replacement. Each round:
    is pulled to stay put, and the change spreads through the same energy the refit
    minimises, so the garment stays smooth instead of getting a per-vertex snap.
 
+The rounds stop when no offender is left, or when the only ones left cannot be pushed
+(squeezed between body parts, left for a simulator): their solve would move nothing.
+
 The modified system L + diag(w), w boosted on the pinned vertices, differs from the
 refit's own matrix only on the pinned diagonal, so it is solved with the refit's factor
 through the Woodbury identity (:class:`PinnedUpdate`: one back-substitution per newly
@@ -246,7 +249,6 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         after, layer_after = int(inside.sum()), int(lay_idx.size)
         if done == rounds or (not inside.any() and lay_idx.size == 0):
             break
-        done += 1
         # push targets: out of the body along the normal of the closest point...
         y = x.copy()
         idx = np.flatnonzero(inside)
@@ -274,6 +276,11 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         moved_now = np.zeros(len(x), dtype=bool)
         moved_now[idx] = True
         moved_now[lay_idx] = True
+        if not moved_now.any():
+            # only vertices left for a simulator: the solve would move nothing (δ = 0), and
+            # every further round would find the same
+            break
+        done += 1
         push[moved_now] = y[moved_now] - x[moved_now]
         pinned |= moved_now
         # solve (L + W) δ = W (y - x): pinned vertices go to their target (earlier pushes
