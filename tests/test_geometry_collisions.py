@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from refit_pipeline import GarmentRefitter, RefitOptions, refit
 from refit_pipeline.geometry.collisions import resolve_intersections
@@ -67,13 +68,16 @@ def _dented_case(n_around=60, n_down=14):
     return refitter, target, bad
 
 
-def test_pinned_update_solves_exactly_and_keeps_only_the_pinned_block(monkeypatch):
+@pytest.mark.parametrize("keep_columns", [True, False])
+def test_pinned_update_solves_exactly_and_keeps_only_the_pinned_block(monkeypatch, keep_columns):
     import scipy.sparse as sp
 
     import refit_pipeline.geometry.collisions as collisions
     from refit_pipeline.geometry.collisions import PinnedUpdate
 
     monkeypatch.setattr(collisions, "_BLOCK_BYTES", 1)  # the smallest blocks: several per growth
+    if not keep_columns:  # a garment too large for its pinned columns: S and one solve more
+        monkeypatch.setattr(collisions, "_COLUMNS_BYTES", 0)
 
     refitter, _, _ = _dented_case()
     n = refitter.garment.n_vertices
@@ -88,9 +92,11 @@ def test_pinned_update_solves_exactly_and_keeps_only_the_pinned_block(monkeypatc
         x = update.solve(pinned, d, rhs)
         direct = refitter.factor(refitter.mass + np.bincount(pinned, weights=d, minlength=n)).solve(rhs)
         np.testing.assert_allclose(x, direct, rtol=1e-7, atol=1e-9 * np.abs(direct).max())
-        # memory: the k x k block only, no array with a row per garment vertex
         assert update.s.shape == (pinned.size, pinned.size)
-        assert not any(isinstance(v, np.ndarray) and v.shape and v.shape[0] == n for v in vars(update).values())
+        if keep_columns:
+            assert update.columns.shape == (n, pinned.size)
+        else:  # memory: the k x k block only, no array with a row per garment vertex
+            assert not any(isinstance(v, np.ndarray) and v.shape and v.shape[0] == n for v in vars(update).values())
     assert sp.issparse(refitter.system)
 
 

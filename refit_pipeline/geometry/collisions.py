@@ -18,8 +18,8 @@ The rounds stop when no offender is left, or when the only ones left cannot be p
 The modified system L + diag(w), w boosted on the pinned vertices, differs from the
 refit's own matrix only on the pinned diagonal, so it is solved with the refit's factor
 through the Woodbury identity (:class:`PinnedUpdate`: one back-substitution per newly
-pinned vertex, of which only the k × k block on the pinned vertices is kept, so memory does
-not grow with the garment: no dense n × k block). When the back-substitutions a round
+pinned vertex, kept whole while the n × k columns fit in ``_COLUMNS_BYTES``, past that only
+their k × k block on the pinned vertices, so memory stops growing with the garment). When the back-substitutions a round
 needs would cost more than a factorisation (more than ``MAX_LOW_RANK`` new pins), the
 system is factored anew with every pin so far (sparse, linear memory) and later pins
 update that factor. Conjugate gradients
@@ -47,6 +47,9 @@ from .rays import body_rays
 #: so a re-run gives the same bytes, unlike a timed choice
 MAX_LOW_RANK = 24
 _BLOCK_BYTES = 128 << 20  # back-substitutions solved together: an n x b block of at most this, dropped after use
+#: the pinned columns A⁻¹U are kept while they fit in this: a solve is then one back-substitution
+#: instead of two (on the layered tops, 62 ms each), at n × k floats
+_COLUMNS_BYTES = 256 << 20
 
 __all__ = ["IntersectionReport", "PinnedUpdate", "resolve_intersections"]
 
@@ -57,9 +60,10 @@ class PinnedUpdate:
     Woodbury with U = the identity's columns at the pinned vertices:
     ``(A + U D Uᵀ)⁻¹ b = x₀ - A⁻¹ U (D⁻¹ + S)⁻¹ Uᵀ x₀``, ``x₀ = A⁻¹ b``, S = Uᵀ A⁻¹ U the
     k × k block of A⁻¹ on the pinned vertices. S is kept and grown as vertices are pinned
-    (their columns of A⁻¹ are solved in blocks of at most ``_BLOCK_BYTES`` and only their
-    pinned rows kept); ``A⁻¹ U y`` is one more solve with the sparse right-hand side ``U y``.
-    Memory: k² floats plus one block, whatever n.
+    (their columns of A⁻¹ are solved in blocks of at most ``_BLOCK_BYTES``). While the
+    columns Z = A⁻¹ U fit in ``_COLUMNS_BYTES`` they are kept and ``A⁻¹ U y = Z y``: one
+    solve per call. Past that only their pinned rows are kept and ``A⁻¹ U y`` is one more
+    solve with the sparse right-hand side ``U y``: memory k² floats plus one block, whatever n.
 
     Parameters
     ----------
@@ -74,6 +78,7 @@ class PinnedUpdate:
         self.n = int(n)
         self.index: dict[int, int] = {}  # vertex -> row/column of S
         self.s = np.zeros((0, 0))
+        self.columns: np.ndarray | None = np.zeros((self.n, 0))  # Z = A⁻¹ U, None once too large
 
     def _grow(self, idx: np.ndarray) -> None:
         new = [int(i) for i in idx if int(i) not in self.index]
@@ -87,6 +92,10 @@ class PinnedUpdate:
         s[:k0, :k0] = self.s
         rows = np.fromiter(self.index, dtype=np.int64, count=k)  # pinned vertices in S's order
         block = max(8, _BLOCK_BYTES // (8 * self.n))
+        if self.columns is not None and 8 * self.n * k > _COLUMNS_BYTES:
+            self.columns = None
+        if self.columns is not None:
+            self.columns = np.hstack([self.columns, np.zeros((self.n, len(new)))])
         for b in range(0, len(new), block):
             cols = new[b:b + block]
             e = np.zeros((self.n, len(cols)))
@@ -95,6 +104,8 @@ class PinnedUpdate:
             j = k0 + b + np.arange(len(cols))
             s[:, j] = z[rows]
             s[j, :k0] = s[:k0, j].T
+            if self.columns is not None:
+                self.columns[:, j] = z
         self.s = 0.5 * (s + s.T)
 
     def solve(self, idx: np.ndarray, d: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -123,6 +134,8 @@ class PinnedUpdate:
         c = self.s[np.ix_(pos, pos)] + np.diag(1.0 / np.asarray(d, dtype=np.float64))
         x0_2d = x0.reshape(self.n, -1)
         y = cho_solve(cho_factor(0.5 * (c + c.T)), x0_2d[idx])
+        if self.columns is not None:
+            return (x0_2d - self.columns[:, pos] @ y).reshape(x0.shape)
         uy = np.zeros_like(x0_2d)
         uy[idx] = y
         return (x0_2d - self.solver.solve(uy).reshape(self.n, -1)).reshape(x0.shape)
