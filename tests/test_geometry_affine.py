@@ -47,6 +47,15 @@ def test_laplacian_annihilates_affine_functions_and_is_psd():
         other = SPDSolver(a, backend=backend)
         np.testing.assert_allclose(other.solve(b), solver.solve(b), atol=1e-8)
     np.testing.assert_allclose(solver.solve(b[:, 0]), solver.solve(b)[:, 0], atol=1e-12)
+    # a shifted diagonal (the normal tightness, the post-pass pins) on every backend, the
+    # shift on the first unknowns only as for the augmented systems
+    shift = np.zeros(g.n_vertices)
+    shift[: g.n_vertices // 2] = rng.uniform(0.0, 3.0, g.n_vertices // 2) * a.diagonal().mean()
+    expect = np.linalg.solve((a + sp.diags(shift)).toarray(), b)
+    for backend in ("cvxopt", "cholespy", "scipy"):
+        shifted = SPDSolver(a, backend=backend).shifted(shift[: g.n_vertices // 2])
+        assert shifted.backend == backend
+        np.testing.assert_allclose(shifted.solve(b), expect, atol=1e-8 * np.abs(expect).max())
 
 
 def test_ring_weights_make_the_bending_energy_density_independent():

@@ -631,11 +631,11 @@ class GarmentRefitter:
     def factor(self, diagonal: np.ndarray) -> SchurSolver:
         """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.
 
-        The intersection post-pass uses it when too many vertices are pinned for low-rank
-        updates of the refit's own factor.
+        The normal tightness's factor, and the intersection post-pass's when too many
+        vertices are pinned for low-rank updates of the refit's own factor. The system is the
+        refit's own with its diagonal shifted (the same pattern, not assembled again).
         """
-        return SchurSolver(self.set_terms.system(self.laplacian + sp.diags(diagonal)),
-                           self.garment.n_vertices, self.options.solver)
+        return self.solver.shifted(np.asarray(diagonal, dtype=np.float64) - self.mass)
 
 
 class _RelaxRebindLoop:

@@ -42,7 +42,9 @@ class SPDSolver:
         If the matrix is not positive definite.
     """
 
-    def __init__(self, matrix: sp.spmatrix, backend: str = "auto"):
+    def __init__(self, matrix: sp.spmatrix | None, backend: str = "auto"):
+        if matrix is None:  # filled in by shifted()
+            return
         a = sp.csr_matrix(matrix)
         a.sum_duplicates()
         self.n = a.shape[0]
@@ -59,6 +61,32 @@ class SPDSolver:
                 continue
             self.backend = name
             break
+        self._matrix = None if self.backend == "cvxopt" else a  # for shifted(); cvxopt keeps its own
+
+    def shifted(self, diagonal: np.ndarray) -> "SPDSolver":
+        """A factor of A + diag(``diagonal``) with the same backend.
+
+        Parameters
+        ----------
+        diagonal : (k,) float, k <= n
+            Added to the first k diagonal entries (the rest unchanged).
+
+        Notes
+        -----
+        With cvxopt the shift is added to the matrix already converted for CHOLMOD:
+        converting the matrix anew costs more than its symbolic analysis on the layered
+        tops (0.06 s of 0.58).
+        """
+        d = np.zeros(self.n)
+        d[:len(diagonal)] = diagonal
+        if self.backend != "cvxopt":
+            return SPDSolver(self._matrix + sp.diags(d), self.backend)
+        cvxopt = self._cvx[0]
+        idx = cvxopt.matrix(np.arange(self.n, dtype=np.int64))
+        out = SPDSolver(None)
+        out.n, out.backend, out._matrix = self.n, self.backend, None
+        out._cholmod(self._lower + cvxopt.spmatrix(cvxopt.matrix(d), idx, idx, size=(self.n, self.n)))
+        return out
 
     # -- backends ---------------------------------------------------------------
     def _factor_cvxopt(self, a):
@@ -67,15 +95,22 @@ class SPDSolver:
 
         coo = a.tocoo()
         keep = coo.row >= coo.col  # the lower triangle (sp.tril is 5x slower on large systems)
-        m = cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
-                            cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape)
+        self._cholmod(cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
+                                      cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape))
+
+    def _cholmod(self, lower):
+        """Factor a cvxopt lower triangle (kept for :meth:`shifted`)."""
+        import cvxopt  # noqa: PLC0415 - optional accelerator
+        import cvxopt.cholmod  # noqa: PLC0415
+
         cvxopt.cholmod.options["supernodal"] = 2  # CHOLMOD_SUPERNODAL
-        factor = cvxopt.cholmod.symbolic(m)
+        factor = cvxopt.cholmod.symbolic(lower)
         try:
-            cvxopt.cholmod.numeric(m, factor)
+            cvxopt.cholmod.numeric(lower, factor)
         except ArithmeticError as exc:
             raise np.linalg.LinAlgError(f"matrix is not positive definite: {exc}") from None
         self._cvx = (cvxopt, factor)
+        self._lower = lower
 
     def _factor_cholespy(self, a):
         import cholespy  # noqa: PLC0415 - optional accelerator
@@ -133,10 +168,14 @@ class SchurSolver:
         As :class:`SPDSolver`.
     """
 
-    def __init__(self, matrix: sp.spmatrix, n: int, backend: str = "auto"):
-        self._full = SPDSolver(matrix, backend)
+    def __init__(self, matrix: sp.spmatrix | SPDSolver, n: int, backend: str = "auto"):
+        self._full = matrix if isinstance(matrix, SPDSolver) else SPDSolver(matrix, backend)
         self.n = int(n)
         self.backend = self._full.backend
+
+    def shifted(self, diagonal: np.ndarray) -> "SchurSolver":
+        """The solver of K + diag(``diagonal``) on the first n unknowns; ``diagonal`` (n,) float."""
+        return SchurSolver(self._full.shifted(diagonal), self.n)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve S x = rhs; ``rhs`` (n,) or (n,k) float, same shape returned."""
