@@ -19,13 +19,33 @@ def test_point_triangle_regions_hand_built():
         [0.5, -1.0, 0.3],   # edge ab
         [1.0, 1.0, 0.0],    # edge bc
         [-0.5, 3.0, 0.0],   # vertex c
+        [-1.0, 0.5, 0.2],   # edge ac
     ])
-    expected = np.array([[0.2, 0.2, 0], [0, 0, 0], [1, 0, 0], [0.5, 0, 0], [0.5, 0.5, 0], [0, 1, 0]])
+    expected = np.array([[0.2, 0.2, 0], [0, 0, 0], [1, 0, 0], [0.5, 0, 0], [0.5, 0.5, 0], [0, 1, 0], [0, 0.5, 0]])
     n = len(queries)
     pt, bary = closest_point_on_triangles(queries, np.tile(a, (n, 1)), np.tile(b, (n, 1)), np.tile(c, (n, 1)))
     np.testing.assert_allclose(pt, expected, atol=1e-12)
     assert np.all(bary >= -1e-12)
     np.testing.assert_allclose(bary.sum(1), 1.0)
+
+
+def test_closest_point_is_the_nearest_of_dense_samples_on_random_triangles():
+    rng = np.random.default_rng(3)
+    n = 400
+    a, b, c = (rng.normal(size=(n, 3)) for _ in range(3))
+    q = rng.normal(scale=2.0, size=(n, 3))
+    pt, bary = closest_point_on_triangles(q, a, b, c)
+    assert np.all(bary >= -1e-12) and np.allclose(bary.sum(1), 1.0)
+    np.testing.assert_allclose(pt, bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c, atol=1e-12)
+    k = 80  # barycentric grid on every triangle, its edges and corners included
+    u, v = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+    keep = u + v <= k
+    w = np.stack([k - u[keep] - v[keep], u[keep], v[keep]], 1) / k  # (s,3)
+    samples = w[None, :, :1] * a[:, None] + w[None, :, 1:2] * b[:, None] + w[None, :, 2:] * c[:, None]
+    nearest = np.linalg.norm(samples - q[:, None], axis=2).min(1)
+    found = np.linalg.norm(pt - q, axis=1)
+    assert np.all(found <= nearest + 1e-12)
+    assert np.all(nearest - found < 0.05)  # the grid's spacing bounds how much closer we may be
 
 
 def test_degenerate_triangle_falls_back_to_nearest_corner():

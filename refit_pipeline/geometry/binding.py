@@ -90,29 +90,29 @@ def closest_point_on_triangles(p, a, b, c):
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
 
-    n = p.shape[0]
-    bary = np.empty((n, 3))
-    done = np.zeros(n, dtype=bool)
-
-    def put(mask, u, v, w):
-        m = mask & ~done
-        bary[m, 0], bary[m, 1], bary[m, 2] = u[m] if np.ndim(u) else u, v[m] if np.ndim(v) else v, w[m] if np.ndim(w) else w
-        done[m] = True
-
+    # the Voronoi region of each query, in Ericson's order (the first that holds): corners
+    # a, b, edge ab, corner c, edges ac, bc, else the interior; each region's coordinates
+    # are then computed on its own queries only
+    region = np.select([(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+                        (d6 >= 0) & (d5 <= d6), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+                        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)], [0, 1, 2, 3, 4, 5], 6)
+    bary = np.zeros((p.shape[0], 3))
+    for r, corner in ((0, 0), (1, 1), (3, 2)):
+        bary[region == r, corner] = 1.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        zero, one = 0.0, 1.0
-        put((d1 <= 0) & (d2 <= 0), one, zero, zero)  # vertex a
-        put((d3 >= 0) & (d4 <= d3), zero, one, zero)  # vertex b
-        t = d1 / (d1 - d3)
-        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1 - t, t, zero)  # edge ab
-        put((d6 >= 0) & (d5 <= d6), zero, zero, one)  # vertex c
-        t = d2 / (d2 - d6)
-        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), 1 - t, zero, t)  # edge ac
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), zero, 1 - t, t)  # edge bc
-        denom = va + vb + vc
-        v, w = vb / denom, vc / denom
-        put(np.ones(n, dtype=bool), 1 - v - w, v, w)  # interior
+        i = np.flatnonzero(region == 2)  # edge ab
+        t = d1[i] / (d1[i] - d3[i])
+        bary[i, 0], bary[i, 1] = 1 - t, t
+        i = np.flatnonzero(region == 4)  # edge ac
+        t = d2[i] / (d2[i] - d6[i])
+        bary[i, 0], bary[i, 2] = 1 - t, t
+        i = np.flatnonzero(region == 5)  # edge bc
+        t = (d4[i] - d3[i]) / ((d4[i] - d3[i]) + (d5[i] - d6[i]))
+        bary[i, 1], bary[i, 2] = 1 - t, t
+        i = np.flatnonzero(region == 6)  # interior
+        denom = va[i] + vb[i] + vc[i]
+        v, w = vb[i] / denom, vc[i] / denom
+        bary[i, 0], bary[i, 1], bary[i, 2] = 1 - v - w, v, w
     # degenerate (zero-area) triangles give NaN above: fall back to the nearest corner
     bad = ~np.all(np.isfinite(bary), axis=1)
     if bad.any():
