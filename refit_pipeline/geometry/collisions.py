@@ -48,8 +48,9 @@ from .rays import body_rays
 MAX_LOW_RANK = 24
 _BLOCK_BYTES = 128 << 20  # back-substitutions solved together: an n x b block of at most this, dropped after use
 #: the pinned columns A⁻¹U are kept while they fit in this: a solve is then one back-substitution
-#: instead of two (on the layered tops, 62 ms each), at n × k floats
-_COLUMNS_BYTES = 256 << 20
+#: instead of two (on the layered tops, 62 ms each); 64 MB is 275 columns at the tops' 29k
+#: vertices, 37 at 215k, where the factor itself takes ~400 MB
+_COLUMNS_BYTES = 64 << 20
 
 __all__ = ["IntersectionReport", "PinnedUpdate", "resolve_intersections"]
 
