@@ -11,7 +11,7 @@ each refit lies from a tight one (``--reference`` tolerance, 60 rounds at most),
 
 Usage::
 
-    python bench/bench_frame_stability.py [--tolerances 1e-4,5e-4] [--epsilon 1e-4]
+    python bench/bench_frame_stability.py [--tolerances 1e-4,5e-4] [--epsilon 1e-4] [--set lock_after=2]
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _report import parse_refit_options
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.usd.mesh import load_mesh
 
@@ -47,10 +48,13 @@ def main(argv=None):
     ap.add_argument("--tolerances", default="1e-4,5e-4")
     ap.add_argument("--epsilon", type=float, default=1e-4)
     ap.add_argument("--reference", type=float, default=1e-5, help="tolerance of the tight reference refit")
+    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                    help="a RefitOptions field for the refits compared (not the reference; repeatable)")
     args = ap.parse_args(argv)
     tols = [float(t) for t in args.tolerances.split(",")]
+    extra = parse_refit_options(args.set)
     print(f"Body moved by a smooth field of max length {args.epsilon:g} x its bbox diagonal; reference: "
-          f"tolerance {args.reference:g}.")
+          f"tolerance {args.reference:g}{''.join(f'; {k}={v}' for k, v in extra.items())}.")
     print("| garment | tolerance | rounds mean | converged | refit change p99 / body move | max / body move | "
           "from reference p99 mm | max mm |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
@@ -60,10 +64,11 @@ def main(argv=None):
             g, w = load_mesh(ASSETS / "garments" / f"{name}.usdc", f"/Garment/{name.capitalize()}", frame)
             src = load_mesh(ASSETS / "characters" / f"{SOURCE.get(name, 'adult_male')}_baked.usdc",
                             "/Character/Body", frame)[0]
+            # the reference keeps the default options: one fixed point every --set run is compared with
             tight = GarmentRefitter(g, src, RefitOptions(tolerance=args.reference, max_iterations=60), tightness=w)
             refs = {}
             for tol in tols:
-                prepared = GarmentRefitter(g, src, RefitOptions(tolerance=tol), tightness=w)
+                prepared = GarmentRefitter(g, src, RefitOptions(**{**extra, "tolerance": tol}), tightness=w)
                 for k, tname in enumerate(args.targets.split(",")):
                     tgt = load_mesh(ASSETS / "characters" / f"{tname}_baked.usdc", "/Character/Body", frame)[0]
                     move = smooth_noise(tgt, args.epsilon * tgt.bbox_diagonal(), seed=k)
