@@ -127,3 +127,16 @@ def test_layered_tops_on_the_elder_have_no_spikes_at_the_seams():
     for g, pts in zip((shirt, hood), r.split(out.points)):
         growth = laplacian_growth(g, pts)
         assert growth.max() < 1.0, (g.name, int(np.argmax(growth)), float(growth.max()))
+
+
+def test_the_refit_does_not_depend_on_the_solver_beyond_round_off():
+    """CHOLMOD and SuperLU differ at round-off; so may two farm machines' BLAS. The loop's
+    discrete decisions (which targets reversed, which vertices lock) must not amplify that:
+    the seated hoodie on the heavy body locked 1,731 vertices with one solver and 1,747 with
+    the other before round-off-sized reversals stopped counting (6.7e-4 of its size apart)."""
+    hoodie, tightness = _garment("hoodie", 4)
+    source, target = _body("adult_male", 4), _body("heavy_adult", 4)
+    refits = [GarmentRefitter(hoodie, source, RefitOptions(solver=backend), tightness=tightness).refit(target)
+              for backend in ("cvxopt", "scipy")]
+    assert refits[0].locked == refits[1].locked > 0
+    assert np.abs(refits[0].points - refits[1].points).max() < 1e-9 * hoodie.bbox_diagonal()

@@ -108,7 +108,8 @@ class RefitOptions:
         ``anneal_rate ** (round - anneal_after)``, so small residual cycles (a hood edge
         hesitating between two bindings) die out instead of running to the cap.
     damping : bool
-        Halve the rebinding step of a vertex whose target reversed direction.
+        Halve the rebinding step of a vertex whose target reversed direction (moves of
+        less than ``REVERSAL_FLOOR`` tolerances in either round do not count: round-off).
     refuse_flips : bool
         Refuse a rebinding back to the face a vertex had two rounds ago.
     lock_after : int
@@ -366,6 +367,13 @@ _BODY_POSES = PoseCache(size=160)
 # (bench/bench_rounds.py) it was never below tolerance while the step was above 4, and
 # skipping it saves about 40 % of the residual solves.
 RESIDUAL_AFTER_STEP = 4.0
+
+# A target "reverses" only if it moved by more than this many tolerances in both rounds:
+# the sign of a dot product of round-off-sized moves (1e-15 of the garment) is noise, and
+# counting it locked vertices at random, so that any change at round-off level (another
+# factor ordering, a BLAS) could change which vertices lock and move the refit by up to
+# 1e-5 of its size
+REVERSAL_FLOOR = 1e-6
 
 
 class GarmentRefitter:
@@ -690,7 +698,9 @@ class _RelaxRebindLoop:
         opts, gain = self.opts, self.gain
         reversed_ = np.zeros(len(dz), dtype=bool)
         if opts.damping:
-            reversed_ = np.sum(dz * self.last_dz, axis=1) < 0
+            floor = (REVERSAL_FLOOR * self.tol) ** 2
+            reversed_ = ((np.sum(dz * self.last_dz, axis=1) < 0) & (np.sum(dz * dz, axis=1) > floor)
+                         & (np.sum(self.last_dz * self.last_dz, axis=1) > floor))
             gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
         # past `anneal_after` rounds, rebinding settles: targets move less every round
         gain = np.minimum(gain, opts.anneal_rate ** max(0, len(self.steps) - opts.anneal_after))
