@@ -56,6 +56,9 @@ def test_laplacian_annihilates_affine_functions_and_is_psd():
         shifted = SPDSolver(a, backend=backend).shifted(shift[: g.n_vertices // 2])
         assert shifted.backend == backend
         np.testing.assert_allclose(shifted.solve(b), expect, atol=1e-8 * np.abs(expect).max())
+        twice = np.linalg.solve((a + sp.diags(2 * shift)).toarray(), b)  # shifts add up
+        np.testing.assert_allclose(shifted.shifted(shift[: g.n_vertices // 2]).solve(b), twice,
+                                   atol=1e-8 * np.abs(twice).max())
 
 
 def test_ring_weights_make_the_bending_energy_density_independent():

@@ -85,7 +85,9 @@ class SPDSolver:
         idx = cvxopt.matrix(np.arange(self.n, dtype=np.int64))
         out = SPDSolver(None)
         out.n, out.backend, out._matrix = self.n, self.backend, None
-        out._cholmod(self._lower + cvxopt.spmatrix(cvxopt.matrix(d), idx, idx, size=(self.n, self.n)))
+        # one converted matrix is kept, the unshifted one, shared: a shift's own is dropped once factored
+        out._lower, out._shift = self._lower, self._shift + d
+        out._cholmod(self._lower + cvxopt.spmatrix(cvxopt.matrix(out._shift), idx, idx, size=(self.n, self.n)))
         return out
 
     # -- backends ---------------------------------------------------------------
@@ -95,11 +97,13 @@ class SPDSolver:
 
         coo = a.tocoo()
         keep = coo.row >= coo.col  # the lower triangle (sp.tril is 5x slower on large systems)
-        self._cholmod(cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
-                                      cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape))
+        self._lower = cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
+                                      cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape)
+        self._shift = np.zeros(self.n)  # kept for shifted()
+        self._cholmod(self._lower)
 
     def _cholmod(self, lower):
-        """Factor a cvxopt lower triangle (kept for :meth:`shifted`)."""
+        """Factor a cvxopt lower triangle."""
         import cvxopt  # noqa: PLC0415 - optional accelerator
         import cvxopt.cholmod  # noqa: PLC0415
 
@@ -110,7 +114,6 @@ class SPDSolver:
         except ArithmeticError as exc:
             raise np.linalg.LinAlgError(f"matrix is not positive definite: {exc}") from None
         self._cvx = (cvxopt, factor)
-        self._lower = lower
 
     def _factor_cholespy(self, a):
         import cholespy  # noqa: PLC0415 - optional accelerator
