@@ -106,9 +106,12 @@ def main(argv=None):
     q = body.points[rng.integers(0, body.n_vertices, 50000)] + rng.normal(scale=1.0, size=(50000, 3))
     prox = BodyProximity(body)
     prox.query(q[:100])
-    t = time.perf_counter()
-    prox.query(q)
-    bind_rate = 50000 / (time.perf_counter() - t)
+    best = np.inf
+    for _ in range(5):  # best of 5: one 50k batch takes ~60 ms, within the machine's noise
+        t = time.perf_counter()
+        prox.query(q)
+        best = min(best, time.perf_counter() - t)
+    bind_rate = 50000 / best
     print(f"body: {body.n_vertices} vertices, {body.n_faces} faces; binding {bind_rate / 1e6:.2f} M queries/s")
 
     for n in [int(s) for s in args.sizes.split(",")]:
@@ -149,7 +152,7 @@ def main(argv=None):
 def markdown_table(info) -> str:
     lines = [
         f"Measured {info['date']} on {info['machine']}; binding {info['binding_queries_per_s'] / 1e6:.2f} M "
-        "closest-point queries/s on the 13.5k-vertex body.",
+        "closest-point queries/s on the 13.5k-vertex body (best of 5 batches of 50k).",
         "",
         "| garment vertices | bind | stencils | assemble | factor | prepare total | refit per target | rounds | per round | converged | peak memory |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: | ---: |",
