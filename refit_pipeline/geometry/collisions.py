@@ -19,12 +19,11 @@ The modified system L + diag(w), w boosted on the pinned vertices, differs from 
 refit's own matrix only on the pinned diagonal, so it is solved with the refit's factor
 through the Woodbury identity (:class:`PinnedUpdate`: one back-substitution per newly
 pinned vertex, kept whole while the n × k columns fit in ``_COLUMNS_BYTES``, past that only
-their k × k block on the pinned vertices, so memory stops growing with the garment). When the back-substitutions a round
-needs would cost more than a factorisation (more than ``MAX_LOW_RANK`` new pins), the
-system is factored anew with every pin so far (sparse, linear memory) and later pins
-update that factor. Conjugate gradients
-preconditioned with the refit's factor needed too many iterations at the boost that pins
-vertices.
+their k × k block on the pinned vertices, so memory stops growing with the garment). When
+the back-substitutions a round needs would cost more than a factorisation (more than
+``MAX_LOW_RANK`` new pins), the system is factored anew with every pin so far (sparse,
+linear memory) and later pins update that factor. Conjugate gradients preconditioned with
+the refit's factor needed too many iterations at the boost that pins vertices.
 
 On the happy path (no vertex inside the target, no layer below another) the pass costs one
 inside test: the target's ray scene is shared by every refit to the same pose

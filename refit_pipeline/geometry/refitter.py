@@ -371,8 +371,8 @@ RESIDUAL_AFTER_STEP = 4.0
 # A target "reverses" only if it moved by more than this many tolerances in both rounds:
 # the sign of a dot product of round-off-sized moves (1e-15 of the garment) is noise, and
 # counting it locked vertices at random, so that any change at round-off level (another
-# factor ordering, a BLAS) could change which vertices lock and move the refit by up to
-# 1e-5 of its size
+# solver, factor ordering or BLAS) could change which vertices lock: the seated hoodie came
+# out 6.7e-4 of its size apart with CHOLMOD and SuperLU
 REVERSAL_FLOOR = 1e-6
 
 

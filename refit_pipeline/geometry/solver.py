@@ -42,9 +42,7 @@ class SPDSolver:
         If the matrix is not positive definite.
     """
 
-    def __init__(self, matrix: sp.spmatrix | None, backend: str = "auto"):
-        if matrix is None:  # filled in by shifted()
-            return
+    def __init__(self, matrix: sp.spmatrix, backend: str = "auto"):
         a = sp.csr_matrix(matrix)
         a.sum_duplicates()
         self.n = a.shape[0]
@@ -83,7 +81,7 @@ class SPDSolver:
             return SPDSolver(self._matrix + sp.diags(d), self.backend)
         cvxopt = self._cvx[0]
         idx = cvxopt.matrix(np.arange(self.n, dtype=np.int64))
-        out = SPDSolver(None)
+        out = SPDSolver.__new__(SPDSolver)  # filled in here, not from a scipy matrix
         out.n, out.backend, out._matrix = self.n, self.backend, None
         # one converted matrix is kept, the unshifted one, shared: a shift's own is dropped once factored
         out._lower, out._shift = self._lower, self._shift + d
