@@ -26,6 +26,11 @@ def update_section(path: Path, heading: str, body: str) -> None:
     tmp.replace(path)
 
 
+def add_set_option(parser, help_text: str) -> None:
+    """The benches' repeatable ``--set OPTION=VALUE`` flag (read with :func:`parse_refit_options`)."""
+    parser.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE", help=help_text)
+
+
 def parse_refit_options(pairs: list[str]) -> dict:
     """``OPTION=VALUE`` strings from a bench's ``--set`` flags, typed like RefitOptions' defaults."""
     from refit_pipeline import RefitOptions  # noqa: PLC0415

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _report import parse_refit_options
+from _report import add_set_option, parse_refit_options
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.usd.mesh import load_mesh
 
@@ -48,8 +48,7 @@ def main(argv=None):
     ap.add_argument("--tolerances", default="1e-4,5e-4")
     ap.add_argument("--epsilon", type=float, default=1e-4)
     ap.add_argument("--reference", type=float, default=1e-5, help="tolerance of the tight reference refit")
-    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
-                    help="a RefitOptions field for the refits compared (not the reference; repeatable)")
+    add_set_option(ap, "a RefitOptions field for the refits compared (not the reference; repeatable)")
     args = ap.parse_args(argv)
     tols = [float(t) for t in args.tolerances.split(",")]
     extra = parse_refit_options(args.set)

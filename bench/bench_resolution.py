@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _report import parse_refit_options
+from _report import add_set_option, parse_refit_options
 from refit_pipeline import GarmentRefitter, RefitOptions
 from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
@@ -146,8 +146,7 @@ def main(argv=None):
     ap.add_argument("--plot", default=None)
     ap.add_argument("--before", default=None, help="a JSON of an earlier run to draw as dashed lines")
     ap.add_argument("--replot", default=None, help="only redraw --plot from this JSON (no refits)")
-    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
-                    help="a RefitOptions field, e.g. --set relax_length=0.03 (repeatable)")
+    add_set_option(ap, "a RefitOptions field, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
     before = json.loads(Path(args.before).read_text()) if args.before else None
     if args.replot:

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _report import finite_mean, parse_refit_options
+from _report import add_set_option, finite_mean, parse_refit_options
 from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry import metrics
 from refit_pipeline.geometry.affine import affine_residuals
@@ -109,8 +109,7 @@ def main(argv=None):
     ap.add_argument("--plot", default=None)
     ap.add_argument("--json", default=None)
     ap.add_argument("--modes", default=",".join(MODES), help="comma list of " + ", ".join(MODES))
-    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
-                    help="a RefitOptions field for every method, e.g. --set relax_length=0.03 (repeatable)")
+    add_set_option(ap, "a RefitOptions field for every method, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
     modes = args.modes.split(",")
     extra_opts = parse_refit_options(args.set)

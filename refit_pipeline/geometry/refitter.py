@@ -556,7 +556,7 @@ class GarmentRefitter:
         _require_area(target_body, "target body")
         target_key = pose_key(target_body)
         rotations = _BODY_POSES.get(("rotations", self.source_key, target_key),
-                            lambda: vertex_rotations(self.source, target_body))
+                                    lambda: vertex_rotations(self.source, target_body))
         z, d = self.warp(target_body, rotations)
         timings = {"warp": time.perf_counter() - t0}
         tol = opts.tolerance * self.bbox_diagonal
@@ -772,7 +772,7 @@ class _Rebinder:
         key = target_key or pose_key(target_body)
         self.proximity = _BODY_POSES.get(("proximity", key), lambda: BodyProximity(target_body))
         self.normals = _BODY_POSES.get(("normals", key, opts.normal_smoothing),
-                               lambda: smooth_normals(target_body, opts.normal_smoothing))
+                                       lambda: smooth_normals(target_body, opts.normal_smoothing))
         if opts.frame_field == "normals":
             field = None  # transport by the smallest rotation between normals alone
         elif opts.frame_field == "target":
