@@ -6,9 +6,9 @@ factored once per garment pose and reused for x, y, z, every iteration and every
 Backends, in the order ``"auto"`` tries them:
 
 - ``"cvxopt"``: CHOLMOD's *supernodal* Cholesky as shipped in cvxopt's wheels: the
-  fastest factor of the three on the garments measured.
-- ``"cholespy"``: CHOLMOD through cholespy (optional; slower to factor, faster on
-  several right-hand sides at once, which cvxopt solves one by one).
+  fastest factor of the three on the garments measured. Its solves take every column in
+  one pass through :mod:`.cholmod` where the wheel's library allows it.
+- ``"cholespy"``: CHOLMOD through cholespy (optional; slower to factor).
 - ``"scipy"``: SuperLU with COLAMD ordering (always available; the slowest).
 
 Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").
@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from .cholmod import block_solver
 
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
 
@@ -141,6 +143,9 @@ class SPDSolver:
         b = np.ascontiguousarray(rhs, dtype=np.float64)
         if self.backend == "cvxopt":
             cvxopt, factor = self._cvx
+            block = block_solver()
+            if block is not None:  # all columns in one pass over the factor
+                return block.solve(factor, b.reshape(self.n, -1)).reshape(b.shape)
             m = cvxopt.matrix(b.reshape(self.n, -1))
             cvxopt.cholmod.solve(factor, m)
             return np.array(m).reshape(b.shape)
