@@ -597,7 +597,7 @@ class GarmentRefitter:
         targets : (n,3k) float
             k sets of targets Z side by side (one solve for all).
         normals : (n,3) float, optional
-            Unit directions across the body (:meth:`gap_normals`).
+            Unit directions across the body (:meth:`first_relax`).
 
         Returns
         -------
@@ -606,22 +606,34 @@ class GarmentRefitter:
         x = self.solver.solve(self.mass[:, None] * targets)
         if normals is None or self.normal_solver is None:
             return x
+        return self._restore_gap(x, targets, normals)
+
+    def _restore_gap(self, x: np.ndarray, targets: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """:meth:`relax`'s normal step: the offsets n·(Z − X) relaxed with the normal tightness, added back."""
         n, k = len(x), targets.shape[1] // 3
         offsets = np.einsum("nkc,nc->nk", (targets - x).reshape(n, k, 3), normals)
         offsets = self.normal_solver.solve(self.normal_mass[:, None] * offsets)
         return x + (offsets[:, :, None] * normals[:, None, :]).reshape(n, 3 * k)
 
-    def gap_normals(self, normals: np.ndarray) -> np.ndarray | None:
-        """(n,3) directions along which :meth:`relax` restores the gap (None if it does not).
+    def first_relax(self, targets: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The loop's first :meth:`relax`, and the directions along which every relax restores the gap.
 
-        The body normals at the warp's binding points, relaxed over ℓ like the garment:
-        raw normals turn from vertex to vertex where neighbours bind to different body
-        parts, and offsets along them would put those turns into the garment as spikes.
+        Those directions are the body ``normals`` (n,3) at the warp's binding points, relaxed
+        over ℓ like the garment: raw normals turn from vertex to vertex where neighbours bind
+        to different body parts, and offsets along them would put those turns into the
+        garment as spikes. They and ``targets`` (n,3) solve with the same factor, in one pass.
+
+        Returns
+        -------
+        x : (n,3) float
+        gap_normals : (n,3) float or None
         """
         if self.normal_solver is None:
-            return None
-        smooth = self.solver.solve(self.mass[:, None] * normals)
-        return smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-300)
+            return self.relax(targets), None
+        both = self.solver.solve(self.mass[:, None] * np.hstack([normals, targets]))
+        smooth = both[:, :3]
+        gap = smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-300)
+        return self._restore_gap(both[:, 3:], targets, gap), gap
 
     def settle(self, points: np.ndarray, target_body: Mesh, proximity: BodyProximity | None = None):
         """The intersection post-pass (:func:`.collisions.resolve_intersections`).
@@ -675,8 +687,9 @@ class _RelaxRebindLoop:
         self.refitter, self.rebinder, self.opts, self.tol = refitter, rebinder, refitter.options, tol
         self.t_solve = self.t_rebind = 0.0
         self.z = warp
-        self.gap_normals = refitter.gap_normals(rebinder.frames[:, :, 2])
-        self.x = self._relax(warp)
+        t0 = time.perf_counter()
+        self.x, self.gap_normals = refitter.first_relax(warp, rebinder.frames[:, :, 2])
+        self.t_solve += time.perf_counter() - t0
         self.steps = [float(np.max(np.linalg.norm(self.x - warp, axis=1)))]
         n = len(warp)
         self.gain = np.ones(n)
