@@ -85,14 +85,19 @@ def test_update_moves_the_indexed_surface():
         closest_points_brute_force(moved.points, moved.triangles, q).distance[0], abs=1e-9)
 
 
-def test_points_inside_a_closed_body():
-    from refit_pipeline.geometry.rays import points_inside
+@pytest.mark.parametrize("n", [3000, 12000])  # below and above the threaded casting's size
+def test_points_inside_a_closed_body(n):
+    from refit_pipeline.geometry import rays
 
     body = body_sphere(24, 12, radii=(1.0, 2.0, 1.0))
     rng = np.random.default_rng(4)
-    q = rng.uniform(-2.5, 2.5, size=(3000, 3))
-    inside = points_inside(body, q)
+    q = rng.uniform(-2.5, 2.5, size=(n, 3))
+    inside = rays.points_inside(body, q)
     # compare with the analytic ellipsoid, away from the faceted surface
     r = np.sqrt(q[:, 0] ** 2 + (q[:, 1] / 2) ** 2 + q[:, 2] ** 2)
     clear = np.abs(r - 1) > 0.05
     assert np.array_equal(inside[clear], r[clear] < 1)
+    # everywhere, near the surface too: the majority of all three rays, each cast on every point
+    test = rays.body_rays(body)
+    votes = sum(rays._crossings(test.scene, q - test.centre, d, test.eps) % 2 for d in rays._DIRECTIONS)
+    assert np.array_equal(inside, votes >= 2)

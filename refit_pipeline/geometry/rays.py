@@ -14,6 +14,8 @@ far field, on a two-level cluster tree), so it costs O(points × clusters) plus 
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .mesh import Mesh
@@ -54,6 +56,33 @@ def _crossings(scene, origins: np.ndarray, direction: np.ndarray, eps: float, ma
         step = (res["tfar"][hit] + eps).astype(np.float32)
         org[idx[hit]] += dirs[idx[hit]] * step[:, None]
     return count
+
+
+def _odd_crossings_two_ways(scene, origins: np.ndarray, directions: np.ndarray, eps: float,
+                            min_threaded: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+    """Odd crossing counts (n,) bool along two directions, the second in a thread of its own.
+
+    A thread per call, not a pool: a pool's workers would not survive the local executor's fork.
+    """
+    if len(origins) < min_threaded:
+        return tuple(_crossings(scene, origins, d, eps) % 2 == 1 for d in directions)
+    out: list = [None, None]
+
+    def cast_second():
+        try:
+            out[1] = _crossings(scene, origins, directions[1], eps) % 2 == 1
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
+            out[1] = exc
+
+    helper = threading.Thread(target=cast_second, name="refit-rays")
+    helper.start()
+    try:
+        out[0] = _crossings(scene, origins, directions[0], eps) % 2 == 1
+    finally:
+        helper.join()
+    if isinstance(out[1], BaseException):
+        raise out[1]
+    return out[0], out[1]
 
 
 def _scene(body: Mesh, triangles: np.ndarray | None = None):
@@ -302,8 +331,14 @@ class BodyRays:
                 self._tree = _WindingTree(self.body.points - self.centre, self.body.triangles)
             return self._tree.winding(np.asarray(points, dtype=np.float64) - self.centre) > 0.5
         pts = np.asarray(points, dtype=np.float64) - self.centre
-        votes = sum((_crossings(self._parity_scene, pts, d, self.eps) % 2 == 1).astype(int) for d in _DIRECTIONS)
-        return votes >= 2
+        # two rays first, each on its own core (Embree runs without the GIL); the third
+        # decides only where they disagree: the same majority of three, a third fewer rays
+        first, second = _odd_crossings_two_ways(self._parity_scene, pts, _DIRECTIONS[:2], self.eps)
+        inside = first & second
+        split = np.flatnonzero(first != second)
+        if split.size:
+            inside[split] = _crossings(self._parity_scene, pts[split], _DIRECTIONS[2], self.eps) % 2 == 1
+        return inside
 
     def exits(self, points, directions, clearance, max_hits=6):
         """See :func:`exit_points`."""
