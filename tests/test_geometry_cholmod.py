@@ -1,4 +1,4 @@
-"""CHOLMOD's multi-column solve on cvxopt's factors (refit_pipeline.geometry.cholmod)."""
+"""CHOLMOD called directly on cvxopt's library (refit_pipeline.geometry.cholmod), against cvxopt's own interface."""
 
 import sys
 import threading
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from refit_pipeline.geometry import cholmod
 from refit_pipeline.geometry.affine import affine_laplacian, ring_weights
-from refit_pipeline.geometry.cholmod import block_solver
 from refit_pipeline.geometry.refitter import tightness_weights
 from refit_pipeline.geometry.solver import SPDSolver
 from refit_pipeline.geometry.stencils import one_ring_stencils
@@ -25,33 +25,92 @@ def _system():
     return (lap + sp.diags(tightness_weights(g))).tocsr()
 
 
+def _cvxopt_solve(a, b):
+    """cvxopt's own factor and column-by-column solve."""
+    coo = sp.tril(a).tocoo()
+    lower = cvxopt.spmatrix(coo.data, cvxopt.matrix(coo.row.astype(np.int64)), cvxopt.matrix(coo.col.astype(np.int64)),
+                            size=a.shape)
+    x = cvxopt.matrix(b)
+    cvxopt.cholmod.linsolve(lower, x, uplo="L")
+    return np.array(x)
+
+
+@pytest.fixture
+def cvxopt_interface():
+    """SPDSolver's cvxopt backend as it runs where cvxopt's CHOLMOD cannot be called directly."""
+    kept = list(cholmod._LIBRARY)
+    cholmod._LIBRARY[:] = [None]
+    yield
+    cholmod._LIBRARY[:] = kept
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="checked where cvxopt's wheel ships libcholmod")
-def test_the_block_solve_is_found_next_to_cvxopts_wheel():
-    block = block_solver()
-    assert block is not None, "cvxopt's CHOLMOD was not found: every solve would go column by column"
-    assert block.version[0] >= 3 and "cholmod" in block.path
+def test_cholmod_is_found_next_to_cvxopts_wheel():
+    lib = cholmod.library()
+    assert lib is not None, "cvxopt's CHOLMOD was not found: factors and solves would go through cvxopt"
+    assert lib.version[0] >= 3 and "cholmod" in lib.path
+    assert SPDSolver(_system(), backend="cvxopt")._direct is lib
 
 
 @pytest.mark.parametrize("columns", [1, 3, 8])
-def test_the_block_solve_matches_cvxopts_column_by_column_solve(columns):
+def test_direct_factor_and_solve_match_cvxopts_own(columns):
     a = _system()
-    solver = SPDSolver(a, backend="cvxopt")
     rng = np.random.default_rng(columns)
     b = rng.normal(size=(a.shape[0], columns))
     kept = b.copy()
-    one_by_one = cvxopt.matrix(b)
-    cvxopt.cholmod.solve(solver._cvx[1], one_by_one)
-    expect = np.array(one_by_one)
+    expect = _cvxopt_solve(a, b)
+    solver = SPDSolver(a, backend="cvxopt")
     got = solver.solve(b)
     assert got.shape == b.shape and got.dtype == np.float64
-    np.testing.assert_allclose(got, expect, rtol=0, atol=1e-12 * np.abs(expect).max())
+    scale = np.abs(expect).max()
+    np.testing.assert_allclose(got, expect, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(a @ got, b, atol=1e-9)
     np.testing.assert_array_equal(solver.solve(np.asfortranarray(b)), got)  # either memory order
-    np.testing.assert_allclose(solver.solve(b[:, 0]), got[:, 0], rtol=0, atol=1e-12 * np.abs(expect).max())
+    np.testing.assert_allclose(solver.solve(b[:, 0]), got[:, 0], rtol=0, atol=1e-12 * scale)
     np.testing.assert_array_equal(b, kept)  # the right-hand side is not written to
 
 
-def test_the_block_solve_gives_every_thread_its_own_answer():
+def test_the_fallback_through_cvxopts_interface_solves_alike(cvxopt_interface):
+    a = _system()
+    b = np.random.default_rng(5).normal(size=(a.shape[0], 3))
+    solver = SPDSolver(a, backend="cvxopt")
+    assert solver._direct is None
+    np.testing.assert_allclose(solver.solve(b), _cvxopt_solve(a, b), rtol=0, atol=1e-12 * np.abs(b).max())
+    shift = np.linspace(0.0, 2.0, a.shape[0] // 2) * a.diagonal().mean()
+    d = np.zeros(a.shape[0])
+    d[: len(shift)] = shift
+    np.testing.assert_allclose(solver.shifted(shift).solve(b), np.linalg.solve((a + sp.diags(d)).toarray(), b),
+                               atol=1e-9 * np.abs(b).max())
+
+
+def test_background_factors_equal_foreground_ones_and_shifts_share_one_analysis():
+    a = _system()
+    b = np.random.default_rng(6).normal(size=(a.shape[0], 3))
+    shift = np.linspace(1.0, 3.0, a.shape[0]) * a.diagonal().mean()
+    fore = SPDSolver(a, backend="cvxopt")
+    back = SPDSolver(a, backend="cvxopt", background=True)
+    both = [back.shifted(shift, background=True), fore.shifted(shift)]
+    assert both[0]._symbolic is back._symbolic  # copied for each numeric factor, analysed once
+    np.testing.assert_array_equal(back.solve(b), fore.solve(b))
+    np.testing.assert_array_equal(both[0].wait().solve(b), both[1].solve(b))
+    np.testing.assert_allclose(both[1].solve(b), np.linalg.solve((a + sp.diags(shift)).toarray(), b),
+                               atol=1e-9 * np.abs(b).max())
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_a_matrix_that_is_not_positive_definite_is_refused(background):
+    a = _system().tolil()
+    a[7, 7] = -a[7, 7]
+    if not background:
+        with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+            SPDSolver(a.tocsr(), backend="cvxopt")
+        return
+    solver = SPDSolver(a.tocsr(), backend="cvxopt", background=True)
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        solver.wait()
+
+
+def test_solves_give_every_thread_its_own_answer():
     a = _system()
     solver = SPDSolver(a, backend="cvxopt")
     rhs = [np.random.default_rng(i).normal(size=(a.shape[0], 3)) for i in range(6)]

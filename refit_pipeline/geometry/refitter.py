@@ -459,16 +459,19 @@ class GarmentRefitter:
             self.timings["assemble"] = t3 - t2
             self.system = self.set_terms.system(self.laplacian + sp.diags(self.mass))
             try:
-                self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver)
+                # the normal tightness's factor, of the same system shifted, runs beside the
+                # refit's own on the second core
+                self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver, background=True)
+                if self.options.normal_tightness > 1.0:
+                    self.normal_mass = self.options.normal_tightness * self.mass
+                    self.normal_solver = self.factor(self.normal_mass, background=True).wait()
+                self.solver.wait()
             except np.linalg.LinAlgError as exc:
                 # SPD by construction for any sane garment: points like 1e23 (damaged values
                 # a file still parses) are bad input, not an internal error
                 raise InputError(f"{self.garment.name or 'garment'}: its relaxation system cannot be factored "
                                  f"({exc}); the garment's points are degenerate or damaged (bounding-box "
                                  f"diagonal {self.garment.bbox_diagonal():.3g})") from None
-            if self.options.normal_tightness > 1.0:
-                self.normal_mass = self.options.normal_tightness * self.mass
-                self.normal_solver = self.factor(self.normal_mass)
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
@@ -648,14 +651,15 @@ class GarmentRefitter:
         return resolve_intersections(self, points, target_body, clearance=self.options.clearance,
                                      proximity=proximity)
 
-    def factor(self, diagonal: np.ndarray) -> SchurSolver:
+    def factor(self, diagonal: np.ndarray, background: bool = False) -> SchurSolver:
         """A factor of the relaxation system with ``diagonal`` (n,) in place of the tightness.
 
         The normal tightness's factor, and the intersection post-pass's when too many
         vertices are pinned for low-rank updates of the refit's own factor. The system is the
         refit's own with its diagonal shifted (the same pattern, not assembled again).
+        ``background``: factor in a thread (:class:`.solver.SPDSolver`); ``wait()`` joins it.
         """
-        return self.solver.shifted(np.asarray(diagonal, dtype=np.float64) - self.mass)
+        return self.solver.shifted(np.asarray(diagonal, dtype=np.float64) - self.mass, background)
 
 
 class _RelaxRebindLoop:

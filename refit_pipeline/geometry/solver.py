@@ -6,8 +6,9 @@ factored once per garment pose and reused for x, y, z, every iteration and every
 Backends, in the order ``"auto"`` tries them:
 
 - ``"cvxopt"``: CHOLMOD's *supernodal* Cholesky as shipped in cvxopt's wheels: the
-  fastest factor of the three on the garments measured. Its solves take every column in
-  one pass through :mod:`.cholmod` where the wheel's library allows it.
+  fastest factor of the three on the garments measured. Called directly where the
+  wheel's library allows it (:mod:`.cholmod`): solves take every column in one pass,
+  shifted systems reuse one analysis, and factors may run in the background.
 - ``"cholespy"``: CHOLMOD through cholespy (optional; slower to factor).
 - ``"scipy"``: SuperLU with COLAMD ordering (always available; the slowest).
 
@@ -16,10 +17,12 @@ Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.sparse as sp
 
-from .cholmod import block_solver
+from . import cholmod
 
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
 
@@ -35,16 +38,19 @@ class SPDSolver:
         Symmetric positive definite.
     backend : {"auto", "cvxopt", "cholespy", "scipy"}
         ``"auto"`` takes the first importable one of :data:`BACKENDS`.
+    background : bool
+        Factor in a thread of its own (CHOLMOD called directly only; otherwise ignored):
+        the caller goes on, and :meth:`wait` or the first :meth:`solve` joins it.
 
     Raises
     ------
     ImportError
         If a named backend is not installed.
     numpy.linalg.LinAlgError
-        If the matrix is not positive definite.
+        If the matrix is not positive definite (from :meth:`wait` when factored in the background).
     """
 
-    def __init__(self, matrix: sp.spmatrix, backend: str = "auto"):
+    def __init__(self, matrix: sp.spmatrix, backend: str = "auto", background: bool = False):
         a = sp.csr_matrix(matrix)
         a.sum_duplicates()
         self.n = a.shape[0]
@@ -52,9 +58,11 @@ class SPDSolver:
         if backend != "auto" and backend not in BACKENDS:
             raise ValueError(f"unknown solver backend {backend!r}; choose from {BACKENDS}")
         self.backend = None
+        self._direct = None  # the CholmodLibrary the cvxopt backend calls directly, if any
+        self._pending = None  # a background factorisation: (thread, [error])
         for name in order:
             try:
-                getattr(self, f"_factor_{name}")(a)
+                getattr(self, f"_factor_{name}")(a, background)
             except ImportError:
                 if backend != "auto":
                     raise ImportError(f"the {name} solver backend is not installed (pip install {name})") from None
@@ -63,47 +71,100 @@ class SPDSolver:
             break
         self._matrix = None if self.backend == "cvxopt" else a  # for shifted(); cvxopt keeps its own
 
-    def shifted(self, diagonal: np.ndarray) -> "SPDSolver":
+    def shifted(self, diagonal: np.ndarray, background: bool = False) -> "SPDSolver":
         """A factor of A + diag(``diagonal``) with the same backend.
 
         Parameters
         ----------
         diagonal : (k,) float, k <= n
             Added to the first k diagonal entries (the rest unchanged).
+        background : bool
+            As in :class:`SPDSolver`.
 
         Notes
         -----
-        With cvxopt the shift is added to the matrix already converted for CHOLMOD:
-        converting the matrix anew costs more than its symbolic analysis on the layered
-        tops (0.06 s of 0.58).
+        With cvxopt the shift is added to the matrix already converted for CHOLMOD, and
+        CHOLMOD called directly copies the kept symbolic analysis: converting the matrix
+        anew costs more than its analysis on the layered tops (0.06 s of 0.58).
         """
         d = np.zeros(self.n)
         d[:len(diagonal)] = diagonal
         if self.backend != "cvxopt":
             return SPDSolver(self._matrix + sp.diags(d), self.backend)
+        out = SPDSolver.__new__(SPDSolver)  # filled in here, not from a scipy matrix
+        out.n, out.backend, out._matrix, out._direct, out._pending = self.n, self.backend, None, self._direct, None
+        out._shift = self._shift + d
+        if self._direct is not None:
+            # one analysis and one set of unshifted values per family, shared by its shifts
+            out._symbolic, out._low, out._diagonal = self._symbolic, self._low, self._diagonal
+            values = out._low[2].copy()
+            values[out._diagonal] += out._shift
+            out._numeric((out._low[0], out._low[1], values), background)
+            return out
         cvxopt = self._cvx[0]
         idx = cvxopt.matrix(np.arange(self.n, dtype=np.int64))
-        out = SPDSolver.__new__(SPDSolver)  # filled in here, not from a scipy matrix
-        out.n, out.backend, out._matrix = self.n, self.backend, None
         # one converted matrix is kept, the unshifted one, shared: a shift's own is dropped once factored
-        out._lower, out._shift = self._lower, self._shift + d
+        out._lower = self._lower
         out._cholmod(self._lower + cvxopt.spmatrix(cvxopt.matrix(out._shift), idx, idx, size=(self.n, self.n)))
         return out
 
+    def wait(self) -> "SPDSolver":
+        """Join a background factorisation; raises numpy.linalg.LinAlgError if it failed."""
+        if self._pending is not None:
+            thread, error = self._pending
+            thread.join()
+            self._pending = None
+            if error:
+                raise np.linalg.LinAlgError(f"matrix is not positive definite: {error[0]}") from None
+        return self
+
     # -- backends ---------------------------------------------------------------
-    def _factor_cvxopt(self, a):
+    def _factor_cvxopt(self, a, background):
         import cvxopt  # noqa: PLC0415 - optional accelerator
         import cvxopt.cholmod  # noqa: PLC0415
 
+        self._shift = np.zeros(self.n)  # kept for shifted()
+        self._direct = cholmod.library()
+        if self._direct is not None:
+            self._low = cholmod.lower_triangle(a)
+            indptr, indices, _ = self._low
+            self._diagonal = indptr[:-1]  # sorted lower columns start at their diagonal...
+            if not np.array_equal(indices[np.minimum(self._diagonal, len(indices) - 1)], np.arange(self.n)):
+                raise np.linalg.LinAlgError("matrix is not positive definite: a zero diagonal entry")  # ...if it has one
+            self._symbolic = self._direct.analyze(self._low)
+            self._numeric(self._low, background)
+            return
         coo = a.tocoo()
         keep = coo.row >= coo.col  # the lower triangle (sp.tril is 5x slower on large systems)
         self._lower = cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
                                       cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape)
-        self._shift = np.zeros(self.n)  # kept for shifted()
         self._cholmod(self._lower)
 
+    def _numeric(self, low, background):
+        """Factor ``low`` (CSC arrays of the lower triangle) on a copy of the kept analysis."""
+        lib = self._direct
+        factor = lib.copy(self._symbolic)
+        self._factor = factor
+        if not background:
+            try:
+                lib.factorize(factor, low)
+            except ArithmeticError as exc:
+                raise np.linalg.LinAlgError(f"matrix is not positive definite: {exc}") from None
+            return
+        error: list = []
+
+        def run():
+            try:
+                lib.factorize(factor, low)
+            except ArithmeticError as exc:
+                error.append(exc)
+
+        thread = threading.Thread(target=run, name="refit-factor")
+        thread.start()
+        self._pending = (thread, error)
+
     def _cholmod(self, lower):
-        """Factor a cvxopt lower triangle."""
+        """Factor a cvxopt lower triangle with cvxopt's own interface."""
         import cvxopt  # noqa: PLC0415 - optional accelerator
         import cvxopt.cholmod  # noqa: PLC0415
 
@@ -115,7 +176,7 @@ class SPDSolver:
             raise np.linalg.LinAlgError(f"matrix is not positive definite: {exc}") from None
         self._cvx = (cvxopt, factor)
 
-    def _factor_cholespy(self, a):
+    def _factor_cholespy(self, a, background):
         import cholespy  # noqa: PLC0415 - optional accelerator
 
         self._chol = cholespy.CholeskySolverD(
@@ -123,7 +184,7 @@ class SPDSolver:
             a.data.astype(np.float64), cholespy.MatrixType.CSR,
         )
 
-    def _factor_scipy(self, a):
+    def _factor_scipy(self, a, background):
         from scipy.sparse.linalg import splu  # noqa: PLC0415
 
         self._lu = splu(sp.csc_matrix(a), permc_spec="COLAMD")
@@ -142,10 +203,10 @@ class SPDSolver:
         """
         b = np.ascontiguousarray(rhs, dtype=np.float64)
         if self.backend == "cvxopt":
+            if self._direct is not None:  # all columns in one pass over the factor
+                self.wait()
+                return self._direct.solve(self._factor, b.reshape(self.n, -1)).reshape(b.shape)
             cvxopt, factor = self._cvx
-            block = block_solver()
-            if block is not None:  # all columns in one pass over the factor
-                return block.solve(factor, b.reshape(self.n, -1)).reshape(b.shape)
             m = cvxopt.matrix(b.reshape(self.n, -1))
             cvxopt.cholmod.solve(factor, m)
             return np.array(m).reshape(b.shape)
@@ -174,14 +235,19 @@ class SchurSolver:
         As :class:`SPDSolver`.
     """
 
-    def __init__(self, matrix: sp.spmatrix | SPDSolver, n: int, backend: str = "auto"):
-        self._full = matrix if isinstance(matrix, SPDSolver) else SPDSolver(matrix, backend)
+    def __init__(self, matrix: sp.spmatrix | SPDSolver, n: int, backend: str = "auto", background: bool = False):
+        self._full = matrix if isinstance(matrix, SPDSolver) else SPDSolver(matrix, backend, background)
         self.n = int(n)
         self.backend = self._full.backend
 
-    def shifted(self, diagonal: np.ndarray) -> "SchurSolver":
+    def shifted(self, diagonal: np.ndarray, background: bool = False) -> "SchurSolver":
         """The solver of K + diag(``diagonal``) on the first n unknowns; ``diagonal`` (n,) float."""
-        return SchurSolver(self._full.shifted(diagonal), self.n)
+        return SchurSolver(self._full.shifted(diagonal, background), self.n)
+
+    def wait(self) -> "SchurSolver":
+        """See :meth:`SPDSolver.wait`."""
+        self._full.wait()
+        return self
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve S x = rhs; ``rhs`` (n,) or (n,k) float, same shape returned."""
