@@ -80,6 +80,18 @@ def test_limit_influences_clamps_cuts_and_normalises():
     assert (s.weights >= 0).all() and np.allclose(s.weights.sum(1), 1)
 
 
+def test_limit_influences_on_the_used_joints_columns_only_selects_the_same():
+    rng = np.random.default_rng(3)
+    full = np.zeros((400, 40))
+    used = np.sort(rng.choice(40, 9, replace=False))
+    full[:, used] = rng.random((400, 9)) ** 6 * (rng.random((400, 9)) < 0.6)  # rows with 1 to 9 influences
+    full[np.arange(400), used[rng.integers(0, 9, 400)]] += 0.01
+    for k in (1, 4, 12):  # fewer, and more, slots than used joints
+        a, b = limit_influences(full, k), limit_influences(full[:, used], k, joints=used)
+        np.testing.assert_array_equal(a.indices, b.indices)
+        np.testing.assert_array_equal(a.weights, b.weights)
+
+
 def _random_transforms(rng, n_joints):
     out = np.tile(np.eye(4), (n_joints, 1, 1))
     for j in range(n_joints):
