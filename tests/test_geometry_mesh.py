@@ -3,6 +3,7 @@ import sys
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from refit_pipeline import Mesh
 from refit_pipeline.errors import ConnectivityMismatchError, TopologyError
@@ -65,3 +66,29 @@ def test_uv_islands_are_the_sewing_panels():
 def test_geometry_core_never_imports_pxr():
     code = "import sys, refit_pipeline.geometry, refit_pipeline; assert 'pxr' not in sys.modules, 'pxr imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_connected_components_number_components_as_scipy_does(seed):
+    from scipy.sparse.csgraph import connected_components as scipy_components
+
+    from refit_pipeline.geometry.mesh import connected_components
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 400))
+    m = int(rng.integers(0, 2 * n))
+    rows, cols = rng.integers(0, n, m), rng.integers(0, n, m)  # self-loops, repeats, one direction only
+    graph = sp.csr_matrix((np.ones(m), (rows, cols)), shape=(n, n))
+    count, labels = connected_components(graph)
+    expect_count, expect = scipy_components(graph, directed=False)
+    assert count == expect_count
+    np.testing.assert_array_equal(labels, expect)
+
+
+def test_connected_components_of_a_long_path_in_shuffled_order():
+    from refit_pipeline.geometry.mesh import connected_components
+
+    order = np.random.default_rng(1).permutation(20000)
+    graph = sp.coo_matrix((np.ones(19999), (order[:-1], order[1:])), shape=(20000, 20000))
+    count, labels = connected_components(graph)
+    assert count == 1 and not labels.any()

@@ -123,8 +123,6 @@ class PinnedUpdate:
         -------
         Same shape as ``rhs``.
         """
-        from scipy.linalg import cho_factor, cho_solve  # noqa: PLC0415
-
         x0 = self.solver.solve(rhs)
         idx = np.asarray(idx, dtype=np.int64)
         if idx.size == 0:
@@ -133,7 +131,7 @@ class PinnedUpdate:
         pos = np.array([self.index[int(i)] for i in idx])
         c = self.s[np.ix_(pos, pos)] + np.diag(1.0 / np.asarray(d, dtype=np.float64))
         x0_2d = x0.reshape(self.n, -1)
-        y = cho_solve(cho_factor(0.5 * (c + c.T)), x0_2d[idx])
+        y = np.linalg.solve(0.5 * (c + c.T), x0_2d[idx])  # k x k, SPD; numpy's, not scipy.linalg's (0.1 s to import)
         if self.columns is not None:
             return (x0_2d - self.columns[:, pos] @ y).reshape(x0.shape)
         uy = np.zeros_like(x0_2d)

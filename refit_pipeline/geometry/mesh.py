@@ -14,11 +14,10 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import ConnectivityMismatchError, TopologyError
 
-__all__ = ["Mesh", "Topology", "check_same_connectivity", "polygon_vector_areas"]
+__all__ = ["Mesh", "Topology", "check_same_connectivity", "connected_components", "polygon_vector_areas"]
 
 
 class Topology:
@@ -330,7 +329,7 @@ class Mesh:
         # faces sharing an edge in (vertex, uv) space are joined
         m = sp.csr_matrix((np.ones(einv.size), (einv, t.corner_face)), shape=(einv.max() + 1, t.n_faces))
         ff = (m.T @ m).tocsr()
-        _, labels = connected_components(ff, directed=False)
+        _, labels = connected_components(ff)
         return labels
 
 
@@ -344,6 +343,47 @@ def polygon_vector_areas(points: np.ndarray, topology: Topology) -> np.ndarray:
     a = p[topology.face_vertex_indices]
     b = p[topology.face_vertex_indices[topology.corner_next]]
     return 0.5 * np.add.reduceat(np.cross(a, b), topology.face_offsets, axis=0)
+
+
+def connected_components(graph: sp.spmatrix) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected graph, numbered as scipy's ``connected_components``.
+
+    Roots are hooked under the smaller root across every edge, then paths are halved until
+    every vertex points at its root (the smallest vertex of its component), so components
+    are numbered by their smallest vertex, as scipy's breadth-first search numbers them.
+    Here because ``scipy.sparse.csgraph`` imports ``scipy.linalg`` and more: ~0.12 s of
+    every CLI call.
+
+    Parameters
+    ----------
+    graph : (n,n) scipy.sparse matrix
+        Any non-zero (i, j) joins i and j, whichever its direction.
+
+    Returns
+    -------
+    n_components : int
+    labels : (n,) int
+    """
+    coo = sp.coo_matrix(graph)
+    n = coo.shape[0]
+    i, j = coo.row.astype(np.int64), coo.col.astype(np.int64)
+    keep = i != j
+    i, j = i[keep], j[keep]
+    parent = np.arange(n, dtype=np.int64)
+    while True:
+        pi, pj = parent[i], parent[j]  # roots: every vertex points at one after the jumps below
+        cross = pi != pj
+        if not cross.any():
+            break
+        lo, hi = np.minimum(pi[cross], pj[cross]), np.maximum(pi[cross], pj[cross])
+        np.minimum.at(parent, hi, lo)
+        while True:
+            jumped = parent[parent]
+            if np.array_equal(jumped, parent):
+                break
+            parent = jumped
+    roots, labels = np.unique(parent, return_inverse=True)
+    return len(roots), labels.astype(np.int32)
 
 
 def check_same_connectivity(source: Mesh, target: Mesh, what: str = "target body") -> None:

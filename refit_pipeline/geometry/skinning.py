@@ -35,12 +35,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from refit_pipeline.errors import InputError
 
 from .binding import BodyProximity
-from .mesh import Mesh
+from .mesh import Mesh, connected_components
 from .solver import SPDSolver
 
 __all__ = [
@@ -495,7 +494,7 @@ def transfer_weights(garments: Mesh | list[Mesh], body: Mesh, body_skin: BodySki
         tie_matrix = (ties.T @ ties).tocsr()
         stiffness = stiffness + LAYER_TIE_WEIGHT * tie_matrix
         graph = graph + abs(tie_matrix)
-    n_pieces, piece = connected_components(graph, directed=False)
+    n_pieces, piece = connected_components(graph)
     matched_per_piece = np.bincount(piece, weights=matched, minlength=n_pieces)
     known = matched.copy()
     filled = []

@@ -25,9 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from scipy.sparse.csgraph import connected_components
 
-from .mesh import Mesh
+from .mesh import Mesh, connected_components
 
 __all__ = [
     "Stencils",
@@ -147,7 +146,7 @@ def sheet_labels(mesh: Mesh, binding_faces: np.ndarray) -> np.ndarray:
     keep = binding_faces[adj.row] == binding_faces[adj.col]
     n = mesh.n_vertices
     g = sp.csr_matrix((np.ones(int(keep.sum())), (adj.row[keep], adj.col[keep])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
+    return connected_components(g)[1]
 
 
 def one_ring_stencils(mesh: Mesh) -> Stencils:
