@@ -464,8 +464,16 @@ class GarmentRefitter:
                 self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver, background=True)
                 if self.options.normal_tightness > 1.0:
                     self.normal_mass = self.options.normal_tightness * self.mass
-                    self.normal_solver = self.factor(self.normal_mass, background=True).wait()
-                self.solver.wait()
+                    self.normal_solver = self.factor(self.normal_mass, background=True)
+                failed = None
+                for solver in (self.solver, self.normal_solver):  # both joined, whichever fails
+                    try:
+                        if solver is not None:
+                            solver.wait()
+                    except np.linalg.LinAlgError as exc:
+                        failed = failed or exc
+                if failed is not None:
+                    raise failed
             except np.linalg.LinAlgError as exc:
                 # SPD by construction for any sane garment: points like 1e23 (damaged values
                 # a file still parses) are bad input, not an internal error
