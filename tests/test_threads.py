@@ -29,3 +29,52 @@ def test_limit_threads_reaches_every_loaded_pool():
     assert "openblas" in got["apis"] and max(got["before"]) == 2  # numpy's and scipy's OpenBLAS at least
     assert got["after"] == [1] * len(got["before"])
     assert got["usd"] == 1
+
+
+def test_the_engine_runs_helper_threads_only_within_its_budget(monkeypatch):
+    """A slot of one core (`--threads 1`, or one of two local workers on two cores) gets no second thread."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from refit_pipeline.geometry import concurrency, rays
+    from refit_pipeline.geometry.solver import SPDSolver
+
+    from geometry_fixtures import body_sphere
+
+    started = []
+    real = rays.threading.Thread
+
+    class Counted(real):
+        def start(self):
+            started.append(self.name)
+            super().start()
+
+    monkeypatch.setattr(rays.threading, "Thread", Counted)  # the threading module: the solver's too
+    a = sp.diags([np.full(999, -1.0), np.full(1000, 3.0), np.full(999, -1.0)], [-1, 0, 1]).tocsr()
+    body = body_sphere(24, 12)
+    q = np.random.default_rng(0).uniform(-1.5, 1.5, size=(6000, 3))
+    answers = []
+    for budget in (1, 2):
+        concurrency.set_thread_budget(budget)
+        try:
+            solver = SPDSolver(a, backend="cvxopt", background=True)
+            assert (solver._pending is not None) == (budget == 2 and solver._direct is not None)
+            answers.append((solver.solve(np.ones(1000)), rays.points_inside(body, q)))
+        finally:
+            concurrency.set_thread_budget(None)
+        assert started == ([] if budget == 1 else ["refit-factor", "refit-rays"])
+    np.testing.assert_array_equal(answers[0][0], answers[1][0])
+    np.testing.assert_array_equal(answers[0][1], answers[1][1])
+
+
+def test_the_thread_budget_comes_from_the_pipeline(monkeypatch):
+    from refit_pipeline.geometry import concurrency
+    from refit_pipeline.pipeline.executors.local import thread_env
+
+    monkeypatch.delenv("REFIT_PIPELINE_THREADS", raising=False)
+    assert concurrency.thread_budget() == (os.cpu_count() or 1)
+    monkeypatch.setenv("REFIT_PIPELINE_THREADS", "1")
+    assert not concurrency.helper_threads()
+    monkeypatch.setenv("REFIT_PIPELINE_THREADS", "junk")
+    assert concurrency.thread_budget() == (os.cpu_count() or 1)
+    assert thread_env(4, threads=3)["REFIT_PIPELINE_THREADS"] == "3"  # workers inherit --threads

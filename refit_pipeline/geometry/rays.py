@@ -18,6 +18,7 @@ import threading
 
 import numpy as np
 
+from .concurrency import helper_threads
 from .mesh import Mesh
 from .pose_cache import PoseCache, pose_key
 
@@ -64,7 +65,7 @@ def _odd_crossings_two_ways(scene, origins: np.ndarray, directions: np.ndarray, 
 
     A thread per call, not a pool: a pool's workers would not survive the local executor's fork.
     """
-    if len(origins) < min_threaded:
+    if len(origins) < min_threaded or not helper_threads():
         return tuple(_crossings(scene, origins, d, eps) % 2 == 1 for d in directions)
     out: list = [None, None]
 

@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import cholmod
+from .concurrency import helper_threads
 
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
 
@@ -39,8 +40,9 @@ class SPDSolver:
     backend : {"auto", "cvxopt", "cholespy", "scipy"}
         ``"auto"`` takes the first importable one of :data:`BACKENDS`.
     background : bool
-        Factor in a thread of its own (CHOLMOD called directly only; otherwise ignored):
-        the caller goes on, and :meth:`wait` or the first :meth:`solve` joins it.
+        Factor in a thread of its own (CHOLMOD called directly, and a thread budget of two
+        or more, :mod:`.concurrency`; otherwise ignored): the caller goes on, and
+        :meth:`wait` or the first :meth:`solve` joins it.
 
     Raises
     ------
@@ -145,7 +147,7 @@ class SPDSolver:
         lib = self._direct
         factor = lib.copy(self._symbolic)
         self._factor = factor
-        if not background:
+        if not background or not helper_threads():  # a slot of one core: factor here
             try:
                 lib.factorize(factor, low)
             except ArithmeticError as exc:

@@ -1,7 +1,8 @@
 """Bound the threads one task uses (``--threads N``), to fit a farm slot.
 
-Three kinds of pool matter: USD's Work pool (``Work.SetConcurrencyLimit``), the BLAS
-libraries numpy, scipy and cvxopt (CHOLMOD) each bundle, and OpenMP runtimes.
+Four kinds of thread matter: USD's Work pool (``Work.SetConcurrencyLimit``), the BLAS
+libraries numpy, scipy and cvxopt (CHOLMOD) each bundle, OpenMP runtimes, and the engine's
+own helper threads (``REFIT_PIPELINE_THREADS``, :mod:`refit_pipeline.geometry.concurrency`).
 Environment variables reach processes started later (pool workers); the running
 process is limited through the Work API and threadpoolctl, because BLAS and OpenMP
 read their variables only when they load.
@@ -11,7 +12,8 @@ from __future__ import annotations
 
 import os
 
-THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+# the last is geometry.concurrency.THREADS_ENV, spelled out: importing the geometry package loads numpy
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "REFIT_PIPELINE_THREADS")
 
 
 def limit_threads(n: int, *, environ: bool = True) -> None:
@@ -29,6 +31,10 @@ def limit_threads(n: int, *, environ: bool = True) -> None:
         os.environ["REFIT_PIPELINE_USD_THREADS"] = str(n)
     from pxr import Work
     from threadpoolctl import threadpool_limits
+
+    from refit_pipeline.geometry.concurrency import set_thread_budget
+
+    set_thread_budget(n)  # the engine's own helper threads (a second factor, a second ray cast)
 
     Work.SetConcurrencyLimit(n)
     # every BLAS (OpenBLAS, MKL, BLIS) and OpenMP runtime loaded so far; the limit stays in place
