@@ -36,6 +36,15 @@ output: {directory: out}
 """
 
 
+@pytest.fixture(autouse=True)
+def _engine_thread_budget(monkeypatch):
+    """An in-process `--threads N` (test_farm) sets the engine's thread budget: undone after each test."""
+    monkeypatch.delenv("REFIT_PIPELINE_THREADS", raising=False)
+    yield
+    if "refit_pipeline.geometry.concurrency" in sys.modules:
+        sys.modules["refit_pipeline.geometry.concurrency"].set_thread_budget(None)
+
+
 @pytest.fixture
 def assets(tmp_path: Path) -> dict[str, Path]:
     """Three characters (two baked, one skinned) and two garments under tmp_path."""

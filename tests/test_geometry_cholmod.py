@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from refit_pipeline.geometry import cholmod
+from refit_pipeline.geometry import cholmod, concurrency
 from refit_pipeline.geometry.affine import affine_laplacian, ring_weights
 from refit_pipeline.geometry.refitter import tightness_weights
 from refit_pipeline.geometry.solver import SPDSolver
@@ -84,12 +84,14 @@ def test_the_fallback_through_cvxopts_interface_solves_alike(cvxopt_interface):
 
 
 def test_background_factors_equal_foreground_ones_and_shifts_share_one_analysis():
+    concurrency.set_thread_budget(2)
     a = _system()
     b = np.random.default_rng(6).normal(size=(a.shape[0], 3))
     shift = np.linspace(1.0, 3.0, a.shape[0]) * a.diagonal().mean()
     fore = SPDSolver(a, backend="cvxopt")
     back = SPDSolver(a, backend="cvxopt", background=True)
     both = [back.shifted(shift, background=True), fore.shifted(shift)]
+    assert back._pending is not None and both[0]._pending is not None  # factoring in threads
     assert both[0]._symbolic is back._symbolic  # copied for each numeric factor, analysed once
     np.testing.assert_array_equal(back.solve(b), fore.solve(b))
     np.testing.assert_array_equal(both[0].wait().solve(b), both[1].solve(b))
@@ -99,6 +101,7 @@ def test_background_factors_equal_foreground_ones_and_shifts_share_one_analysis(
 
 @pytest.mark.parametrize("background", [False, True])
 def test_a_matrix_that_is_not_positive_definite_is_refused(background):
+    concurrency.set_thread_budget(2)  # room for the background factor on any machine
     a = _system().tolil()
     a[7, 7] = -a[7, 7]
     if not background:
