@@ -8,6 +8,8 @@ Where things happen:
 - :mod:`.affine`    affine-invariant coordinates W_v, the Laplacian L, whole-set terms
 - :mod:`.subdivision` midpoint subdivision (resolution checks)
 - :mod:`.solver`    sparse Cholesky, factored once
+- :mod:`.cholmod`   CHOLMOD called directly (ctypes): one-pass solves, shared analyses
+- :mod:`.concurrency` the thread budget of the engine's helper threads
 - :mod:`.frames`    body rotations, frame field, parallel transport
 - :mod:`.refitter`  the loop: warp, relax, rebind (GarmentRefitter, refit)
 - :mod:`.skinning`  skin weight transfer and inpainting, LBS and its inverse

@@ -247,6 +247,14 @@ def lower_triangle(matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.ascontiguousarray(low.data, dtype=np.float64))
 
 
+def cvxopt_lower(cvxopt, lower):
+    """``lower`` (:func:`lower_triangle`'s arrays) as a cvxopt spmatrix, for cvxopt's own interface."""
+    indptr, indices, data = lower
+    columns = np.repeat(np.arange(len(indptr) - 1, dtype=np.int64), np.diff(indptr))
+    n = len(indptr) - 1
+    return cvxopt.spmatrix(data, cvxopt.matrix(indices), cvxopt.matrix(columns), size=(n, n))
+
+
 _LIBRARY: list = []  # [CholmodLibrary or None] once looked for
 
 
@@ -287,11 +295,8 @@ def _self_test(candidate: CholmodLibrary, cvxopt) -> bool:
     factor = candidate.analyze(low)
     candidate.factorize(factor, low)
     rhs = np.linspace(-1.0, 2.0, 3 * n).reshape(n, 3)
-    coo = sp.tril(a).tocoo()
-    lower = cvxopt.spmatrix(coo.data, cvxopt.matrix(coo.row.astype(np.int64)), cvxopt.matrix(coo.col.astype(np.int64)),
-                            size=(n, n))
     expected = cvxopt.matrix(rhs)
-    cvxopt.cholmod.linsolve(lower, expected, uplo="L")
+    cvxopt.cholmod.linsolve(cvxopt_lower(cvxopt, low), expected, uplo="L")
     if not np.allclose(candidate.solve(factor, rhs), np.array(expected), rtol=0, atol=1e-12):
         return False
     indefinite = (low[0], low[1], np.where(low[1] == np.repeat(np.arange(n), np.diff(low[0])), -3.0, low[2]))

@@ -136,10 +136,7 @@ class SPDSolver:
             self._symbolic = self._direct.analyze(self._low)
             self._numeric(self._low, background)
             return
-        coo = a.tocoo()
-        keep = coo.row >= coo.col  # the lower triangle (sp.tril is 5x slower on large systems)
-        self._lower = cvxopt.spmatrix(coo.data[keep], cvxopt.matrix(coo.row[keep].astype(np.int64)),
-                                      cvxopt.matrix(coo.col[keep].astype(np.int64)), size=a.shape)
+        self._lower = cholmod.cvxopt_lower(cvxopt, cholmod.lower_triangle(a))
         self._cholmod(self._lower)
 
     def _numeric(self, low, background):
