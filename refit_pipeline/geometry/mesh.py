@@ -111,8 +111,11 @@ class Topology:
         """(e,2) int: unique undirected edges, sorted (i < j)."""
         a = self.face_vertex_indices
         b = self.face_vertex_indices[self.corner_next]
-        e = np.sort(np.stack([a, b], axis=1), axis=1)
-        return np.unique(e, axis=0)
+        lo, hi = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
+        # one int64 key per edge: np.unique(axis=0) on pairs sorts them as structured rows, 10x slower
+        n = np.int64(max(self.n_vertices, 1))
+        key = np.unique(lo * n + hi)
+        return np.stack([key // n, key % n], axis=1)
 
     @cached_property
     def vertex_face_incidence(self) -> sp.csr_matrix:
