@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 SCRIPT = """
 import json
 import numpy, scipy.linalg, cvxopt.cholmod  # the engine's BLAS libraries, loaded as a task loads them
@@ -42,14 +44,14 @@ def test_the_engine_runs_helper_threads_only_within_its_budget(monkeypatch):
     from geometry_fixtures import body_sphere
 
     started = []
-    real = rays.threading.Thread
+    real = concurrency.threading.Thread
 
     class Counted(real):
         def start(self):
             started.append(self.name)
             super().start()
 
-    monkeypatch.setattr(rays.threading, "Thread", Counted)  # the threading module: the solver's too
+    monkeypatch.setattr(concurrency.threading, "Thread", Counted)  # every helper thread starts there
     a = sp.diags([np.full(999, -1.0), np.full(1000, 3.0), np.full(999, -1.0)], [-1, 0, 1]).tocsr()
     body = body_sphere(24, 12)
     q = np.random.default_rng(0).uniform(-1.5, 1.5, size=(6000, 3))
@@ -78,3 +80,12 @@ def test_the_thread_budget_comes_from_the_pipeline(monkeypatch):
     monkeypatch.setenv("REFIT_PIPELINE_THREADS", "junk")
     assert concurrency.thread_budget() == (os.cpu_count() or 1)
     assert thread_env(4, threads=3)["REFIT_PIPELINE_THREADS"] == "3"  # workers inherit --threads
+
+
+def test_a_helper_threads_error_reaches_its_caller():
+    from refit_pipeline.geometry.concurrency import in_thread
+
+    assert in_thread(lambda: 6 * 7, "refit-test").result() == 42
+    failing = in_thread(lambda: [][1], "refit-test")
+    with pytest.raises(IndexError):
+        failing.result()

@@ -11,8 +11,9 @@ core count. ``OMP_NUM_THREADS`` and the like bound the BLAS pools only.
 from __future__ import annotations
 
 import os
+import threading
 
-__all__ = ["THREADS_ENV", "helper_threads", "set_thread_budget", "thread_budget"]
+__all__ = ["THREADS_ENV", "Pending", "helper_threads", "in_thread", "set_thread_budget", "thread_budget"]
 
 THREADS_ENV = "REFIT_PIPELINE_THREADS"
 _BUDGET: list[int] = []  # set in this process (a dask worker's --threads), over the environment
@@ -36,3 +37,33 @@ def thread_budget() -> int:
 def helper_threads() -> bool:
     """Whether a second thread may run beside the caller's."""
     return thread_budget() >= 2
+
+
+class Pending:
+    """A call running in a thread of its own; :meth:`result` joins it."""
+
+    def __init__(self, fn, name: str):
+        self._outcome: list = []  # [(value, None)] or [(None, exception)]
+
+        def run():
+            try:
+                self._outcome.append((fn(), None))
+            except BaseException as exc:  # noqa: BLE001 - raised again by result(), in the caller's thread
+                self._outcome.append((None, exc))
+
+        self._thread = threading.Thread(target=run, name=name)
+        self._thread.start()
+
+    def result(self):
+        """The call's return value; its exception, if it raised one, is raised here."""
+        self._thread.join()
+        value, error = self._outcome[0]
+        if error is not None:
+            raise error
+        return value
+
+
+def in_thread(fn, name: str) -> Pending:
+    """Start ``fn()`` beside the caller (ask :func:`helper_threads` first). A thread per call,
+    not a pool: a pool's workers would not survive a fork."""
+    return Pending(fn, name)

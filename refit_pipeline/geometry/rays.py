@@ -14,11 +14,9 @@ far field, on a two-level cluster tree), so it costs O(points × clusters) plus 
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
-from .concurrency import helper_threads
+from .concurrency import helper_threads, in_thread
 from .mesh import Mesh
 from .pose_cache import PoseCache, pose_key
 
@@ -61,29 +59,15 @@ def _crossings(scene, origins: np.ndarray, direction: np.ndarray, eps: float, ma
 
 def _odd_crossings_two_ways(scene, origins: np.ndarray, directions: np.ndarray, eps: float,
                             min_threaded: int = 4096) -> tuple[np.ndarray, np.ndarray]:
-    """Odd crossing counts (n,) bool along two directions, the second in a thread of its own.
-
-    A thread per call, not a pool: a pool's workers would not survive the local executor's fork.
-    """
+    """Odd crossing counts (n,) bool along two directions, the second in a thread of its own."""
     if len(origins) < min_threaded or not helper_threads():
         return tuple(_crossings(scene, origins, d, eps) % 2 == 1 for d in directions)
-    out: list = [None, None]
-
-    def cast_second():
-        try:
-            out[1] = _crossings(scene, origins, directions[1], eps) % 2 == 1
-        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
-            out[1] = exc
-
-    helper = threading.Thread(target=cast_second, name="refit-rays")
-    helper.start()
+    second = in_thread(lambda: _crossings(scene, origins, directions[1], eps) % 2 == 1, "refit-rays")
     try:
-        out[0] = _crossings(scene, origins, directions[0], eps) % 2 == 1
+        first = _crossings(scene, origins, directions[0], eps) % 2 == 1
     finally:
-        helper.join()
-    if isinstance(out[1], BaseException):
-        raise out[1]
-    return out[0], out[1]
+        odd_second = second.result()
+    return first, odd_second
 
 
 def _scene(body: Mesh, triangles: np.ndarray | None = None):

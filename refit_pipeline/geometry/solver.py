@@ -17,13 +17,11 @@ Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import scipy.sparse as sp
 
 from . import cholmod
-from .concurrency import helper_threads
+from .concurrency import helper_threads, in_thread
 
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
 
@@ -61,7 +59,7 @@ class SPDSolver:
             raise ValueError(f"unknown solver backend {backend!r}; choose from {BACKENDS}")
         self.backend = None
         self._direct = None  # the CholmodLibrary the cvxopt backend calls directly, if any
-        self._pending = None  # a background factorisation: (thread, [error])
+        self._pending = None  # a background factorisation (concurrency.Pending)
         for name in order:
             try:
                 getattr(self, f"_factor_{name}")(a, background)
@@ -113,11 +111,11 @@ class SPDSolver:
     def wait(self) -> "SPDSolver":
         """Join a background factorisation; raises numpy.linalg.LinAlgError if it failed."""
         if self._pending is not None:
-            thread, error = self._pending
-            thread.join()
-            self._pending = None
-            if error:
-                raise np.linalg.LinAlgError(f"matrix is not positive definite: {error[0]}") from None
+            pending, self._pending = self._pending, None
+            try:
+                pending.result()
+            except ArithmeticError as exc:
+                raise np.linalg.LinAlgError(f"matrix is not positive definite: {exc}") from None
         return self
 
     # -- backends ---------------------------------------------------------------
@@ -150,17 +148,7 @@ class SPDSolver:
             except ArithmeticError as exc:
                 raise np.linalg.LinAlgError(f"matrix is not positive definite: {exc}") from None
             return
-        error: list = []
-
-        def run():
-            try:
-                lib.factorize(factor, low)
-            except ArithmeticError as exc:
-                error.append(exc)
-
-        thread = threading.Thread(target=run, name="refit-factor")
-        thread.start()
-        self._pending = (thread, error)
+        self._pending = in_thread(lambda: lib.factorize(factor, low), "refit-factor")
 
     def _cholmod(self, lower):
         """Factor a cvxopt lower triangle with cvxopt's own interface."""
