@@ -209,6 +209,24 @@ def test_transport_follows_frames_and_falls_back_at_singular_spins():
     np.testing.assert_allclose(r @ [0, 0, 1.0], [[1, 0, 0], [0, -1, 0]], atol=1e-12)
 
 
+def test_rotate_between_turns_vectors_as_the_rotation_matrices_do():
+    from refit_pipeline.geometry.frames import apply_rotations, rotate_between, rotation_between
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(200, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = a + 0.3 * rng.normal(size=a.shape)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    b[:3] = -a[:3]  # antiparallel: a half turn
+    b[3:6] = a[3:6]  # equal: no turn
+    v = rng.normal(size=a.shape)
+    turned = rotate_between(a, b, v)
+    np.testing.assert_allclose(turned, apply_rotations(rotation_between(a, b), v), atol=1e-13)
+    np.testing.assert_allclose(rotate_between(a, b, a), b, atol=1e-13)  # a goes to b
+    np.testing.assert_allclose(np.linalg.norm(turned, axis=1), np.linalg.norm(v, axis=1), rtol=1e-13)
+    np.testing.assert_array_equal(turned[3:6], v[3:6])
+
+
 def rotation_z(deg):
     a = np.radians(deg)
     return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])

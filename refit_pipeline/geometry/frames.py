@@ -32,6 +32,7 @@ __all__ = [
     "direction_field",
     "frames_at",
     "interpolate_normals",
+    "rotate_between",
     "rotation_between",
     "smooth_normals",
     "transport",
@@ -230,8 +231,8 @@ def interpolate_normals(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray)
         Vertex normals of ``mesh``.
     """
     tri = mesh.triangles[surface.triangle]
-    nrm = np.sum(normals[tri] * surface.bary[:, :, None], axis=1)
-    return nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    nrm = np.einsum("mkc,mk->mc", normals[tri], surface.bary)
+    return nrm / np.maximum(np.sqrt(np.einsum("ij,ij->i", nrm, nrm)), 1e-300)[:, None]
 
 
 def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np.ndarray):
@@ -313,6 +314,33 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ax /= np.linalg.norm(ax, axis=1, keepdims=True)
         r[anti] = 2 * np.einsum("ma,mb->mab", ax, ax) - np.eye(3)[None]
     return r
+
+
+def rotate_between(a: np.ndarray, b: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` turned by the smallest rotations taking unit vectors ``a`` to ``b``.
+
+    The same as ``apply_rotations(rotation_between(a, b), v)`` without forming the
+    matrices (Rodrigues on the vectors: v + w × v + w × (w × v) / (1 + a·b), w = a × b).
+
+    Parameters
+    ----------
+    a, b : (m,3) float unit vectors
+    v : (m,3) float
+
+    Returns
+    -------
+    (m,3) float
+    """
+    w = np.cross(a, b)
+    c = np.einsum("ij,ij->i", a, b)
+    anti = c <= -1 + 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(anti, 0.0, 1.0 / (1.0 + c))
+    wv = np.cross(w, v)
+    out = v + wv + np.cross(w, wv) * f[:, None]
+    if anti.any():  # antiparallel: rotation_between's half turn
+        out[anti] = apply_rotations(rotation_between(a[anti], b[anti]), v[anti])
+    return out
 
 
 def transport(d: np.ndarray, frames_from: np.ndarray, ok_from: np.ndarray, frames_to: np.ndarray,

@@ -49,7 +49,7 @@ from .frames import (
     direction_field,
     frames_at,
     interpolate_normals,
-    rotation_between,
+    rotate_between,
     smooth_normals,
     transport,
     vertex_rotations,
@@ -670,6 +670,16 @@ class GarmentRefitter:
         return self.solver.shifted(np.asarray(diagonal, dtype=np.float64) - self.mass, background)
 
 
+def _row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) float: the dot product of each row of (n,3) ``a`` and ``b`` (no (n,3) temporary)."""
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _max_row_norm(a: np.ndarray) -> float:
+    """The longest row of (n,3) ``a``."""
+    return float(np.sqrt(np.max(_row_dots(a, a)))) if len(a) else 0.0
+
+
 class _RelaxRebindLoop:
     """Rounds of relax and rebind for one refit, from the warp to the fixed point.
 
@@ -702,7 +712,7 @@ class _RelaxRebindLoop:
         t0 = time.perf_counter()
         self.x, self.gap_normals = refitter.first_relax(warp, rebinder.frames[:, :, 2])
         self.t_solve += time.perf_counter() - t0
-        self.steps = [float(np.max(np.linalg.norm(self.x - warp, axis=1)))]
+        self.steps = [_max_row_norm(self.x - warp)]
         n = len(warp)
         self.gain = np.ones(n)
         self.reversals = np.zeros(n, dtype=np.int64)
@@ -724,8 +734,8 @@ class _RelaxRebindLoop:
         reversed_ = np.zeros(len(dz), dtype=bool)
         if opts.damping:
             floor = (REVERSAL_FLOOR * self.tol) ** 2
-            reversed_ = ((np.sum(dz * self.last_dz, axis=1) < 0) & (np.sum(dz * dz, axis=1) > floor)
-                         & (np.sum(self.last_dz * self.last_dz, axis=1) > floor))
+            reversed_ = ((_row_dots(dz, self.last_dz) < 0) & (_row_dots(dz, dz) > floor)
+                         & (_row_dots(self.last_dz, self.last_dz) > floor))
             gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
         # past `anneal_after` rounds, rebinding settles: targets move less every round
         gain = np.minimum(gain, opts.anneal_rate ** max(0, len(self.steps) - opts.anneal_after))
@@ -750,9 +760,9 @@ class _RelaxRebindLoop:
         else:
             both = self._relax(np.hstack([z_free, z_next]))
             x_free, x_next = both[:, :3], both[:, 3:]
-        self.residual = np.inf if x_free is None else float(np.max(np.linalg.norm(x_free - x, axis=1)))
+        self.residual = np.inf if x_free is None else _max_row_norm(x_free - x)
         self.round_residuals.append(float("nan") if x_free is None else self.residual)
-        self.rebind_residual = float(np.max(np.linalg.norm(z_free - z, axis=1)))
+        self.rebind_residual = _max_row_norm(z_free - z)
         if self.residual < tol or final:
             return False
         self.rebinder.commit(proposal)
@@ -762,7 +772,7 @@ class _RelaxRebindLoop:
             self.rebinder.locked |= self.reversals >= opts.lock_after
         self.last_dz = z_next - z
         self.z = z_next
-        self.steps.append(float(np.max(np.linalg.norm(x_next - x, axis=1))))
+        self.steps.append(_max_row_norm(x_next - x))
         self.x = x_next
         # stalled by damping or annealing: one more residual, then stop (converged only
         # if that residual says so)
@@ -861,16 +871,16 @@ class _Rebinder:
         new = self._query(query)
         frames, ok = self._frames(new)
         if self.field is None:
-            new_d = apply_rotations(rotation_between(self.frames[:, :, 2], frames[:, :, 2]), d)
+            new_d = rotate_between(self.frames[:, :, 2], frames[:, :, 2], d)
             fb = np.zeros(len(d), dtype=bool)
         else:
             new_d, fb = transport(d, self.frames, self.ok, frames, ok, opts.max_twist_deg)
         # refuse rebindings that cross a feature: a closest point that jumps much
         # farther than its query moved (across the body's medial axis, a hood between
         # head and shoulder), or one that turns the displacement sharply (over an ear)
-        moved = np.linalg.norm(query - self.last_query, axis=1)
-        jump = np.linalg.norm(new.point - surface.point, axis=1)
-        cos_turn = np.sum(new_d * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300)
+        moved = np.sqrt(_row_dots(query - self.last_query, query - self.last_query))
+        jump = np.sqrt(_row_dots(new.point - surface.point, new.point - surface.point))
+        cos_turn = _row_dots(new_d, d) / np.maximum(_row_dots(d, d), 1e-300)
         stay = (jump > opts.max_jump_ratio * moved + self.jump_floor) | (cos_turn < self.cos_max_turn)
         # a binding flipping back to the face it had two rounds ago is a two-state
         # cycle (a vertex midway between two body parts): it keeps its current face
