@@ -118,6 +118,17 @@ class Topology:
         return np.stack([key // n, key % n], axis=1)
 
     @cached_property
+    def closed(self) -> bool:
+        """Whether every edge is shared by exactly two faces in opposite directions (see :func:`.rays.is_closed`)."""
+        a = self.face_vertex_indices.astype(np.int64)
+        b = a[self.corner_next]
+        n = np.int64(max(self.n_vertices, 1))
+        directed = a * n + b
+        if np.unique(directed).size != directed.size:  # an edge used twice the same way round
+            return False
+        return bool(np.all(np.isin(b * n + a, directed)))  # every edge has its twin
+
+    @cached_property
     def vertex_face_incidence(self) -> sp.csr_matrix:
         """(n,f) sparse 0/1: vertex v is a corner of face f."""
         ones = np.ones(self.face_vertex_indices.size)

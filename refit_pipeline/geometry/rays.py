@@ -74,8 +74,11 @@ def _scene(body: Mesh, triangles: np.ndarray | None = None):
     rtcs, TriangleMesh = _embree()
     centre = 0.5 * (body.points.min(0) + body.points.max(0))
     scene = rtcs.EmbreeScene()
-    tri = body.points[body.triangles] if triangles is None else triangles
-    TriangleMesh(scene, (tri - centre).astype(np.float32))
+    if triangles is None:  # indexed: half the build time of a triangle soup, the same hits
+        TriangleMesh(scene, np.ascontiguousarray(body.points - centre, dtype=np.float32),
+                     np.ascontiguousarray(body.triangles, dtype=np.int32))
+    else:
+        TriangleMesh(scene, (triangles - centre).astype(np.float32))
     return scene, centre
 
 
@@ -83,16 +86,10 @@ def is_closed(body: Mesh) -> bool:
     """Whether every edge of ``body`` is shared by exactly two faces in opposite directions.
 
     Such a surface (watertight, manifold along edges, consistently oriented) bounds a
-    volume, and ray parity is exact on it. Points no face uses do not matter.
+    volume, and ray parity is exact on it. Points no face uses do not matter. Computed
+    once per connectivity (:attr:`.mesh.Topology.closed`): every pose shares it.
     """
-    t = body.topology
-    a = t.face_vertex_indices
-    b = a[t.corner_next]
-    n = np.int64(max(body.n_vertices, 1))
-    directed = a * n + b
-    if np.unique(directed).size != directed.size:  # an edge used twice the same way round
-        return False
-    return bool(np.all(np.isin(b * n + a, directed)))  # every edge has its twin
+    return body.topology.closed
 
 
 def _capped(body: Mesh) -> np.ndarray | None:
