@@ -267,3 +267,32 @@ def test_normal_tightness_keeps_the_gap_where_the_body_changes_within_the_relax_
     # following the lobes is distortion to this measure, yet the layout stays smoother
     # than the warp's
     assert distortion[1.0] < distortion[16.0] < warp_distortion, (distortion, warp_distortion)
+
+
+def test_a_locked_vertex_keeps_the_target_it_had():
+    """Locking (a vertex whose target kept reversing: no fixed point nearby) stops its target
+    where it is; the rest of the garment still rebinds around it."""
+    from refit_pipeline.geometry.refitter import _Rebinder, _RelaxRebindLoop, vertex_rotations
+
+    g = band_garment()
+    rng = np.random.default_rng(3)
+    target = BODY.with_points(BODY.points + rng.normal(scale=0.05, size=BODY.points.shape))
+    refitter = GarmentRefitter(g, BODY, tightness=np.full(g.n_vertices, 0.01))  # loose: 4 rounds
+    rotations = vertex_rotations(BODY, target)
+    z, d = refitter.warp(target, rotations)
+    tol = refitter.options.tolerance * refitter.bbox_diagonal
+    rebinder = _Rebinder(refitter, target, rotations, z, d)
+    loop = _RelaxRebindLoop(refitter, rebinder, z, tol)
+    assert loop.round()
+    held = np.arange(0, g.n_vertices, 7)
+    loop.gain[held] = 0.25  # as if they had reversed: the next round takes them part way
+    assert loop.round()
+    rebinder.locked[held] = True  # ...and then they lock, short of their binding's target
+    kept, before = loop.z[held].copy(), loop.z.copy()
+    while loop.round():
+        pass
+    assert len(loop.steps) >= 4  # rounds after the lock
+    np.testing.assert_array_equal(loop.z[held], kept)
+    free = np.setdiff1d(np.arange(g.n_vertices), held)
+    assert np.abs(loop.z[free] - before[free]).max() > 0.1 * tol  # the others did rebind
+    assert loop.residual < tol and np.all(np.isfinite(loop.x))

@@ -114,7 +114,8 @@ class RefitOptions:
         Refuse a rebinding back to the face a vertex had two rounds ago.
     lock_after : int
         A vertex whose rebinding target reversed direction this many times keeps its
-        binding for the rest of the refit (0: never). With damping.
+        binding, and the target it has then, for the rest of the refit (0: never). With
+        damping.
     stall_ratio : float
         The loop stops when the residual is below the tolerance (converged), or when a
         damped or annealed round moves no point by more than ``stall_ratio`` × the
@@ -690,8 +691,8 @@ class _RelaxRebindLoop:
 
     Per-vertex damping: a vertex whose target reverses direction between rounds (a
     two-state cycle over a body crease) takes half steps; one that reverses
-    ``lock_after`` times keeps its binding (no fixed point nearby: a hem vertex between
-    two legs). Past ``anneal_after`` rounds every target's step shrinks by
+    ``lock_after`` times keeps its binding and its current target (no fixed point
+    nearby: a hem vertex between two legs). Past ``anneal_after`` rounds every target's step shrinks by
     ``anneal_rate`` per round.
 
     Attributes
@@ -748,6 +749,10 @@ class _RelaxRebindLoop:
         proposal = self.rebinder.propose(x)
         self.t_rebind += time.perf_counter() - t0
         z_free = self.rebinder.target(proposal)
+        # a locked vertex keeps the target it had when it locked: closing in on its kept
+        # binding's target at its damped gain took the hoodie 1.5 more rounds for the same fit
+        locked = self.rebinder.locked
+        z_free[locked] = z[locked]
         dz = z_free - z
         gain, reversed_ = self._gains(dz)
         z_next = z + dz * gain[:, None]
