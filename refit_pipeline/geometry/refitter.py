@@ -692,8 +692,8 @@ class _RelaxRebindLoop:
     Per-vertex damping: a vertex whose target reverses direction between rounds (a
     two-state cycle over a body crease) takes half steps; one that reverses
     ``lock_after`` times keeps its binding and its current target (no fixed point
-    nearby: a hem vertex between two legs). Past ``anneal_after`` rounds every target's step shrinks by
-    ``anneal_rate`` per round.
+    nearby: a hem vertex between two legs). Past ``anneal_after`` rounds every target's
+    step shrinks by ``anneal_rate`` per round.
 
     Attributes
     ----------
