@@ -6,7 +6,7 @@ tessellation. Target bodies are smooth non-rigid deformations of the source.
 
 Usage::
 
-    python bench/bench_engine.py [--sizes 5000,20000,50000,100000,200000] [--json out.json]
+    python bench/bench_engine.py [--sizes 3000,5000,20000,50000,100000,200000] [--json out.json]
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def measure(n: int) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", default="5000,20000,50000,100000,200000")
+    ap.add_argument("--sizes", default="3000,5000,20000,50000,100000,200000")
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", default=None, help="write the table as Markdown here")
     ap.add_argument("--plot", default=None, help="write the scale curve (PNG) here")
