@@ -883,8 +883,8 @@ class _Rebinder:
         # refuse rebindings that cross a feature: a closest point that jumps much
         # farther than its query moved (across the body's medial axis, a hood between
         # head and shoulder), or one that turns the displacement sharply (over an ear)
-        moved = np.sqrt(_row_dots(query - self.last_query, query - self.last_query))
-        jump = np.sqrt(_row_dots(new.point - surface.point, new.point - surface.point))
+        step, hop = query - self.last_query, new.point - surface.point
+        moved, jump = np.sqrt(_row_dots(step, step)), np.sqrt(_row_dots(hop, hop))
         cos_turn = _row_dots(new_d, d) / np.maximum(_row_dots(d, d), 1e-300)
         stay = (jump > opts.max_jump_ratio * moved + self.jump_floor) | (cos_turn < self.cos_max_turn)
         # a binding flipping back to the face it had two rounds ago is a two-state
