@@ -767,7 +767,7 @@ class _RelaxRebindLoop:
             x_free, x_next = both[:, :3], both[:, 3:]
         self.residual = np.inf if x_free is None else _max_row_norm(x_free - x)
         self.round_residuals.append(float("nan") if x_free is None else self.residual)
-        self.rebind_residual = _max_row_norm(z_free - z)
+        self.rebind_residual = _max_row_norm(dz)
         if self.residual < tol or final:
             return False
         self.rebinder.commit(proposal)
