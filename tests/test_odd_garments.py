@@ -72,10 +72,36 @@ def test_unused_garment_points_do_not_hold_up_the_loop(sample):
     assert r.convergence()["locked_vertices"] == clean.convergence()["locked_vertices"]  # not reported as locked
 
 
+@pytest.mark.parametrize("jitter", [0.0, 1e-12])
+def test_unused_garment_points_stay_out_of_the_system(sample, jitter):
+    # points no face uses (here 40 on a line, 5 diagonals away, all bound to one body face)
+    # join no seam set or layer cluster: such a set's affine fit is degenerate and its weight
+    # ~1/R^4 huge (1e13 here), which left the factorisation to round-off (it failed on one
+    # CPU). Their rows hold only their tightness, so they follow their targets exactly;
+    # the same with every input jittered by 1e-12 relative
+    src, tgt, g, w, clean = sample
+    gg, _ = ob.stray_points(g, g, far=5.0)
+    rng = np.random.default_rng(1)
+    gg = type(gg)(gg.points * (1 + jitter * rng.standard_normal(gg.points.shape)), gg.face_vertex_counts,
+                  gg.face_vertex_indices, name=gg.name)
+    rf = GarmentRefitter(gg, src, OPTS, tightness=_pad(w, gg.n_vertices))
+    n = g.n_vertices
+    assert all(np.all(members < n) for members, _ in rf.sets)
+    rows = rf.system[n:gg.n_vertices].tocsr()
+    rows.eliminate_zeros()
+    assert np.array_equal(np.diff(rows.indptr), np.ones(gg.n_vertices - n, dtype=int))
+    assert np.array_equal(rows.indices, np.arange(n, gg.n_vertices))
+    np.testing.assert_array_equal(rows.data, rf.mass[n:])
+    r = rf.refit(tgt)
+    dev = np.linalg.norm(r.points[:n] - clean.points, axis=1)
+    assert np.percentile(dev, 99) <= 2.5e-3 * g.bbox_diagonal()
+
+
 def test_damaged_garment_values_are_bad_input(tmp_path):
     # values a damaged file still parses as finite numbers: the sample skirt with 500 bytes of
-    # its point data flipped reads at frame 3 as points up to 1.4e23 and leaves the system
-    # unfactorable (was: LinAlgError, exit 4); one line naming the garment, InputError
+    # its point data flipped reads at frame 3 as points up to 1.4e23. Refused by their
+    # distance to the body, before any system is built: whether such a system factors is
+    # round-off (it did on one CPU and not on another); one line naming the garment
     from refit_pipeline.errors import InputError
     from refit_pipeline.usd.mesh import load_mesh
 
@@ -86,8 +112,35 @@ def test_damaged_garment_values_are_bad_input(tmp_path):
     g, w = load_mesh(tmp_path / "skirt.usdc", "/Garment/Skirt", 3)
     assert np.all(np.isfinite(g.points)) and np.abs(g.points).max() > 1e20
     src = load_mesh(ASSETS / "characters" / "adult_female_baked.usdc", "/Character/Body", 3)[0]
-    with pytest.raises(InputError, match=r"skirt\.usdc:/Garment/Skirt: its relaxation system cannot be factored"):
-        GarmentRefitter(g, src, RefitOptions(), tightness=w)
+    for mode in ("full", "warp"):  # the warp alone would carry them too
+        with pytest.raises(InputError, match=r"skirt\.usdc:/Garment/Skirt: points lie up to 1\.\d+e\+23 from the "
+                                             r"source body's bounding box, more than 1000 times the body's size"):
+            GarmentRefitter(g, src, RefitOptions(mode=mode), tightness=w)
+
+
+def test_garment_reach_limit_is_a_margin_not_round_off():
+    # the limit sits many orders of magnitude from both a real garment and damaged values:
+    # the sample skirt passes with its farthest point at most 1 body size out, a point moved
+    # to 1e4 body sizes out is refused, and jittering either by 1e-12 changes nothing
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.geometry.bodies import MAX_GARMENT_REACH, check_garment_reach
+    from refit_pipeline.geometry.mesh import Mesh
+    from refit_pipeline.usd.mesh import load_mesh
+
+    g, _ = load_mesh(ASSETS / "garments" / "skirt.usdc", "/Garment/Skirt", 1)
+    src = load_mesh(ASSETS / "characters" / "adult_female_baked.usdc", "/Character/Body", 1)[0]
+    size = src.bbox_diagonal()
+    rng = np.random.default_rng(0)
+    for jitter in (0.0, 1e-12):
+        pts = g.points * (1 + jitter * rng.standard_normal(g.points.shape))
+        check_garment_reach(Mesh(pts, g.face_vertex_counts, g.face_vertex_indices, name="skirt"), src)
+        far = pts.copy()
+        far[0] = src.points.max(0) + 10 * MAX_GARMENT_REACH * size
+        with pytest.raises(InputError, match="skirt: points lie up to"):
+            check_garment_reach(Mesh(far, g.face_vertex_counts, g.face_vertex_indices, name="skirt"), src)
+    lo, hi = src.points.min(0), src.points.max(0)
+    gap = np.linalg.norm(np.maximum(np.maximum(lo - g.points, g.points - hi), 0), axis=1).max()
+    assert gap < 1.0 * size < MAX_GARMENT_REACH * size  # a margin of 1000x
 
 
 @pytest.fixture(scope="module")

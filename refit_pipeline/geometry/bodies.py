@@ -11,10 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import TopologyError
+from ..errors import InputError, TopologyError
 from .mesh import Mesh
 
-__all__ = ["check_body"]
+__all__ = ["check_body", "check_garment_reach", "MAX_GARMENT_REACH"]
+
+#: Farthest a garment point any face uses may lie from the source body's bounding box, in
+#: the body's bounding-box diagonals. A real garment lies within a fraction of one; a
+#: damaged file that still parses as finite numbers gives points like 1e23, which would
+#: leave the relaxation's definiteness to round-off (weights spanning 1e90).
+MAX_GARMENT_REACH = 1e3
 
 
 def check_body(body: Mesh, role: str = "body") -> None:
@@ -54,3 +60,35 @@ def check_body(body: Mesh, role: str = "body") -> None:
         raise TopologyError(
             f"{body.name or role}: {int(bad.sum())} edges join faces wound in opposite directions "
             f"(e.g. vertices {e // n}-{e % n}); the {role}'s faces must be consistently oriented")
+
+
+def check_garment_reach(garment: Mesh, body: Mesh, role: str = "garment") -> None:
+    """Refuse a garment whose used points lie absurdly far from the body it is fitted on.
+
+    Parameters
+    ----------
+    garment : Mesh
+        Points no face uses are not checked (they follow the warp and touch no system).
+    body : Mesh
+        The source body.
+    role : str
+        What the garment is, for the message when it has no name.
+
+    Raises
+    ------
+    InputError
+        Naming the garment, how far its farthest point lies and the limit, in the body's
+        size (:data:`MAX_GARMENT_REACH` bounding-box diagonals).
+    """
+    pts = garment.points[garment.topology.used_vertices]
+    if pts.size == 0:
+        return
+    lo, hi = body.points.min(0), body.points.max(0)
+    size = float(np.linalg.norm(hi - lo))
+    # distance of each point to the body's bounding box (0 inside it)
+    reach = float(np.linalg.norm(np.maximum(np.maximum(lo - pts, pts - hi), 0.0), axis=1).max())
+    if not reach <= MAX_GARMENT_REACH * size:
+        raise InputError(
+            f"{garment.name or role}: points lie up to {reach:.3g} from the source body's bounding box, more than "
+            f"{MAX_GARMENT_REACH:g} times the body's size ({size:.3g}): damaged point values, or a garment of "
+            "another scene")

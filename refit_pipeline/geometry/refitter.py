@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from .affine import SetTerms, affine_laplacian, affine_set_terms, ring_weights
 from .binding import BodyProximity, SurfacePoints
-from .bodies import check_body
+from .bodies import check_body, check_garment_reach
 from .frames import (
     apply_rotations,
     blend_rotations,
@@ -410,6 +410,7 @@ class GarmentRefitter:
         check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
+        check_garment_reach(self.garment, source_body)
         self.source = source_body
         self.source_key = pose_key(source_body)
         self.timings: dict[str, float] = {}

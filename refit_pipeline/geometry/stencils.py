@@ -176,10 +176,15 @@ def layer_clusters(mesh: Mesh, body_topology, binding_faces: np.ndarray) -> list
     Returns
     -------
     list of (c_i,) int arrays with c_i >= 5 (fewer points always fit an affine map).
+    Points no face uses belong to no sheet and to no cluster: a few of them bound to one
+    body face (a modelling leftover, often on a line) would make a set whose affine fit is
+    degenerate and whose weight ~ 1/R⁴ is huge, so the system's definiteness would hang on
+    round-off.
     """
     binding_faces = np.asarray(binding_faces, dtype=np.int64)
+    used = mesh.topology.used_vertices
     sheets = sheet_labels(mesh, binding_faces)
-    pair = np.unique(np.stack([binding_faces, sheets], 1), axis=0)
+    pair = np.unique(np.stack([binding_faces[used], sheets[used]], 1), axis=0)
     faces, n_sheets = np.unique(pair[:, 0], return_counts=True)
     multi = faces[n_sheets >= 2]
     if multi.size == 0:
@@ -188,7 +193,7 @@ def layer_clusters(mesh: Mesh, body_topology, binding_faces: np.ndarray) -> list
     face_vertex = t.vertex_face_incidence.T.tocsr()  # (faces, body vertices)
     hubs = np.unique(face_vertex[multi].indices)  # body vertices of multi-sheet faces
     n = mesh.n_vertices
-    bound = sp.csr_matrix((np.ones(n), (binding_faces, np.arange(n))), shape=(t.n_faces, n))
+    bound = sp.csr_matrix((np.ones(used.size), (binding_faces[used], used)), shape=(t.n_faces, n))
     members = (face_vertex[:, hubs].T @ bound).tocsr()  # (hubs, n): garment vertices around each hub
     members.sort_indices()
     sizes = np.diff(members.indptr)
