@@ -120,9 +120,14 @@ def test_run_json_summarises_every_task(config_file, assets, capsys):
     assert _cli("validate", config_file, "--json", root / "validate.json") == 0
     gate = [r for r in json.loads((root / "validate.json").read_text())["results"]
             if r["check"] == "refitPipeline:EdgeDistortion" and r["subject"] == "outputs.shirt.wide"]
-    worst = max(gate, key=lambda r: r["value"])
+    # the same tie rule on validate's figures (the frames repeat one pose: their figures are
+    # 1e-13 apart, and which is larger is round-off)
+    from refit_pipeline.pipeline.quality import worst_frame
+
+    by_frame = {float(r["frame"]): r["value"] for r in gate}
+    worst = worst_frame(by_frame)
     q = tasks["upper__wide"]["quality"]["shirt"]
-    assert q["worst_frame"] == worst["frame"] and q["edge_distortion_p95"] == pytest.approx(worst["value"], rel=1e-4)
+    assert float(q["worst_frame"]) == worst and q["edge_distortion_p95"] == pytest.approx(by_frame[worst], rel=1e-4)
     # a re-run reports the same figures from the manifest, without seconds
     capsys.readouterr()
     assert _cli("run", config_file, "--progress", "none", "--json", "-") == 0
@@ -188,3 +193,17 @@ def test_shell_completion_offers_config_names(config_file):
     assert _complete(f"refit-pipeline plan {config_file.name} --out", cwd) == ["--output-dir"]  # not --output
     assert _complete("refit-pipeline validate --jo", cwd) == []
     assert _complete("refit-pipeline as", cwd) == ["assemble"]
+
+
+def test_worst_frame_breaks_ties_by_the_earliest_frame():
+    from refit_pipeline.pipeline.quality import TIE_RELATIVE, quality_summary, worst_frame
+
+    assert worst_frame({}) is None
+    assert worst_frame({3.0: 0.2, 1.0: 0.1, 2.0: 0.3}) == 2.0  # a clear maximum wins wherever it is
+    # figures 1e-13 apart (one pose repeated): the earliest frame, whichever bit is larger
+    assert worst_frame({2.0: 0.07518106417382683, 1.0: 0.07518106417380263, 3.0: 0.0751810641696988}) == 1.0
+    assert worst_frame({1.0: 0.5, None: 0.5}) is None  # the default value sorts first
+    # the tie band is a margin, not round-off: 10x the band apart is a real difference
+    assert worst_frame({1.0: 1.0, 2.0: 1.0 + 10 * TIE_RELATIVE}) == 2.0
+    q = quality_summary({2.0: {"edge_distortion_p95": {"g": 0.3 + 1e-14}}, 1.0: {"edge_distortion_p95": {"g": 0.3}}})
+    assert q == {"g": {"edge_distortion_p95": 0.3, "worst_frame": "1"}}

@@ -41,6 +41,32 @@ def edge_distortion_p95(rests: list[np.ndarray], points: list[np.ndarray], edges
     return float(np.percentile(np.abs(r / med - 1.0), 95)) if med > 0 else 0.0
 
 
+#: Figures within this relative difference of the largest are tied; the earliest frame wins.
+#: The same pose repeated over frames gives figures 1e-13 apart whose order is round-off
+#: (refit points in float64 here, the float32 ones written to the task file in ``validate``).
+TIE_RELATIVE = 1e-6
+
+
+def worst_frame(values: dict) -> Any:
+    """The frame whose figure is largest, the earliest of those tied with it.
+
+    Parameters
+    ----------
+    values : {time: float}
+        One figure per frame; times are time codes (float) or None for the default, which
+        sorts first. ``run`` and ``validate`` figures pick the same frame by this rule.
+
+    Returns
+    -------
+    The chosen time (a key of ``values``), or None when ``values`` is empty.
+    """
+    if not values:
+        return None
+    times = sorted(values, key=lambda t: float("-inf") if t is None else float(t))
+    top = max(values.values())
+    return next(t for t in times if values[t] >= top - TIE_RELATIVE * abs(top))
+
+
 def quality_summary(stats: dict) -> dict[str, dict[str, Any]]:
     """Per garment, the worst frame's edge distortion: ``{garment: {"edge_distortion_p95", "worst_frame"}}``.
 
@@ -50,12 +76,15 @@ def quality_summary(stats: dict) -> dict[str, dict[str, Any]]:
     """
     from refit_pipeline.usd.layers import CONVERGENCE_DIGITS, frame_key
 
+    per_garment: dict[str, dict] = {}  # garment -> {time: figure}
+    for t, s in stats.items():
+        for garment, value in s.get("edge_distortion_p95", {}).items():
+            per_garment.setdefault(garment, {})[t] = float(value)
     out: dict[str, dict[str, Any]] = {}
-    for t in sorted(stats, key=lambda t: float("-inf") if t is None else t):
-        for garment, value in stats[t].get("edge_distortion_p95", {}).items():
-            value = float(f"{value:.{CONVERGENCE_DIGITS}g}")
-            if garment not in out or value > out[garment]["edge_distortion_p95"]:
-                out[garment] = {"edge_distortion_p95": value, "worst_frame": frame_key(t)}
+    for garment, values in per_garment.items():
+        t = worst_frame(values)
+        out[garment] = {"edge_distortion_p95": float(f"{values[t]:.{CONVERGENCE_DIGITS}g}"),
+                        "worst_frame": frame_key(t)}
     return out
 
 
