@@ -6,27 +6,58 @@ A config is validated on load. Every error names the file, line, column and key:
 
 Unknown keys are errors (``extra="forbid"`` on every model). Paths inside a config are
 relative to the config file.
+
+The YAML is read within limits (:mod:`.yaml_marks`: MAX_CONFIG_BYTES, MAX_NODES, MAX_DEPTH,
+no alias cycles), so a hostile file is a ConfigError like any other; merge keys (``<<``)
+follow the YAML merge spec. Names that become output file names must fit the output file
+system.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from refit_pipeline.errors import ConfigError
+from refit_pipeline.files import temp_token
 from refit_pipeline.pipeline.frame_ranges import parse_frames
 from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
+from refit_pipeline.pipeline.yaml_marks import (  # noqa: F401 - the limits are part of the config's interface
+    MAX_CONFIG_BYTES,
+    MAX_DEPTH,
+    MAX_NODES,
+    Loc,
+    Marks,
+    compose,
+    dotted,
+    read_text,
+)
 
 SCHEMA_VERSION = 1
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
                             description="An identifier: letters, digits and _, not starting with a digit. "
                                         "Used as a variant name and in file names.")]
-PrimPath = Annotated[str, Field(pattern=r"^/", description="An absolute USD prim path, e.g. /Character/Body.")]
+
+
+def _no_control_characters(value: str) -> str:
+    """A path as given, refused if it holds a control character (NUL, tab, newline, DEL...).
+
+    YAML escapes (``"a\\0b"``) can put them in a string; the OS and USD cannot open such paths.
+    """
+    bad = next((c for c in value if ord(c) < 0x20 or ord(c) == 0x7F), None)
+    if bad is not None:
+        raise ValueError(f"control character U+{ord(bad):04X} in a path (at offset {value.index(bad)})")
+    return value
+
+
+FilePath = Annotated[str, AfterValidator(_no_control_characters)]
+PrimPath = Annotated[str, Field(pattern=r"^/", description="An absolute USD prim path, e.g. /Character/Body."),
+                     AfterValidator(_no_control_characters)]
 
 
 class _Strict(BaseModel):
@@ -36,7 +67,7 @@ class _Strict(BaseModel):
 class CharacterSpec(_Strict):
     """A character: the stage holding its body and the body prim."""
 
-    stage: str = Field(description="USD stage file, relative to the config file.")
+    stage: FilePath = Field(description="USD stage file, relative to the config file.")
     prim: PrimPath | None = Field(
         None, description="Body Mesh, or a prim (e.g. a UsdSkel SkelRoot) with exactly one Mesh "
                           "under it. Default: the stage's defaultPrim.")
@@ -91,7 +122,7 @@ class QualitySpec(_Strict):
 class GarmentSpec(_Strict):
     """A garment: its stage, mesh prim(s), the character it was modelled on, and refit settings."""
 
-    stage: str = Field(description="USD stage file, relative to the config file.")
+    stage: FilePath = Field(description="USD stage file, relative to the config file.")
     prim: PrimPath | list[PrimPath] | None = Field(
         None, description="Garment Mesh prim(s), or a prim whose Mesh descendants are the garment. "
                           "All must share one root prim. Default: the stage's defaultPrim.")
@@ -171,7 +202,7 @@ class SkinTransferSpec(_Strict):
 class OutputSpec(_Strict):
     """Where and how results are written."""
 
-    directory: str = Field("refit_output", description="Output directory, relative to the config file.")
+    directory: FilePath = Field("refit_output", description="Output directory, relative to the config file.")
     variant_set: Name = Field("fit", description="Name of the variant set on the garment's root prim.")
     arc: Literal["reference", "payload"] = Field(
         "reference", description="How the assembly brings in the untouched garment asset.")
@@ -255,73 +286,9 @@ class LoadedConfig:
         return out
 
 
-# -- YAML with source marks ---------------------------------------------------------------------
+# -- errors at their source marks ----------------------------------------------------------------
 
-Loc = tuple[Any, ...]
-
-
-class _Marks(dict):
-    """{key path tuple: (line, column)} (1-based) for every mapping key and sequence item."""
-
-
-def _compose(text: str, filename: str) -> tuple[Any, _Marks]:
-    try:
-        loader = yaml.SafeLoader(text)
-    except yaml.reader.ReaderError as exc:  # a control character: checked before parsing starts
-        line = text.count("\n", 0, exc.position) + 1
-        col = exc.position - (text.rfind("\n", 0, exc.position) + 1) + 1
-        raise ConfigError(f"{filename}:{line}:{col}: invalid YAML: unacceptable character "
-                          f"#x{exc.character:04x}") from None
-    marks = _Marks()
-    try:
-        node = loader.get_single_node()
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"{filename}:{mark.line + 1}:{mark.column + 1}" if mark else filename
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{where}: invalid YAML: {problem}") from None
-    finally:
-        loader.dispose()
-    if node is None:
-        raise ConfigError(f"{filename}: empty config")
-
-    def build(n: yaml.Node, path: Loc) -> Any:
-        marks.setdefault(path, (n.start_mark.line + 1, n.start_mark.column + 1))
-        if isinstance(n, yaml.MappingNode):
-            loader.flatten_mapping(n)  # YAML merge keys (<<)
-            out: dict[Any, Any] = {}
-            for k, v in n.value:
-                key = loader.construct_object(k, deep=True)
-                if not isinstance(key, (str, int, float, bool)) or key is None:
-                    raise ConfigError(f"{filename}:{k.start_mark.line + 1}:{k.start_mark.column + 1}: "
-                                      "mapping keys must be scalars")
-                if key in out:
-                    raise ConfigError(f"{filename}:{k.start_mark.line + 1}:{k.start_mark.column + 1}: "
-                                      f"{_dotted(path + (key,))}: duplicate key")
-                marks[path + (key,)] = (k.start_mark.line + 1, k.start_mark.column + 1)
-                out[key] = build(v, path + (key,))
-            return out
-        if isinstance(n, yaml.SequenceNode):
-            return [build(v, path + (i,)) for i, v in enumerate(n.value)]
-        try:
-            return loader.construct_object(n, deep=True)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{filename}:{n.start_mark.line + 1}: {_dotted(path)}: {exc}") from None
-
-    return build(node, ()), marks
-
-
-def _dotted(loc: Loc) -> str:
-    parts: list[str] = []
-    for seg in loc:
-        if isinstance(seg, int):
-            parts.append(f"[{seg}]")
-        else:
-            parts.append(("." if parts else "") + str(seg))
-    return "".join(parts) or "<root>"
-
-
-def _locate(loc: Loc, marks: _Marks, missing: bool) -> tuple[Loc, tuple[int, int]]:
+def _locate(loc: Loc, marks: Marks, missing: bool) -> tuple[Loc, tuple[int, int]]:
     """Map a pydantic error location onto the YAML: (real key path, (line, col)).
 
     Pydantic inserts union-branch names (``'list[str]'``, ``'literal['all']'``) into
@@ -337,11 +304,32 @@ def _locate(loc: Loc, marks: _Marks, missing: bool) -> tuple[Loc, tuple[int, int
     return path, marks.get(path, (1, 1))
 
 
-def _format_pydantic(exc: ValidationError, marks: _Marks, filename: str) -> list[str]:
-    grouped: dict[Loc, tuple[tuple[int, int], list[str]]] = {}
+#: pydantic error types that only say a value is not of one union branch's type
+_WRONG_TYPE = {"string_type", "list_type", "dict_type", "int_type", "float_type", "bool_type",
+               "literal_error", "none_required"}
+
+
+def _located_errors(exc: ValidationError, marks: Marks) -> list[tuple[Loc, tuple[int, int], dict]]:
+    """(key path, (line, col), pydantic error) of every error, without union-branch noise.
+
+    When one branch of a union (``prim: str | list[str]``) accepted the value's type and found
+    a problem in it or inside it (``prim[0]``), the other branches' "not a list" errors at the
+    value are dropped. A value no branch accepts keeps them all ("a string; or a list").
+    """
+    located = []
     for err in exc.errors():
+        path, pos = _locate(tuple(err["loc"]), marks, err["type"] == "missing")
+        located.append((path, pos, err))
+    explained = {path[:i] for path, _, _ in located for i in range(len(path))}  # errors under it
+    explained |= {path for path, _, err in located if err["type"] not in _WRONG_TYPE}  # a real one at it
+    return [(path, pos, err) for path, pos, err in located
+            if not (err["type"] in _WRONG_TYPE and path in explained)]
+
+
+def _format_pydantic(exc: ValidationError, marks: Marks, filename: str) -> list[str]:
+    grouped: dict[Loc, tuple[tuple[int, int], list[str]]] = {}
+    for path, pos, err in _located_errors(exc, marks):
         missing = err["type"] == "missing"
-        path, pos = _locate(tuple(err["loc"]), marks, missing)
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
         elif missing:
@@ -351,9 +339,25 @@ def _format_pydantic(exc: ValidationError, marks: _Marks, filename: str) -> list
         entry = grouped.setdefault(path, (pos, []))
         if msg not in entry[1]:
             entry[1].append(msg)
-    lines = [f"{filename}:{pos[0]}:{pos[1]}: {_dotted(path)}: {'; or '.join(msgs)}"
+    lines = [f"{filename}:{pos[0]}:{pos[1]}: {dotted(path)}: {'; or '.join(msgs)}"
              for path, (pos, msgs) in sorted(grouped.items(), key=lambda kv: kv[1][0])]
     return lines
+
+
+#: Bytes the writers add to an output file name for its temporary or probe file,
+#: ``<name>.<pid>@<host>.tmp<ext>`` or ``.probe`` (refit_pipeline/files.py): a 7-digit pid and
+#: a host name of up to 25 bytes. A longer name of this host counts in full.
+TEMP_SUFFIX_BYTES = 40
+
+#: Longest frame label in farm chunk and record file names, ``<target>.<label>.<ext>``
+#: (MAX_LABEL in refit_pipeline/pipeline/farm.py: longer labels are hashed to fit).
+CHUNK_LABEL_BYTES = 40
+
+#: The file system's limits when the output folder's cannot be asked (Linux's values).
+NAME_MAX_FALLBACK = 255
+PATH_MAX_FALLBACK = 4096
+
+_PID_MAX = 4_194_304  # the largest pid Linux hands out: 7 digits in temporary file names
 
 
 def _cross_errors(cfg: Config, loaded: LoadedConfig) -> list[tuple[Loc, str]]:
@@ -361,11 +365,11 @@ def _cross_errors(cfg: Config, loaded: LoadedConfig) -> list[tuple[Loc, str]]:
     errs: list[tuple[Loc, str]] = []
     chars = cfg.characters
     for name, c in chars.items():
-        if not loaded.resolve(c.stage).is_file():
-            errs.append((("characters", name, "stage"), f"file not found: {loaded.resolve(c.stage)}"))
+        if (why := _stage_error(loaded, c.stage)) is not None:
+            errs.append((("characters", name, "stage"), why))
     for name, g in cfg.garments.items():
-        if not loaded.resolve(g.stage).is_file():
-            errs.append((("garments", name, "stage"), f"file not found: {loaded.resolve(g.stage)}"))
+        if (why := _stage_error(loaded, g.stage)) is not None:
+            errs.append((("garments", name, "stage"), why))
         if g.source not in chars:
             errs.append((("garments", name, "source"), f"unknown character {g.source!r}"))
         if g.targets != "all":
@@ -387,7 +391,105 @@ def _cross_errors(cfg: Config, loaded: LoadedConfig) -> list[tuple[Loc, str]]:
             elif loaded.targets_of(m) != loaded.targets_of(members[0]):
                 errs.append((("garments", m, "targets"), f"layer group {unit!r}: targets differ from "
                              f"{members[0]}'s"))
-    return errs
+    return errs + _file_name_errors(cfg, loaded)
+
+
+def _stage_error(loaded: LoadedConfig, rel: str) -> str | None:
+    """Why a stage path names no readable file, or None if it does (never raises)."""
+    try:
+        path = loaded.resolve(rel)
+        if path.is_file():
+            return None
+    except OSError as exc:  # name too long, a folder on the way not searchable...
+        return f"cannot open {rel}: {exc.strerror or exc}"
+    except RuntimeError as exc:  # ~user of an unknown user
+        return f"cannot open {rel}: {exc}"
+    return f"file not found: {path}"
+
+
+def _nbytes(text: str) -> int:
+    return len(os.fsencode(text))
+
+
+def _fs_limits(directory: Path) -> tuple[int, int]:
+    """(NAME_MAX, PATH_MAX) of the file system of ``directory``'s nearest existing ancestor."""
+    probe = directory
+    while not os.path.exists(probe) and probe != probe.parent:
+        probe = probe.parent
+
+    def ask(name: str, fallback: int) -> int:
+        try:
+            value = os.pathconf(probe, name)
+        except (OSError, ValueError):  # not supported here, or not an option of this OS
+            return fallback
+        return value if value > 0 else fallback  # -1: no limit reported
+
+    return ask("PC_NAME_MAX", NAME_MAX_FALLBACK), ask("PC_PATH_MAX", PATH_MAX_FALLBACK)
+
+
+def check_output_names(loaded: LoadedConfig, directory: str) -> None:
+    """Refuse an output folder given on the command line (``--output-dir``) in which the
+    config's names would make file names or paths too long (see :func:`_file_name_errors`).
+
+    Raises
+    ------
+    ConfigError
+        ``--output-dir: ...`` or naming the config key of the name that does not fit.
+    """
+    errs = _file_name_errors(loaded.model, loaded, directory)
+    if errs:
+        loc, msg = errs[0]
+        where = "--output-dir" if loc == ("output", "directory") else f"{loaded.path}: {dotted(loc)}"
+        raise ConfigError(f"{where}: {msg} (with --output-dir {directory})")
+
+
+def _file_name_errors(cfg: Config, loaded: LoadedConfig, directory: str | None = None) -> list[tuple[Loc, str]]:
+    """Names that make output file names or paths longer than the file system allows.
+
+    Garment, layer group and target character names become file and folder names:
+    ``tasks/<garment>/<target>[.<label>].<ext>``, ``records/<unit>/<target>.<label>.json``
+    and ``garments/<garment>.<ext>``, each also with a temporary-file suffix while written.
+    """
+    out = cfg.output
+    directory = out.directory if directory is None else directory
+    try:
+        out_dir = loaded.resolve(directory)
+    except (OSError, RuntimeError) as exc:  # ~user of an unknown user
+        return [(("output", "directory"), f"cannot resolve {directory}: {getattr(exc, 'strerror', None) or exc}")]
+    name_max, path_max = _fs_limits(out_dir)
+    temp = max(TEMP_SUFFIX_BYTES, _nbytes(f".{temp_token(_PID_MAX)}.probe"))
+    garment_extra = 1 + len(out.assembly_format) + temp  # <garment>.usda + temporary suffix
+    target_extra = 2 + CHUNK_LABEL_BYTES + max(len(out.task_format), len("json")) + temp  # <t>.<label>.<ext>
+    units = loaded.units()
+    targets = dict.fromkeys(t for _, members in units for t in loaded.targets_of(members[0]) if t in cfg.characters)
+    names: list[tuple[Loc, str, int]] = [(("garments", g), g, garment_extra) for g in cfg.garments]
+    names += [(("garments", members[0], "layer_group"), unit, 0)  # records/<group>/, at its first garment
+              for unit, members in units if cfg.garments[members[0]].layer_group is not None]
+    names += [(("characters", t), t, target_extra) for t in targets]
+    errs = [(loc, _too_long(_nbytes(name), extra, name_max)) for loc, name, extra in names
+            if _nbytes(name) + extra > name_max]
+    errs += [(("output", "directory"), f"name too long: a folder name in it is {_nbytes(part)} bytes (the file "
+              f"system allows {name_max} bytes per file name)") for part in out_dir.parts if _nbytes(part) > name_max]
+    if errs:
+        return errs
+    g = max(_nbytes(n) for n in cfg.garments)
+    t = max((_nbytes(n) for n in targets), default=0)
+    u = max(_nbytes(n) for n, _ in units)
+    base = _nbytes(str(out_dir))
+    longest = max(base + len("/garments/") + g + garment_extra,
+                  base + len("/tasks/") + g + 1 + t + target_extra if targets else 0,
+                  base + len("/records/") + u + 1 + t + target_extra if targets else 0)
+    if longest >= path_max:  # PATH_MAX counts the terminating NUL
+        return [(("output", "directory"), f"path too long: output files in it need paths of up to {longest} "
+                 f"bytes (the file system allows {path_max - 1} bytes per path)")]
+    return []
+
+
+def _too_long(nbytes: int, extra: int, name_max: int) -> str:
+    if not extra:
+        return f"name too long: {nbytes} bytes (the file system allows {name_max} bytes per file name)"
+    return (f"name too long: {nbytes} bytes, at most {name_max - extra} here (output file names add up to "
+            f"{extra} bytes to it; the file system allows {name_max} bytes per file name)")
 
 
 def load_config(path: str | Path) -> LoadedConfig:
@@ -396,20 +498,12 @@ def load_config(path: str | Path) -> LoadedConfig:
     Raises
     ------
     ConfigError
-        Unreadable file, invalid YAML, or schema violations; the message has one line
-        per problem, each ``file:line:col: key.path: what is wrong``.
+        Unreadable, too large or too deep file, invalid YAML, or schema violations; the
+        message has one line per problem, each ``file:line:col: key.path: what is wrong``.
     """
     path = Path(path)
     display = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{display}: cannot read config: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        line = exc.object[:exc.start].count(b"\n") + 1
-        raise ConfigError(f"{display}:{line}: cannot read config: not UTF-8 text "
-                          f"(byte 0x{exc.object[exc.start]:02x})") from None
-    data, marks = _compose(text, display)
+    data, marks = compose(read_text(path, display), display)
     if not isinstance(data, dict):
         raise ConfigError(f"{display}:1:1: the config must be a mapping of keys")
     if "version" in data and data["version"] != SCHEMA_VERSION:
@@ -426,7 +520,7 @@ def load_config(path: str | Path) -> LoadedConfig:
         lines = []
         for loc, msg in errs:
             line, col = marks.get(loc, marks.get(loc[:-1], (1, 1)))
-            lines.append(f"{display}:{line}:{col}: {_dotted(loc)}: {msg}")
+            lines.append(f"{display}:{line}:{col}: {dotted(loc)}: {msg}")
         raise ConfigError("\n".join(lines))
     return loaded
 
