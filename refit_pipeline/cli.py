@@ -91,19 +91,20 @@ def _config_names(kind: str):
     """Shell completion of config names (``--garment``, ``--target``) from the CONFIG given so far."""
 
     def complete(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[str]:
-        import yaml
+        from refit_pipeline.pipeline.yaml_marks import read_yaml
 
         # while an option waits for its value, click leaves the arguments unparsed in ctx.args
         config = ctx.params.get("config") or next((a for a in ctx.args if a.endswith((".yaml", ".yml"))), "")
-        try:
-            with open(config, encoding="utf-8") as fh:
-                data = yaml.safe_load(fh)
-        except (OSError, yaml.YAMLError):
+        try:  # the config loader's limits: a hostile file must not hang or crash the shell's completion
+            data = read_yaml(config)
+        except ConfigError:
             return []
         if not isinstance(data, dict):
             return []
         section = data.get("garments" if kind == "garment" else "characters")
-        names = list(section) if isinstance(section, dict) else []
+        if not isinstance(section, dict):
+            return []
+        names = list(section)
         if kind == "garment":  # a layer group name selects its members
             names += [g["layer_group"] for g in section.values() if isinstance(g, dict) and g.get("layer_group")]
         return sorted({str(n) for n in names if str(n).startswith(incomplete)})
@@ -471,7 +472,9 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
 @cli.command("report", short_help="Render every refit of a config into an offline HTML page.")
 @click.argument("config", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False), metavar="DIR",
-              help="Report folder to write (index.html, report.json, img/); an earlier report there is replaced.")
+              help="Report folder to write (index.html, report.json, img/, .refit-report): new, empty, or a "
+                   "report this tool wrote (replaced). Any other folder, or one holding the config, an input "
+                   "stage or the refit outputs, is refused (exit 2).")
 @_garment_filter()
 @_target_filter()
 @_frames_option()
