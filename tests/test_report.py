@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,8 @@ from PIL import Image
 from browser import find_browser, load_page
 from conftest import SYNTHETIC_CONFIG, tree_hashes
 from refit_pipeline.cli import main
+from refit_pipeline.errors import ConfigError
+from refit_pipeline.report import SIGNATURE, build_report
 from refit_pipeline.report.pictures import GARMENT_COLORS, SKIN
 from synthetic_stages import write_sample_like_set
 
@@ -138,6 +141,16 @@ def test_report_replaces_an_earlier_report_and_nothing_else(refit_run, tmp_path)
     assert srcs and all("wide_" not in s for s in srcs)
     assert {p.name for p in out.rglob("*wide*")} == set()  # the old report's images went with it
     assert not list(tmp_path.glob(".r.*"))  # no temporary folders left
+    _assert_signed(out)
+
+
+def _assert_signed(folder):
+    """``folder`` holds a signature listing exactly every other file and folder in it."""
+    sig = json.loads((folder / SIGNATURE).read_text())
+    assert sig["tool"] == "refit-pipeline report" and sig["format"] == 1
+    on_disk = sorted(p.relative_to(folder).as_posix() + ("/" if p.is_dir() else "")
+                     for p in folder.rglob("*") if p.name != SIGNATURE)
+    assert sig["entries"] == on_disk and "index.html" in on_disk and "report.json" in on_disk
 
 
 def test_not_a_report_folder_is_refused(refit_run, tmp_path, capsys):
@@ -145,7 +158,7 @@ def test_not_a_report_folder_is_refused(refit_run, tmp_path, capsys):
     out = tmp_path / "docs"
     out.mkdir()
     (out / "notes.txt").write_text("keep me")
-    assert main(["-q", "report", str(config), "-o", str(out)]) == 3
+    assert main(["-q", "report", str(config), "-o", str(out)]) == 2  # a bad -o: usage
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(out) in err[0] and "not a report folder" in err[0]
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
@@ -155,9 +168,152 @@ def test_not_a_report_folder_is_refused(refit_run, tmp_path, capsys):
 def test_report_into_the_refit_outputs_is_refused(refit_run, capsys):
     root, config = refit_run
     before = tree_hashes(root / "out")
-    assert main(["-q", "report", str(config), "-o", str(root / "out")]) == 3
+    assert main(["-q", "report", str(config), "-o", str(root / "out")]) == 2
     assert "must not be" in capsys.readouterr().err
     assert tree_hashes(root / "out") == before
+
+
+def _refused(argv, capsys, folder) -> str:
+    """Run ``report`` expecting the usage exit code and one line naming ``folder``; return the line."""
+    assert main(["-q", "report", *map(str, argv)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(folder) in err[0] and "Traceback" not in err[0], err
+    return err[0]
+
+
+def test_folder_with_an_index_html_and_user_files_is_kept(refit_run, tmp_path, capsys):
+    """A wiki or project folder with its own index.html is not a report: refused, every byte kept."""
+    _, config = refit_run
+    wiki = tmp_path / "wiki"
+    (wiki / "notes").mkdir(parents=True)
+    (wiki / "index.html").write_text("<html>team wiki</html>")
+    (wiki / "README.md").write_text("keep me")
+    (wiki / "notes" / "monday.md").write_text("minutes")
+    before = tree_hashes(wiki)
+    line = _refused([config, "-o", wiki], capsys, wiki)
+    assert "not a report folder this tool wrote" in line and "README.md" in line and "notes/" in line
+    assert tree_hashes(wiki) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["wiki"]  # no temporary or .old sibling
+
+
+@pytest.fixture
+def project_copy(refit_run, tmp_path):
+    """The run's config and stages copied to ``tmp_path/project``, each folder with an index.html
+    (a README page); the refits stay where the run wrote them (``--output-dir``)."""
+    root, _ = refit_run
+    project = tmp_path / "project"
+    shutil.copytree(root, project, ignore=lambda d, names: [n for n in names if n == "out" or "report" in n])
+    for folder in (tmp_path, project, project / "garments"):
+        (folder / "index.html").write_text("<html>README</html>")
+    return project, root / "out"
+
+
+@pytest.mark.parametrize("where", ["config folder", "stage folder", "link to the config folder",
+                                   "parent of the config folder"])
+def test_folder_holding_the_inputs_is_refused(project_copy, tmp_path, capsys, where):
+    """-o the project itself (`-o "$PWD"`), a stage folder, a link to one or an ancestor: nothing removed."""
+    project, refits = project_copy
+    out = {"config folder": project, "stage folder": project / "garments",
+           "link to the config folder": tmp_path / "link", "parent of the config folder": tmp_path}[where]
+    if where.startswith("link"):
+        out.symlink_to(project, target_is_directory=True)
+    before = tree_hashes(tmp_path)
+    line = _refused([project / "config.yaml", "--output-dir", refits, "-o", out], capsys, out)
+    assert "must not hold the run's inputs" in line
+    assert tree_hashes(tmp_path) == before
+    assert {p.name for p in tmp_path.iterdir()} <= {"index.html", "project", "link"}  # no temporary or .old
+
+
+def test_report_folder_with_a_user_file_is_refused_next_time(refit_run, tmp_path, capsys):
+    _, config = refit_run
+    out = tmp_path / "r"
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
+    (out / "notes.txt").write_text("my notes")
+    (out / "img" / "shirt" / "marked_up.png").write_bytes(b"not the report's")
+    before = tree_hashes(out)
+    line = _refused([config, "-o", out, "--target", "wide"], capsys, out)
+    assert "did not write" in line and "notes.txt" in line and "img/shirt/marked_up.png" in line
+    assert tree_hashes(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+def test_an_empty_folder_is_used(refit_run, tmp_path):
+    _, config = refit_run
+    out = tmp_path / "empty"
+    out.mkdir()
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
+    _assert_signed(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]
+
+
+def test_a_file_at_the_report_path_is_refused(refit_run, tmp_path):
+    _, config = refit_run
+    out = tmp_path / "report"
+    out.write_text("a file")
+    with pytest.raises(ConfigError, match="exists and is not a folder"):
+        build_report(config, out)
+    assert out.read_text() == "a file"
+
+
+def _unsign(refit_run, tmp_path) -> Path:
+    """A report as an older version wrote it: index.html, report.json, img/ and no signature."""
+    _, config = refit_run
+    out = tmp_path / "old"
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
+    (out / SIGNATURE).unlink()
+    return out
+
+
+def test_a_report_of_an_older_version_is_replaced(refit_run, tmp_path):
+    _, config = refit_run
+    out = _unsign(refit_run, tmp_path)
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "tall"]) == 0
+    _assert_signed(out)
+    assert not list(out.rglob("*wide*"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]
+
+
+@pytest.mark.parametrize("change", ["extra image", "foreign report.json", "extra top-level file"])
+def test_an_older_report_with_anything_else_is_refused(refit_run, tmp_path, capsys, change):
+    _, config = refit_run
+    out = _unsign(refit_run, tmp_path)
+    if change == "extra image":
+        (out / "img" / "mine.png").write_bytes(b"png")
+    elif change == "foreign report.json":
+        (out / "report.json").write_text(json.dumps({"title": "my own page"}))
+    else:
+        (out / "TODO").write_text("x")
+    before = tree_hashes(out)
+    assert "not a report folder this tool wrote" in _refused([config, "-o", out], capsys, out)
+    assert tree_hashes(out) == before
+
+
+def test_a_file_dropped_in_during_the_swap_is_kept(refit_run, tmp_path, monkeypatch, caplog):
+    """The old report is deleted entry by entry from what was checked: a file added after the check stays."""
+    import refit_pipeline.report as report_mod
+
+    _, config = refit_run
+    out = tmp_path / "r"
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
+    checked = report_mod._replaceable
+    calls = []
+
+    def check_then_drop(final):
+        found = checked(final)
+        calls.append(final)
+        if len(calls) == 2:  # the check right before the swap: a user saves a file just after it
+            (final / "late.txt").write_text("saved just now")
+        return found
+
+    monkeypatch.setattr(report_mod, "_replaceable", check_then_drop)
+    assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
+    assert len(calls) == 2
+    _assert_signed(out)
+    kept = [p for p in tmp_path.iterdir() if p.name != "r"]
+    assert len(kept) == 1 and kept[0].name.startswith(".r.old-")
+    assert [p.relative_to(kept[0]).as_posix() for p in kept[0].rglob("*")] == ["late.txt"]
+    assert (kept[0] / "late.txt").read_text() == "saved just now"
+    assert "kept aside" in caplog.text
 
 
 def test_missing_refits_are_shown_not_fatal(tmp_path):

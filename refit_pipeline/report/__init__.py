@@ -2,9 +2,13 @@
 
 ``refit-pipeline report CONFIG -o DIR`` (or :func:`build_report`) reads the outputs a run
 wrote, compares every garment x target x frame with the garment as modelled, renders it
-(:mod:`.pictures`) and writes ``DIR/index.html`` (:mod:`.page`), ``DIR/report.json`` and
-``DIR/img/``. The folder is built next to ``DIR`` and swapped in at the end, so a reader
-never sees half a report.
+(:mod:`.pictures`) and writes ``DIR/index.html`` (:mod:`.page`), ``DIR/report.json``,
+``DIR/img/`` and ``DIR/.refit-report``, the signature: a JSON file listing every file and
+folder the report wrote. The folder is built next to ``DIR`` and swapped in at the end, so
+a reader never sees half a report.
+
+``DIR`` is replaced only when this tool can prove it wrote everything in it
+(:mod:`.folder`); anything else is refused before any work.
 """
 
 from __future__ import annotations
@@ -20,12 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from refit_pipeline.errors import InputError
+from refit_pipeline.report.folder import SIGNATURE, hidden_sibling, replace_dir, report_folder, write_signature
 
 log = logging.getLogger(__name__)
 
 VIEWS = ("front", "side", "back")  # the detail sheets' columns
 
-__all__ = ["build_report", "ReportSummary"]
+__all__ = ["build_report", "ReportSummary", "SIGNATURE"]
 
 
 @dataclass
@@ -45,22 +50,6 @@ def _frame_label(t: float | None) -> str:
     return "static" if t is None else f"{t:g}"
 
 
-def _check_replaceable(final: Path) -> None:
-    """Refuse to replace a folder that is not an earlier report (or empty)."""
-    if final.exists() and not (final.is_dir() and ((final / "index.html").is_file() or not any(final.iterdir()))):
-        raise InputError(f"{final}: exists and is not a report folder (no index.html); choose another -o")
-
-
-def _replace_dir(tmp: Path, final: Path) -> None:
-    """Swap the finished ``tmp`` folder in for ``final`` (kept intact until the swap)."""
-    old = final.with_name(f".{final.name}.old-{os.getpid()}")
-    if final.exists():
-        _check_replaceable(final)
-        os.replace(final, old)
-    os.replace(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments: list[str] | None = None,
                  targets: list[str] | None = None, frames: str | None = None, refits_dir: str | None = None,
                  heat: str = "distortion", worst: int = 6, tile_width: int = 140, detail_width: int = 200,
@@ -70,7 +59,8 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     Parameters
     ----------
     config : path of the YAML config the run used.
-    out : report folder (created; an earlier report there is replaced).
+    out : report folder: created, or replaced if it is empty or a report this tool wrote
+        (its ``.refit-report`` signature lists everything in it); anything else is refused.
     garments, targets, frames : the same selections as ``run``.
     refits_dir : where the run wrote (default: the config's ``output.directory``).
     heat : {'gap', 'distortion'}, the heat map shown on the grid tiles.
@@ -82,7 +72,9 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     Raises
     ------
     ConfigError
-        The config does not load or a selection is unknown.
+        The config does not load or a selection is unknown; or ``out`` is refused: it
+        holds the config, an input stage or the refit output folder, or it exists and is
+        not a report folder this tool wrote (nothing is written or removed then).
     InputError
         No refit outputs at all, or an input stage cannot be read.
     """
@@ -99,17 +91,13 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     t0 = time.perf_counter()
     cfg = load_config(config)
     plan = make_plan(cfg, garments=garments, targets=targets, frames=frames, out_dir=refits_dir)
+    out = report_folder(out, plan, config)  # refused before any work
     by_unit = unit_tasks(plan)
     if not any(plan.assembly_file(g).is_file() for ts in by_unit.values() for g in ts[0].garments):
         raise InputError(f"{plan.out_dir}: no refit outputs (no garments/*.{cfg.model.output.assembly_format}); "
                          f"run `refit-pipeline run {config}` first")
-    out = Path(out).absolute()
-    if out == plan.out_dir.absolute() or out in plan.out_dir.absolute().parents:
-        raise InputError(f"{out}: the report folder must not be (or contain) the refit output folder")
-    _check_replaceable(out)  # before any work
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    tmp = hidden_sibling(out, "tmp")
     (tmp / "img").mkdir(parents=True)
     job = _Job(str(config), garments, targets, frames, refits_dir, str(out), str(tmp), heat, tile_width,
                detail_width)
@@ -150,7 +138,8 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
                                      "failed": c.failed, "severity": None if c.problem else c.severity, "problem": c.problem, "state": c.state, "tile": c.tile,
                                      "detail": c.detail, "strip": c.strip, "links": c.links} for c in s.cells]}
                          for s in sections]}, indent=2, default=_json_default) + "\n")
-        _replace_dir(tmp, out)
+        write_signature(tmp, __version__)
+        replace_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
