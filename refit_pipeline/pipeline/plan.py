@@ -342,6 +342,10 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
         if bad:
             raise ConfigError(f"--target: unknown character {bad[0]!r} "
                               f"(known: {', '.join(model.characters)})")
+    if out_dir is not None:  # the config's own output.directory was checked when it loaded
+        from refit_pipeline.pipeline.config import check_output_names
+
+        check_output_names(cfg, out_dir)
     base_out = cfg.resolve(out_dir if out_dir is not None else model.output.directory)
     bodies = {n: BodyRef(n, str(cfg.resolve(c.stage)), c.prim) for n, c in model.characters.items()}
     solver = model.solver.model_dump()
@@ -369,26 +373,60 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
             except InputError as exc:  # an unreadable stage fails its tasks, not the whole plan
                 task.error = Failure.of(exc)
             plan.tasks.append(task)
-    _refuse_overwriting_inputs(plan)
+    _refuse_overwriting_inputs(plan, "output.directory" if out_dir is None else "--output-dir")
     plan.manifest = Manifest(base_out / MANIFEST_NAME)
     return plan
 
 
-def _refuse_overwriting_inputs(plan: Plan) -> None:
-    """An output path must never be one of the input layers (sources are never changed)."""
-    used = {plan.sources[t.unit] for t in plan.tasks} | {t.target for t in plan.tasks}
-    stages = {g.stage for g in plan.garments.values()} | {plan.bodies[c].stage for c in used}
-    inputs = {os.path.realpath(s) for s in stages}
+#: Folders of the output directory where the tool writes files whose names it does not
+#: know in advance: chunk files and records for whatever label ``run --task`` is given. No
+#: input layer may live there. (Assemblies in ``garments/`` have known names: checked one by one.)
+OUTPUT_SUBDIRS = ("tasks", "records")
+
+
+def input_files(plan: Plan) -> set[str]:
+    """Real paths of every stage the config names (used by the plan or not) and of their layers.
+
+    The layers are the pre-flight's (:func:`layer_files`, cached): no stage is read again.
+    An unreadable stage contributes its own path only.
+    """
+    cfg = plan.config
+    stages = {str(cfg.resolve(g.stage)) for g in cfg.model.garments.values()} | {b.stage for b in plan.bodies.values()}
+    files = {os.path.realpath(s) for s in stages}
     for s in stages:
         try:
-            inputs.update(os.path.realpath(f) for f in _cached_layer_files(s))
+            files.update(os.path.realpath(f) for f in _cached_layer_files(s))
         except InputError:
             pass  # an unreadable stage fails its tasks; its own path is still protected
-    outputs = [p for t in plan.tasks for p in t.outputs.values()]  # selected or not
-    outputs += [str(plan.assembly_file(g)) for g in plan.garments] + [str(plan.out_dir / MANIFEST_NAME)]
-    for p in outputs:
-        if os.path.realpath(p) in inputs:
-            raise ConfigError(f"{plan.config.path}: output.directory: output file {p} would overwrite an input layer")
+    return files
+
+
+def _refuse_overwriting_inputs(plan: Plan, out_key: str) -> None:
+    """No path the plan can write may be an input layer (sources are never changed).
+
+    Checked: the manifest, every task file (selected or not), every assembly layer, and
+    everything under :data:`OUTPUT_SUBDIRS` (chunk files and records of every chunk label).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``out_key`` (``output.directory`` or ``--output-dir``) and the input layer.
+    """
+    out_dir = Path(os.path.realpath(plan.out_dir))
+    owned = [out_dir / d for d in OUTPUT_SUBDIRS]
+    outputs = {os.path.realpath(p) for t in plan.tasks for p in t.outputs.values()}
+    outputs |= {os.path.realpath(plan.assembly_file(g)) for g in plan.garments}
+    outputs.add(os.path.realpath(plan.out_dir / MANIFEST_NAME))
+    inputs = sorted(input_files(plan))
+    for f in inputs:
+        if f in outputs:
+            raise ConfigError(f"{plan.config.path}: {out_key}: output file {f} would overwrite an input layer")
+    for f in inputs:
+        inside = next((d for d in owned if Path(f).is_relative_to(d)), None)
+        if inside is not None:
+            raise ConfigError(f"{plan.config.path}: {out_key}: input layer {f} lies in the output folder "
+                              f"{inside}, whose files this tool writes and replaces; move it or choose another "
+                              f"output folder")
 
 
 def task_key(plan: Plan, task: Task) -> str:

@@ -463,6 +463,31 @@ def farm_task_nan_target(p: Project) -> None:
     p.argv += ["--task", "shirt@1-3"]
 
 
+def _body_in_output_folder(p: Project, rel: str) -> None:
+    """The target body moved to ``farm/<rel>``, inside a run's output folder ``farm``."""
+    body = p.path("farm") / rel
+    body.parent.mkdir(parents=True)
+    p.path("characters/wide.usdc").rename(body)
+    edit_config(p, "wide: {stage: characters/wide.usdc", f"wide: {{stage: farm/{rel}")
+    edit_config(p, "output: {directory: out}", "output: {directory: farm}")
+
+
+def farm_chunk_file_over_input(p: Project) -> None:
+    # the chunk file `run --task shirt@1-3` writes is the target body's stage
+    _body_in_output_folder(p, "tasks/shirt/wide.1-3.usdc")
+    p.argv += ["--task", "shirt@1-3"]
+
+
+def farm_record_over_input(p: Project) -> None:
+    _body_in_output_folder(p, "records/shirt/wide.1-3.json")
+    p.argv += ["--task", "shirt@1-3"]
+
+
+def input_in_output_tasks_folder(p: Project) -> None:
+    # not a path any task writes today, but one a chunk of another label would (or a sweep might)
+    _body_in_output_folder(p, "tasks/shirt/wide.usdc.d/body.usdc")
+
+
 def assemble_before_tasks(p: Project) -> None:
     p.argv = ["assemble", str(p.config)]
 
@@ -673,6 +698,15 @@ CASES: list[Case] = [
     Case("farm-task-nan-points-on-target", "farm", farm_task_nan_target, EXIT_INPUT,
          r"^error: task shirt__wide@1-3: .*{root}/characters/wide\.usdc:/Character/Body.* not finite",
          "characters/wide.usdc"),
+    Case("farm-chunk-file-over-input", "farm", farm_chunk_file_over_input, EXIT_USAGE,
+         r"^config error: {cfg}: output\.directory: input layer {root}/farm/tasks/shirt/wide\.1-3\.usdc lies in the "
+         r"output folder {root}/farm/tasks, whose files this tool writes", "farm/tasks/shirt/wide.1-3.usdc"),
+    Case("farm-record-over-input", "farm", farm_record_over_input, EXIT_USAGE,
+         r"^config error: {cfg}: output\.directory: input layer {root}/farm/records/shirt/wide\.1-3\.json lies in "
+         r"the output folder {root}/farm/records,", "farm/records/shirt/wide.1-3.json"),
+    Case("input-in-output-tasks-folder", "farm", input_in_output_tasks_folder, EXIT_USAGE,
+         r"^config error: {cfg}: output\.directory: input layer {root}/farm/tasks/shirt/wide\.usdc\.d/body\.usdc lies "
+         r"in the output folder", "farm/tasks/shirt/wide.usdc.d/body.usdc"),
     Case("assemble-before-tasks-ran", "farm", assemble_before_tasks, EXIT_INCOMPLETE,
          r"^error: task shirt__wide not done: frames 1-3$", "shirt__wide"),
     Case("one-off-refit-nan-points-on-target", "one-off", one_off_nan_target, EXIT_INPUT,
