@@ -290,7 +290,7 @@ def test_an_older_report_with_anything_else_is_refused(refit_run, tmp_path, caps
 
 def test_a_file_dropped_in_during_the_swap_is_kept(refit_run, tmp_path, monkeypatch, caplog):
     """The old report is deleted entry by entry from what was checked: a file added after the check stays."""
-    import refit_pipeline.report as report_mod
+    import refit_pipeline.report.folder as report_mod
 
     _, config = refit_run
     out = tmp_path / "r"
