@@ -159,3 +159,28 @@ def test_one_bad_file_fails_only_its_tasks(tmp_path):
     assert (project.out / "tasks/shirt/wide.usdc").is_file() and (project.out / "garments/shirt.usda").is_file()
     assert set(json.loads((project.out / "manifest.json").read_text())["tasks"]) == {"shirt__wide"}
     assert not (project.out / "garments/jacket.usda").exists()
+
+
+@pytest.mark.parametrize("mode", ["full", "warp"])
+def test_an_absurd_target_fails_only_its_own_task_in_every_mode(tmp_path, mode):
+    """One rule for a target the refit cannot use (here: 1e30 times the source's size, whose
+    closest points leave Embree's float32 range), whatever the solver mode: that target's
+    task fails with one line naming its stage (exit 3); the unit's other target is refit."""
+    from bad_inputs.cases import BODY, edit_config, set_points
+
+    project = make_project(tmp_path / "project")
+    huge = project.path("characters/huge.usdc")
+    huge.write_bytes(project.path("characters/wide.usdc").read_bytes())
+    set_points(huge, BODY, lambda p: p * 1e30)
+    edit_config(project, "garments:", "  huge: {stage: characters/huge.usdc, prim: /Character/Body}\ngarments:")
+    edit_config(project, "targets: [wide]", "targets: [wide, huge]")
+    edit_config(project, "solver: {max_iterations: 5}", f"solver: {{max_iterations: 5, mode: {mode}}}")
+    before = source_state(project.root, project.out)
+    proc = run_cli(project.argv)
+    assert "Traceback" not in proc.stderr and "internal error" not in proc.stderr, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 3 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"error: task shirt__huge: frame 1: {huge}:") and "more than 1000 times" in lines[0]
+    assert (project.out / "tasks/shirt/wide.usdc").is_file() and not (project.out / "tasks/shirt/huge.usdc").exists()
+    assert set(json.loads((project.out / "manifest.json").read_text())["tasks"]) == {"shirt__wide"}
+    assert source_state(project.root, project.out) == before

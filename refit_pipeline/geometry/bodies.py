@@ -14,13 +14,19 @@ import numpy as np
 from ..errors import InputError, TopologyError
 from .mesh import Mesh
 
-__all__ = ["check_body", "check_garment_reach", "MAX_GARMENT_REACH"]
+__all__ = ["check_body", "check_garment_reach", "check_target_scale", "MAX_GARMENT_REACH", "MAX_SCALE_RATIO"]
 
 #: Farthest a garment point any face uses may lie from the source body's bounding box, in
 #: the body's bounding-box diagonals. A real garment lies within a fraction of one; a
 #: damaged file that still parses as finite numbers gives points like 1e23, which would
 #: leave the relaxation's definiteness to round-off (weights spanning 1e90).
 MAX_GARMENT_REACH = 1e3
+
+#: Largest ratio between the source and a target body's sizes (bounding-box diagonals), either
+#: way. Characters differ by a few times at most (units are converted before); a body 1e30
+#: times its source's size is damaged values, and its closest-point queries leave Embree's
+#: float32 range (every query then misses and falls back to a search over all triangles).
+MAX_SCALE_RATIO = 1e3
 
 
 def check_body(body: Mesh, role: str = "body") -> None:
@@ -92,3 +98,18 @@ def check_garment_reach(garment: Mesh, body: Mesh, role: str = "garment") -> Non
             f"{garment.name or role}: points lie up to {reach:.3g} from the source body's bounding box, more than "
             f"{MAX_GARMENT_REACH:g} times the body's size ({size:.3g}): damaged point values, or a garment of "
             "another scene")
+
+
+def check_target_scale(source: Mesh, target: Mesh) -> None:
+    """Refuse a target body whose size is absurd next to the source body's.
+
+    Raises
+    ------
+    InputError
+        Naming the target and both sizes, when the ratio of the bounding-box diagonals
+        exceeds :data:`MAX_SCALE_RATIO` either way (or is not finite).
+    """
+    a, b = source.bbox_diagonal(), target.bbox_diagonal()
+    if not (b <= MAX_SCALE_RATIO * a and a <= MAX_SCALE_RATIO * b):
+        raise InputError(f"{target.name or 'target body'}: its size ({b:.3g}) is more than {MAX_SCALE_RATIO:g} "
+                         f"times from the source body's ({a:.3g}): damaged point values, or a body of another scene")

@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from .affine import SetTerms, affine_laplacian, affine_set_terms, ring_weights
 from .binding import BodyProximity, SurfacePoints
-from .bodies import check_body, check_garment_reach
+from .bodies import check_body, check_garment_reach, check_target_scale
 from .frames import (
     apply_rotations,
     blend_rotations,
@@ -345,6 +345,20 @@ def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, def
     return w * area / float(length) ** 4
 
 
+def _require_finite(points: np.ndarray, target_body: Mesh) -> None:
+    """Refuse a refit whose points are not all finite, in any mode: the target is bad input.
+
+    Raises
+    ------
+    InputError
+        Naming the target body (its mesh name: ``file:prim`` in the pipeline).
+    """
+    if not np.all(np.isfinite(points)):
+        bad = int((~np.isfinite(points)).any(axis=1).sum())
+        raise InputError(f"{target_body.name or 'target body'}: the refit to it gave non-finite points "
+                         f"({bad} vertices; degenerate input geometry)")
+
+
 def _require_area(mesh: Mesh, role: str) -> None:
     """Refuse a mesh whose faces all have zero area: it has collapsed to a point or a line.
 
@@ -567,6 +581,7 @@ class GarmentRefitter:
         t0 = time.perf_counter()
         check_same_connectivity(self.source, target_body)
         _require_area(target_body, "target body")
+        check_target_scale(self.source, target_body)
         target_key = pose_key(target_body)
         rotations = _BODY_POSES.get(("rotations", self.source_key, target_key),
                                     lambda: vertex_rotations(self.source, target_body))
@@ -574,6 +589,7 @@ class GarmentRefitter:
         timings = {"warp": time.perf_counter() - t0}
         tol = opts.tolerance * self.bbox_diagonal
         if opts.mode == "warp" or opts.max_iterations == 0:
+            _require_finite(z, target_body)
             return RefitResult(z, self.split(z), 0, True, [], z.copy(), timings, tolerance=tol)
 
         t1 = time.perf_counter()
@@ -590,8 +606,7 @@ class GarmentRefitter:
             x, report = self.settle(x, target_body, rebinder.proximity)
             timings["intersections"] = time.perf_counter() - tc
         timings["total"] = time.perf_counter() - t0
-        if not np.all(np.isfinite(x)):  # pragma: no cover - would be a solver bug
-            raise FloatingPointError("refit produced non-finite points")
+        _require_finite(x, target_body)
         return RefitResult(x, self.split(x), len(loop.steps), loop.residual < tol, loop.steps, z, timings,
                            rebinder.fallbacks, report, residual=loop.residual,
                            rebind_residual=loop.rebind_residual, tolerance=tol, refused=rebinder.refused,
@@ -746,6 +761,7 @@ class _RelaxRebindLoop:
     def round(self) -> bool:
         """One rebind + relax round; False once the loop is done."""
         opts, tol, x, z = self.opts, self.tol, self.x, self.z
+        _require_finite(x, self.rebinder.body)  # before its closest points: no query of a NaN
         t0 = time.perf_counter()
         proposal = self.rebinder.propose(x)
         self.t_rebind += time.perf_counter() - t0

@@ -306,13 +306,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 del bodies[name], results[name], convergence[name], stats[name]
                 continue
             seconds = _time.perf_counter() - started
-            parts = res.garment_points if len(pieces) > 1 else [res.points]
-            if not all(np.isfinite(w).all() for w in parts):  # never write a corrupt output
-                failed[name] = Failure.of(InputError(
-                    f"frame {'default' if t is None else f'{t:g}'}: the refit to {bodies[name].ref.stage} "
-                    "gave non-finite points (degenerate input geometry)"))
-                del bodies[name], results[name], convergence[name], stats[name]
-                continue
+            parts = res.garment_points if len(pieces) > 1 else [res.points]  # finite: refit() refuses others
             for (g, p), world in zip(owner, parts):
                 local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
                 results[name][g][p.path][t] = local
