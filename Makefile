@@ -6,17 +6,31 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the runtime dependencies; tests and benchmarks add the dev extra
 RUN_STAMP := $(VENV)/.installed-run
 
-.PHONY: install browser strace lint test test-all demo report bench bench-blender assets clean
+.PHONY: install constraints browser strace lint test test-all demo report bench bench-blender assets clean
 
-$(RUN_STAMP): pyproject.toml
+# every install takes the versions the suite is tested with (constraints.txt, refreshed on
+# purpose by `make constraints`), so a fresh machine gets the same numerics as CI
+CONSTRAINTS := constraints.txt
+
+$(RUN_STAMP): pyproject.toml $(CONSTRAINTS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e .
+	$(PY) -m pip install -q -c $(CONSTRAINTS) -e .
 	touch $(RUN_STAMP)
 
-$(STAMP): pyproject.toml $(RUN_STAMP)
-	$(PY) -m pip install -q -e '.[dev]'
+$(STAMP): pyproject.toml $(CONSTRAINTS) $(RUN_STAMP)
+	$(PY) -m pip install -q -c $(CONSTRAINTS) -e '.[dev]'
 	touch $(STAMP)
+
+# re-resolve every dependency from pyproject.toml alone, in a scratch venv, and write the
+# versions to constraints.txt; then `make test` and commit both
+constraints:
+	rm -rf .venv-constraints && $(PYTHON) -m venv .venv-constraints
+	.venv-constraints/bin/python -m pip install -q --upgrade pip
+	.venv-constraints/bin/python -m pip install -q -e '.[dev]'
+	{ sed -n '1,2p' $(CONSTRAINTS); .venv-constraints/bin/python -m pip freeze --exclude-editable \
+	  | grep -iv '^refit' | grep -v ' @ ' | LC_ALL=C sort -f; } > $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS) && rm -rf .venv-constraints
 
 install: $(STAMP)
 
