@@ -277,7 +277,9 @@ def test_a_locked_vertex_keeps_the_target_it_had():
     g = band_garment()
     rng = np.random.default_rng(3)
     target = BODY.with_points(BODY.points + rng.normal(scale=0.05, size=BODY.points.shape))
-    refitter = GarmentRefitter(g, BODY, tightness=np.full(g.n_vertices, 0.01))  # loose: 4 rounds
+    # loose (4 rounds); one reach everywhere, so the rounds do not hang on the reach rule
+    refitter = GarmentRefitter(g, BODY, RefitOptions(loose_gap=0, min_reach_edges=0),
+                               tightness=np.full(g.n_vertices, 0.01))
     rotations = vertex_rotations(BODY, target)
     z, d = refitter.warp(target, rotations)
     tol = refitter.options.tolerance * refitter.bbox_diagonal
@@ -296,3 +298,35 @@ def test_a_locked_vertex_keeps_the_target_it_had():
     free = np.setdiff1d(np.arange(g.n_vertices), held)
     assert np.abs(loop.z[free] - before[free]).max() > 0.1 * tol  # the others did rebind
     assert loop.residual < tol and np.all(np.isfinite(loop.x))
+
+
+def test_looseness_doubles_the_reach_at_its_gap_and_leaves_the_body_alone():
+    from refit_pipeline.geometry.refitter import looseness
+
+    ell = 0.2
+    s = looseness(np.array([0.0, 0.5 * ell, ell, 3 * ell]), ell, loose_gap=0.5)
+    reach = ell * s ** -0.25  # at tightness 1
+    np.testing.assert_allclose(reach, ell * np.array([1.0, 2.0, 5.0, 37.0]), rtol=1e-12)
+    assert np.array_equal(looseness(np.array([0.0, 1.0]), ell, loose_gap=0), np.ones(2))
+
+
+def test_coarse_cap_is_the_tightness_whose_reach_is_min_reach_edges_edges():
+    from refit_pipeline.geometry.refitter import coarse_cap
+
+    g = band_garment()
+    h = g.mean_edge_lengths()
+    assert np.all(h > 0)
+    cap = coarse_cap(g, 0.3, min_reach_edges=2.0)
+    np.testing.assert_allclose(0.3 * cap ** -0.25, 2.0 * h, rtol=1e-12)  # reach at the cap: two edges
+    assert np.all(np.isinf(coarse_cap(g, 0.3, min_reach_edges=0)))
+
+
+def test_looseness_scales_the_relaxation_tightness_not_the_gap_tightness():
+    g = band_garment()
+    off = GarmentRefitter(g, BODY, RefitOptions())
+    on = GarmentRefitter(g, BODY, RefitOptions(loose_gap=0.5))
+    gap = off.binding.distance
+    assert gap.max() > 0.25 * off.relax_length  # the band stands off the sphere somewhere
+    assert np.all(on.mass <= off.mass) and np.all(on.mass[gap > 0.25 * off.relax_length]
+                                                  < 0.5 * off.mass[gap > 0.25 * off.relax_length])
+    np.testing.assert_allclose(on.normal_mass, off.normal_mass, rtol=1e-15)

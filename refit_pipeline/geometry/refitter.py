@@ -59,7 +59,7 @@ from .pose_cache import PoseCache, pose_key
 from .solver import SchurSolver
 from .stencils import Stencils, layer_clusters, one_ring_stencils, panel_outlines
 
-__all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "tightness_weights"]
+__all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "coarse_cap", "looseness", "tightness_weights"]
 
 Mode = Literal["full", "relax", "warp"]
 
@@ -129,6 +129,19 @@ class RefitOptions:
     cluster_weight : float
         Stiffness of each layer cluster's affine fit, relative to the bending energy of
         the garment area it covers.
+    loose_gap : float
+        Looseness: where the garment stands off the source body, the relaxation reaches
+        farther. The tightness of the relaxation (not of the gap, see
+        ``normal_tightness``) is scaled by (1 + (g / (loose_gap ℓ))²)^-4, g the vertex's
+        distance to the source body, so its reach ℓ w^(-1/4) grows to
+        ℓ (1 + (g / (loose_gap ℓ))²): unchanged where the garment hugs the body, doubled
+        at a gap of ``loose_gap`` ℓ. 0 (default) turns it off: one reach for every vertex.
+        Not on by default yet: on the sample garments it lowers crumpling by 10-20 % but
+        raises the gap error (docs/BENCHMARKS.md, "Looseness").
+    min_reach_edges : float
+        The coarse limit: the relaxation (and the gap's) reach at least this many of a
+        vertex's own mean edge length, whatever its tightness (the tightness is capped
+        where ℓ w^(-1/4) would be shorter). 0 (default) turns it off.
     normal_tightness : float
         κ, how much tighter the garment keeps its gap to the body than its place along
         it: each relaxation is followed by one of the offsets across the body (along the
@@ -185,6 +198,8 @@ class RefitOptions:
     refuse_flips: bool = True
     set_weight: float = 1.0
     cluster_weight: float = 1.0
+    loose_gap: float = 0.0
+    min_reach_edges: float = 0.0
     normal_tightness: float = 16.0
     solver: str = "auto"
 
@@ -207,6 +222,8 @@ class RefitOptions:
             raise ValueError("RefitOptions.set_weight and cluster_weight must be >= 0")
         if not self.normal_tightness >= 1:
             raise ValueError("RefitOptions.normal_tightness must be >= 1")
+        if not (self.loose_gap >= 0 and self.min_reach_edges >= 0):
+            raise ValueError("RefitOptions.loose_gap and min_reach_edges must be >= 0")
 
     @property
     def use_seams(self) -> bool:
@@ -310,6 +327,67 @@ def _vertex_areas(garment: Mesh) -> np.ndarray:
     return np.maximum(np.where(used, area, mean), 1e-6 * mean)
 
 
+def user_tightness(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0) -> np.ndarray:
+    """(n,) float: the user's tightness weights, checked (``default`` everywhere when None).
+
+    Raises
+    ------
+    InputError
+        Not one per vertex, not finite, or not > 0.
+    """
+    if user_weights is None:
+        return np.full(garment.n_vertices, float(default))
+    w = np.asarray(user_weights, dtype=np.float64).reshape(-1)
+    if w.size != garment.n_vertices:
+        raise InputError(f"{garment.name}: {w.size} tightness weights for {garment.n_vertices} vertices")
+    if not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise InputError(f"{garment.name}: tightness weights must be finite and > 0")
+    return w
+
+
+def looseness(gap: np.ndarray, length: float, loose_gap: float = 0.5) -> np.ndarray:
+    """(n,) float in (0, 1]: the tightness scale that lengthens the reach where the garment is loose.
+
+    s = (1 + (g / (loose_gap ℓ))²)^-4 makes the reach ℓ (w s)^(-1/4) = ℓ w^(-1/4) (1 + (g /
+    (loose_gap ℓ))²): unchanged on the body, doubled at a gap of ``loose_gap`` ℓ.
+
+    Parameters
+    ----------
+    gap : (n,) float
+        Each vertex's distance to the source body (its binding distance), scene units.
+    length : float
+        ℓ in scene units.
+    loose_gap : float
+        0 turns the rule off (s = 1).
+    """
+    g = np.asarray(gap, dtype=np.float64)
+    if not loose_gap > 0:
+        return np.ones(g.shape)
+    return (1.0 + (g / (loose_gap * length)) ** 2) ** -4.0
+
+
+def coarse_cap(garment: Mesh, length: float, min_reach_edges: float = 2.0) -> np.ndarray:
+    """(n,) float: the largest tightness each vertex's mesh resolves (inf: no limit).
+
+    A tightness above (ℓ / (min_reach_edges h_v))⁴, h_v the mean length of the vertex's
+    edges, would make the reach ℓ w^(-1/4) shorter than ``min_reach_edges`` edges: too short
+    for the mesh to resolve, so a coarse garment would relax less than its subdivisions.
+
+    Parameters
+    ----------
+    garment : Mesh
+    length : float
+        ℓ in scene units.
+    min_reach_edges : float
+        0 turns the limit off. Points no face uses have no limit.
+    """
+    if not min_reach_edges > 0:
+        return np.full(garment.n_vertices, np.inf)
+    h = garment.mean_edge_lengths()
+    with np.errstate(divide="ignore", over="ignore"):  # unused points and collapsed edges: inf
+        return (length / (min_reach_edges * h)) ** 4
+
+
 def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0,
                       length: float = 1.0, areas: np.ndarray | None = None) -> np.ndarray:
     """Per-vertex tightness m_v = w_v × vertex area / ℓ⁴.
@@ -334,15 +412,7 @@ def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, def
     (n,) float, positive.
     """
     area = _vertex_areas(garment) if areas is None else areas
-    if user_weights is None:
-        w = np.full(garment.n_vertices, float(default))
-    else:
-        w = np.asarray(user_weights, dtype=np.float64).reshape(-1)
-        if w.size != garment.n_vertices:
-            raise InputError(f"{garment.name}: {w.size} tightness weights for {garment.n_vertices} vertices")
-        if not np.all(np.isfinite(w)) or np.any(w <= 0):
-            raise InputError(f"{garment.name}: tightness weights must be finite and > 0")
-    return w * area / float(length) ** 4
+    return user_tightness(garment, user_weights, default) * area / float(length) ** 4
 
 
 def _require_finite(points: np.ndarray, target_body: Mesh) -> None:
@@ -453,7 +523,19 @@ class GarmentRefitter:
                 if np.ndim(tightness) == 0 else tightness
         self.relax_length = self.options.relax_length * source_body.bbox_diagonal()
         self.areas = _vertex_areas(self.garment)
-        self.mass = tightness_weights(self.garment, weights, self.options.tightness, self.relax_length, self.areas)
+        # the relaxation's tightness w × looseness, and the gap's κ w: each at most what the
+        # mesh resolves
+        w = user_tightness(self.garment, weights, self.options.tightness)
+        gap = np.zeros(self.garment.n_vertices)  # points no face uses: no looseness (their gap is any)
+        used = self.garment.topology.used_vertices
+        gap[used] = self.binding.distance[used]
+        self.tightness_cap = coarse_cap(self.garment, self.relax_length, self.options.min_reach_edges)
+        self.mass = tightness_weights(self.garment, np.minimum(
+            w * looseness(gap, self.relax_length, self.options.loose_gap), self.tightness_cap),
+            length=self.relax_length, areas=self.areas)
+        self.normal_mass = tightness_weights(self.garment, np.minimum(self.options.normal_tightness * w,
+                                                                      self.tightness_cap),
+                                             length=self.relax_length, areas=self.areas)
 
         # 3. stencils: one-rings, plus whole seam outlines and layer clusters
         self.stencils: Stencils = one_ring_stencils(self.garment)
@@ -479,7 +561,6 @@ class GarmentRefitter:
                 # refit's own on the second core
                 self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver, background=True)
                 if self.options.normal_tightness > 1.0:
-                    self.normal_mass = self.options.normal_tightness * self.mass
                     self.normal_solver = self.factor(self.normal_mass, background=True)
                 failed = None
                 for solver in (self.solver, self.normal_solver):  # both joined, whichever fails
