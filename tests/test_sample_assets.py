@@ -13,7 +13,10 @@ from pxr import Usd, UsdGeom, UsdSkel  # noqa: E402
 ROOT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sample_assets")
 CHARACTERS = ["adult_male", "adult_female", "teen_male", "teen_female", "child", "heavy_adult", "elder"]
 GARMENTS = {"tshirt": ("Tshirt", "adult_male"), "hoodie": ("Hoodie", "adult_male"),
-            "jeans": ("Jeans", "adult_male"), "skirt": ("Skirt", "adult_female")}
+            "jeans": ("Jeans", "adult_male"), "skirt": ("Skirt", "adult_female"),
+            "tshirt_lowpoly": ("Tshirt_lowpoly", "adult_male"), "skirt_lowpoly": ("Skirt_lowpoly", "adult_female")}
+# low-poly garments: their dense sibling and the vertex cap (character-creator proxies, game assets)
+LOWPOLY = {"tshirt_lowpoly": ("tshirt", 3000), "skirt_lowpoly": ("skirt", 1000)}
 
 
 _STAGES = {}
@@ -172,7 +175,10 @@ def test_garment_file(gname, n_poses, manifest):
     assert [int(t) for t in pa.GetTimeSamples()] == list(range(1, n_poses + 1))
     rest = np.asarray(pa.Get(Usd.TimeCode.Default()))
     assert np.array_equal(rest, np.asarray(pa.Get(1)))
-    assert 5000 <= len(rest) <= 40000
+    if gname in LOWPOLY:
+        assert 300 <= len(rest) < LOWPOLY[gname][1]
+    else:
+        assert 5000 <= len(rest) <= 40000
     assert manifest["garments"][gname]["vertex_count"] == len(rest)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get())
     assert set(np.unique(counts)) <= {3, 4} and (counts == 4).mean() > 0.9
@@ -194,8 +200,66 @@ def test_garment_file(gname, n_poses, manifest):
     names = {s.GetPrim().GetName() for s in subsets}
     assert len(names) >= 3
     expected = {"tshirt": {"collar", "hem"}, "hoodie": {"hem", "hood"}, "jeans": {"waistband", "cuff_L", "cuff_R"},
-                "skirt": {"waistband", "hem"}}[gname]
+                "skirt": {"waistband", "hem"}}[LOWPOLY.get(gname, (gname,))[0]]
     assert expected <= names
+
+
+def _median_edge(points, counts, idx):
+    """Median length of a polygon mesh's (unique) edges."""
+    counts, idx = np.asarray(counts), np.asarray(idx)
+    starts = np.repeat(np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    nxt = np.arange(len(idx)) + 1
+    nxt = np.where(nxt == starts + np.repeat(counts, counts), starts, nxt)  # last corner -> first
+    e = np.unique(np.sort(np.stack([idx, idx[nxt]], 1), 1), axis=0)
+    return float(np.median(np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1)))
+
+
+@pytest.mark.parametrize("gname", list(LOWPOLY))
+def test_lowpoly_garment_is_a_coarse_sibling(gname, manifest):
+    """A low-poly garment is its dense sibling on a coarser mesh: same source, poses (time samples),
+    panels (one UV island each), regions and tightness range; edges about the refit's relaxation
+    length (0.015 x the source body's bounding-box diagonal), several times the sibling's."""
+    dense, cap = LOWPOLY[gname]
+    meshes = {}
+    for n in (gname, dense):
+        prim = _open(f"garments/{n}.usdc").GetPrimAtPath(f"/Garment/{GARMENTS[n][0]}")
+        meshes[n] = (prim, UsdGeom.Mesh(prim))
+    (lp, lm), (dp, dm) = meshes[gname], meshes[dense]
+    assert lp.GetCustomDataByKey("refit:sourceCharacter") == dp.GetCustomDataByKey("refit:sourceCharacter")
+    assert lp.GetCustomDataByKey("refit:poses") == dp.GetCustomDataByKey("refit:poses")
+    assert lm.GetPointsAttr().GetTimeSamples() == dm.GetPointsAttr().GetTimeSamples()
+    counts = np.asarray(lm.GetFaceVertexCountsAttr().Get())
+    idx = np.asarray(lm.GetFaceVertexIndicesAttr().Get())
+    rest = np.asarray(lm.GetPointsAttr().Get(1), dtype=np.float64)
+    assert len(rest) < cap and np.all(counts == 4)
+    entry = manifest["garments"][gname]
+    assert entry["prim"] == f"/Garment/{gname.capitalize()}" and entry["face_count"] == len(counts)
+    # the poses move it as they move the sibling (not a frozen rest shape)
+    for t in lm.GetPointsAttr().GetTimeSamples()[1:]:
+        moved = np.abs(np.asarray(lm.GetPointsAttr().Get(t)) - rest).max()
+        dense_moved = np.abs(np.asarray(dm.GetPointsAttr().Get(t)) - np.asarray(dm.GetPointsAttr().Get(1))).max()
+        assert abs(moved - dense_moved) <= 0.25 * dense_moved + 1.0, (t, moved, dense_moved)
+
+    def family(mesh, fam):
+        return {s.GetPrim().GetName() for s in UsdGeom.Subset.GetGeomSubsets(mesh, UsdGeom.Tokens.face, fam)}
+
+    assert family(lm, "panel") == family(dm, "panel") and family(lm, "region") == family(dm, "region")
+    st = UsdGeom.PrimvarsAPI(lp).GetPrimvar("st")
+    assert st.GetInterpolation() == UsdGeom.Tokens.faceVarying and st.IsIndexed()
+    uv = np.asarray(st.Get())
+    assert uv.min() >= 0.0 and uv.max() <= 1.0
+    assert _n_uv_islands(counts, idx, np.asarray(st.GetIndices())) == len(family(lm, "panel"))
+    tl = np.asarray(UsdGeom.PrimvarsAPI(lp).GetPrimvar("refit:tightness").Get())
+    td = np.asarray(UsdGeom.PrimvarsAPI(dp).GetPrimvar("refit:tightness").Get())
+    assert tl.max() == pytest.approx(td.max()) and abs(float(tl.min()) - float(td.min())) < 0.05
+    body = np.asarray(UsdGeom.Mesh(_open(f"characters/{GARMENTS[gname][1]}.usdc").GetPrimAtPath("/Character/Body"))
+                      .GetPointsAttr().Get(), dtype=np.float64)
+    diag = float(np.linalg.norm(np.ptp(body, axis=0)))
+    med = _median_edge(rest, counts, idx)
+    dense_med = _median_edge(np.asarray(dm.GetPointsAttr().Get(1), dtype=np.float64),
+                             np.asarray(dm.GetFaceVertexCountsAttr().Get()), np.asarray(dm.GetFaceVertexIndicesAttr().Get()))
+    assert med > 2.0 * dense_med and 0.0075 <= med / diag <= 0.02, (med, dense_med, diag)
+    assert entry["median_edge_cm"] == pytest.approx(med, abs=0.006)
 
 
 def _n_uv_islands(counts, fvi, sti):

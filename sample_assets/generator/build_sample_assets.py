@@ -2,11 +2,12 @@
 """Rebuild every file under sample_assets/ (characters, baked characters, garments, manifest)
 and the contact sheet docs/sample_assets.png from MakeHuman CC0 data in the anny 0.6.2 wheel.
 
-    python sample_assets/generator/build_sample_assets.py [--no-sheet]
+    python sample_assets/generator/build_sample_assets.py [--no-sheet] [--garments NAME,...]
 
 Needs numpy, scipy, usd-core, embreex, adobe-lagrange and pillow (all in the dev venv). The wheel
 is downloaded with ``pip download --no-deps anny==0.6.2`` into sample_assets/_cache/ if missing
-(torch is never installed or imported). Output is deterministic: same bytes on every run.
+(torch is never installed or imported). Output is deterministic: same bytes on every run on one
+machine (another CPU may round differently: see --garments).
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ os.environ.setdefault("PXR_WORK_THREAD_LIMIT", "2")
 import numpy as np  # noqa: E402
 
 from characters import CHARACTER_NAMES, CHARACTERS, Character, usd_joint_name  # noqa: E402
-from garment_specs import build_hoodie, build_jeans, build_skirt, build_tshirt  # noqa: E402
+from garment_specs import (build_hoodie, build_jeans, build_skirt, build_skirt_lowpoly, build_tshirt,  # noqa: E402
+                           build_tshirt_lowpoly)
 from garments import BodyInfo  # noqa: E402
 from mh_data import ANNY_VERSION, MakeHumanData, ensure_wheel  # noqa: E402
 from posing import (_body_frame, count_crossings, layer_gap, percent_inside, pose_garment,  # noqa: E402
@@ -41,6 +43,8 @@ GARMENTS = [  # name, prim, source, builder, worn over (posed first, innermost f
     ("tshirt", "Tshirt", "adult_male", build_tshirt, []),
     ("hoodie", "Hoodie", "adult_male", build_hoodie, ["tshirt"]),
     ("skirt", "Skirt", "adult_female", build_skirt, []),
+    ("tshirt_lowpoly", "Tshirt_lowpoly", "adult_male", build_tshirt_lowpoly, []),
+    ("skirt_lowpoly", "Skirt_lowpoly", "adult_female", build_skirt_lowpoly, []),
 ]
 DATA_FILES = [
     "anny/data/mpfb2/3dobjs/base.obj (group 'body')",
@@ -56,10 +60,39 @@ def log(*a):
     print(*a, flush=True)
 
 
+def _keep(old, new):
+    """``old``'s values in ``new``'s key order (recursively), plus the keys only ``new`` has."""
+    if not (isinstance(old, dict) and isinstance(new, dict)):
+        return old
+    out = {k: _keep(old[k], v) if k in old else v for k, v in new.items()}
+    out.update({k: v for k, v in old.items() if k not in out})
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--no-sheet", action="store_true", help="skip docs/sample_assets.png")
+    ap.add_argument("--garments", metavar="NAME,...",
+                    help="write only these garments' files (and their manifest.json entries and layer groups); "
+                         "characters and the other garments' files and manifest entries stay as they are. "
+                         "Everything is still built in memory (the contact sheet shows that rebuild). Use it "
+                         "to add or refresh garments on a machine whose floating point differs from the one "
+                         "that made the committed files")
     args = ap.parse_args(argv)
+    names = [n for n, *_ in GARMENTS]
+    only = None
+    old_manifest = None
+    if args.garments:
+        only = [n.strip() for n in args.garments.split(",") if n.strip()]
+        bad = [n for n in only if n not in names]
+        if bad:
+            ap.error(f"unknown garment(s) {', '.join(bad)} (known: {', '.join(names)})")
+        with open(os.path.join(ASSETS, "manifest.json")) as f:
+            old_manifest = json.load(f)
+        missing = [n for n in names if n not in only and (
+            n not in old_manifest["garments"] or not os.path.exists(os.path.join(ASSETS, "garments", f"{n}.usdc")))]
+        if missing:
+            ap.error(f"--garments: {', '.join(missing)} not on disk / in manifest.json yet: list them too")
     t0 = time.time()
     wheel = ensure_wheel(os.path.join(ASSETS, "_cache"))
     with open(wheel, "rb") as f:
@@ -87,8 +120,9 @@ def main(argv=None):
         ch = Character(name, data, order, jidx, jw)
         chars[name] = ch
         ch.pose_data()
-        usd_write.write_character(os.path.join(cdir, f"{name}.usdc"), ch, usd_joint_name, POSE_TIMES, provenance)
-        usd_write.write_baked_character(os.path.join(cdir, f"{name}_baked.usdc"), ch, POSE_TIMES)
+        if only is None:
+            usd_write.write_character(os.path.join(cdir, f"{name}.usdc"), ch, usd_joint_name, POSE_TIMES, provenance)
+            usd_write.write_baked_character(os.path.join(cdir, f"{name}_baked.usdc"), ch, POSE_TIMES)
         p = CHARACTERS[name]
         manifest["characters"][name] = {
             "file": f"characters/{name}.usdc", "baked_file": f"characters/{name}_baked.usdc",
@@ -133,7 +167,12 @@ def main(argv=None):
         rec = dict(name=gname, prim=prim, source=src, points_per_pose=posed, faces=g.faces, st=st,
                    st_idx=st_idx, subsets=g.subsets(), tightness=g.tightness(), color=g.color,
                    layer_group=g.layer_group, layer_index=g.layer_index)
-        usd_write.write_garment(os.path.join(gdir, f"{gname}.usdc"), rec, POSE_TIMES)
+        if only is None or gname in only:
+            usd_write.write_garment(os.path.join(gdir, f"{gname}.usdc"), rec, POSE_TIMES)
+        k = g.faces.shape[1]
+        edges = np.unique(np.sort(np.concatenate([g.faces[:, [i, (i + 1) % k]] for i in range(k)]), 1), axis=0)
+        med = float(np.median(np.linalg.norm(g.V[edges[:, 0]] - g.V[edges[:, 1]], axis=1)))
+        diag = float(np.linalg.norm(np.ptp(ch.rest, axis=0)))
         ins = [round(float(percent_inside(P, pd["points"], ch.faces)), 4) for P, pd in zip(posed, ch.pose_data())]
         report[gname] = {"inside_percent": {str(t): v for t, v in zip(POSE_TIMES, ins)}}
         manifest["garments"][gname] = {
@@ -143,6 +182,8 @@ def main(argv=None):
             "uv_panels": sorted(set(g.panel)), "regions": sorted(set(g.region)),
             "layer_group": g.layer_group, "layer_index": int(g.layer_index),
             "inside_body_percent": {str(t): v for t, v in zip(POSE_TIMES, ins)},
+            "median_edge_cm": round(med, 2),
+            "median_edge_over_source_bbox_diagonal": round(med / diag, 4),
         }
         log(f"[{time.time() - t0:6.1f}s] garment {gname}: {len(g.V)} verts, inside % per pose {ins}")
     # layers
@@ -159,6 +200,9 @@ def main(argv=None):
                                    for t, pa, pb in zip(POSE_TIMES, ga.posed, gb.posed)}
     manifest["layers"]["lower"] = {"order_inner_to_outer": ["jeans"], "character": "adult_male"}
     manifest["layers"]["skirt"] = {"order_inner_to_outer": ["skirt"], "character": "adult_female"}
+    for gname, prim, src, builder, over in GARMENTS:
+        if gname.endswith("_lowpoly"):  # each low-poly garment is its own group
+            manifest["layers"][built[gname].layer_group] = {"order_inner_to_outer": [gname], "character": src}
     manifest["layers"]["upper"]["character"] = "adult_male"
     manifest["layers"]["outfit_adult_male"] = {
         "order_inner_to_outer": ["jeans", "tshirt", "hoodie"],
@@ -167,6 +211,16 @@ def main(argv=None):
         "edge_crossings": outfit}
     log(f"[{time.time() - t0:6.1f}s] outfit crossings {outfit}")
     log(f"[{time.time() - t0:6.1f}s] hoodie over tshirt: min gap per pose {gaps}, crossings {cross}")
+    if only is not None:
+        # keep what describes the files this run leaves alone (keys the old manifest lacks come from the
+        # rebuild; key order as a full run has it, so README.md lists things in the same order)
+        manifest["characters"] = _keep(old_manifest["characters"], manifest["characters"])
+        for gname in names:
+            if gname not in only:
+                manifest["garments"][gname] = _keep(old_manifest["garments"][gname], manifest["garments"][gname])
+        for lname, lay in old_manifest["layers"].items():
+            if not set(lay.get("order_inner_to_outer", [])) & set(only):
+                manifest["layers"][lname] = _keep(lay, manifest["layers"].get(lname, {}))
     sizes = {}
     for root, _, files in os.walk(ASSETS):
         if "_cache" in root:

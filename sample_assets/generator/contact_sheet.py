@@ -1,5 +1,5 @@
-"""docs/sample_assets.png: all characters at rest, each garment on its source body in every pose,
-and each garment's sewing panels (UV islands) on the garment and in UV space."""
+"""docs/sample_assets.png: all characters at rest, each garment on its source body in every pose
+(the low-poly ones last), and each garment's sewing panels (UV islands) on the garment and in UV space."""
 from __future__ import annotations
 
 import colorsys
@@ -55,7 +55,8 @@ def build(chars, garments, path):
         labels.append(lab)
     pb = [[-85, 0, -70], [85, 195, 70]]
     combos = [("tshirt", ["tshirt"]), ("hoodie over tshirt", ["tshirt", "hoodie"]), ("jeans", ["jeans"]),
-              ("skirt", ["skirt"]), ("outfit", ["jeans", "tshirt", "hoodie"])]
+              ("skirt", ["skirt"]), ("outfit", ["jeans", "tshirt", "hoodie"]),
+              ("tshirt_lowpoly", ["tshirt_lowpoly"]), ("skirt_lowpoly", ["skirt_lowpoly"])]
     for title, names in combos:
         src = garments[names[0]].source
         ch = chars[src]
@@ -74,9 +75,19 @@ def build(chars, garments, path):
                     lab.append(view)
         rows.append(r)
         labels.append(lab)
-    # sewing panels: 3/4 view coloured by panel + UV layout
+    # sewing panels: 3/4 view coloured by panel + UV layout (dense garments, then the low-poly ones)
+    for group in (("tshirt", "hoodie", "jeans", "skirt"), ("tshirt_lowpoly", "skirt_lowpoly")):
+        _panel_row(garments, group, rows, labels)
+    sheet = contact_sheet(rows, labels)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp.png"
+    save_png(sheet, tmp)
+    os.replace(tmp, path)
+
+
+def _panel_row(garments, names, rows, labels):
     r, lab = [], []
-    for n in ("tshirt", "hoodie", "jeans", "skirt"):
+    for n in names:
         g = garments[n]
         cols = _panel_colors(set(g.panel), g.color)
         meshes = []
@@ -90,8 +101,3 @@ def build(chars, garments, path):
         lab.append(f"{n} UV islands ({len(set(g.panel))})")
     rows.append(r)
     labels.append(lab)
-    sheet = contact_sheet(rows, labels)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".tmp.png"
-    save_png(sheet, tmp)
-    os.replace(tmp, path)

@@ -1,4 +1,5 @@
-"""The four sample garments: shapes, clip functions, panels (UV islands), regions and tightness."""
+"""The sample garments (four dense, two low-poly): shapes, clip functions, panels (UV islands),
+regions and tightness."""
 from __future__ import annotations
 
 import numpy as np
@@ -101,7 +102,9 @@ def _cyl_uv(P, faces, origin, d, e1, e2, radius):
 
 
 # ======================================================================================= upper
-def _upper_common(B, kind):
+def _upper_common(B, kind, h=1.0, signed=False):
+    """Tshirt or hoodie; ``h``: surface-nets grid cell (cm), about the edge length of the mesh;
+    ``signed``: signed distance field (see LevelSetGarment; the low-poly tshirt)."""
     j = B.joint
     hip = j("upperleg01.L")
     neck = j("neck01")
@@ -166,7 +169,7 @@ def _upper_common(B, kind):
     xr = (armL[0][0] + s_end * 0.95 + 12) if kind == "tshirt" else armL[2][0] + 12
     zr = 26 if kind == "tshirt" else armL[2][2] + 12
     bb = [[-xr, y_hem - 4, -32], [xr, top, zr]]
-    G = LevelSetGarment(B, cats, ease, clips, bb, h=1.0)
+    G = LevelSetGarment(B, cats, ease, clips, bb, h=h, signed=signed)
     G.relax()
     G.cloth_smooth(iters=25)
     V, Q = G.V, G.Q
@@ -242,6 +245,36 @@ def build_tshirt(B):
 
 def build_hoodie(B):
     return _upper_common(B, "hoodie")
+
+
+# ======================================================================================= low poly
+# Coarse variants (game assets, character-creator proxies: a few hundred to a few thousand vertices)
+# built exactly like their dense siblings (same ease, clip and region functions, panels, UVs and
+# tightness; posed by the same pose_garment) on a coarser grid.
+LOWPOLY_UPPER_H = 2.2  # tshirt_lowpoly: surface-nets cell (cm); the tshirt uses 1.0
+LOWPOLY_SKIRT_GRID = (50, 2.9)  # skirt_lowpoly: columns around, row spacing (cm); the skirt: 160 x 0.9
+
+
+def build_tshirt_lowpoly(B, h=LOWPOLY_UPPER_H):
+    """The tshirt on an ``h`` cm grid (signed distance: the unsigned field's 2.6 cm thick shell is
+    too thin for a 2 cm grid). 2.2 cm: under 4,000 triangles (Roblox's layered-clothing cap)."""
+    g = _upper_common(B, "tshirt", h=h, signed=True)
+    g.name, g.prim = "tshirt_lowpoly", "Tshirt_lowpoly"
+    g.layer_group, g.layer_index = "lowpoly_upper", 0
+    return g
+
+
+def build_skirt_lowpoly(B, grid=LOWPOLY_SKIRT_GRID):
+    """The skirt's shape meshed on ``grid`` = (columns, row spacing cm): 50 columns put vertex
+    columns on the side seams (theta = +-90 degrees) so front and back get 25 columns each; 2.9 cm
+    rows: edges about 0.015 x the body's bounding-box diagonal (the refit's relaxation length).
+    Waistband and hem are one face row each (the skirt: 3 rows = 2.7 cm and 4 rows = 3.6 cm); the
+    drape keeps the waistband's two vertex rows on the skinned waist (the skirt: three, 1.8 cm)."""
+    n_theta, row_step = grid
+    g = build_skirt(B, mesh=(n_theta, row_step), wb_rows=1, hem_rows=1, drape_top_rows=2)
+    g.name, g.prim = "skirt_lowpoly", "Skirt_lowpoly"
+    g.layer_group, g.layer_index = "lowpoly_skirt", 0
+    return g
 
 
 # ======================================================================================= jeans
@@ -390,7 +423,30 @@ def _outer_radius(V, T, center_y, center_xz, thetas, R0=90.0):
     return r
 
 
-def build_skirt(B, n_theta=160, row_step=0.9):
+def _resample_grid(r, ys, th, ys_new, th_new):
+    """Values on a (rows at heights ys, decreasing) x (uniform angles th) grid at other heights and
+    angles: linear in height, linear and periodic around."""
+    r = np.stack([np.interp(th_new, th, row, period=2 * np.pi) for row in r])
+    return np.stack([np.interp(-ys_new, -ys, col) for col in r.T], 1)
+
+
+def _window_max(f, ys, th, ys_new, th_new, dy, dth):
+    """Largest value of f (grid ys x th) within +-dy / +-dth (circular) of each new grid node."""
+    out = np.empty((len(ys_new), len(th_new)))
+    for a, y in enumerate(ys_new):
+        rows = f[np.abs(ys - y) <= dy + 1e-9]
+        for i, t in enumerate(th_new):
+            d = np.abs((th - t + np.pi) % (2 * np.pi) - np.pi)
+            out[a, i] = rows[:, d <= dth + 1e-9].max()
+    return out
+
+
+def build_skirt(B, n_theta=160, row_step=0.9, mesh=None, wb_rows=3, hem_rows=4, drape_top_rows=3):
+    """A-line skirt draped from the hips. The shape is computed on ``n_theta`` columns x rows
+    ``row_step`` cm apart; ``mesh=(columns, row_step)`` meshes that same shape on another grid (the
+    low-poly skirt: radii interpolated, never closer to the body than the outermost body radius
+    around each vertex). ``wb_rows`` / ``hem_rows``: face rows of the waistband / hem regions;
+    ``drape_top_rows``: vertex rows the drape keeps on the skinned waist."""
     j = B.joint
     hip = j("upperleg01.L")
     knee = j("lowerleg01.L")
@@ -414,6 +470,16 @@ def build_skirt(B, n_theta=160, row_step=0.9):
         r = sum(k[i] * np.roll(r, i - 2, axis=1) for i in range(5))
     r[1:-1] = 0.25 * r[:-2] + 0.5 * r[1:-1] + 0.25 * r[2:]
     r = np.maximum(r, np.maximum.accumulate(rb, axis=0) + 0.9)
+    if mesh is not None:
+        n_m, step_m = mesh
+        ny_m = int(round((y_top - y_hem) / step_m)) + 1
+        ys_m = np.linspace(y_top, y_hem, ny_m)
+        th_m = -np.pi + (np.arange(n_m) + 0.5) * 2 * np.pi / n_m
+        floor = _window_max(np.maximum.accumulate(rb, axis=0) + 0.9, ys, th, ys_m, th_m,
+                            0.5 * (ys_m[0] - ys_m[1]), np.pi / n_m)
+        r = np.maximum(_resample_grid(r, ys, th, ys_m, th_m), floor)
+        ys, th, ny, n_theta = ys_m, th_m, ny_m, n_m
+        depth = (y_top - ys) / (y_top - y_hem)
     X = cxz[0] + r * np.sin(th)[None]
     Z = cxz[1] + r * np.cos(th)[None]
     Y = np.broadcast_to(ys[:, None], r.shape)
@@ -434,10 +500,9 @@ def build_skirt(B, n_theta=160, row_step=0.9):
     col = np.tile(np.arange(n_theta), ny - 1)
     thc = th[col] + np.pi / n_theta
     panel = np.where(np.abs(thc) < np.pi / 2, "front", "back").astype(object)
-    wb_rows = 3
     panel[row < wb_rows] = "waistband"
     region = panel.copy()
-    hem = row >= ny - 1 - 4
+    hem = row >= ny - 1 - hem_rows
     region[hem] = "hem"
     # UVs: arc length along each row (A-line panels come out as trapezoids)
     corner_uv = np.zeros((F, 4, 2))
@@ -479,6 +544,7 @@ def build_skirt(B, n_theta=160, row_step=0.9):
 
     g.rig_weights = rig_weights
     g.grid_shape = (ny, n_theta)
+    g.drape_top_rows = drape_top_rows
     g.post_pose = skirt_variants
     return g
 
@@ -544,7 +610,8 @@ def drape_skirt(g, P, body_pts, body_tris, top_rows=3, clearance=1.2, iters=8, s
 def skirt_variants(g, P, body_pts, body_tris, pd, skel):
     """Candidate poses of the skirt: fully draped, and draped only past the knees."""
     ny, nt = g.grid_shape
-    out = [drape_skirt(g, P, body_pts, body_tris)]
+    top = getattr(g, "drape_top_rows", 3)
+    out = [drape_skirt(g, P, body_pts, body_tris, top_rows=top)]
     G = P.reshape(ny, nt, 3)
     rel = np.zeros((ny, nt), bool)
     for side, sgn in (("L", 1), ("R", -1)):

@@ -95,7 +95,10 @@ def polyline_coord(P, pts):
 class LevelSetGarment:
     """Quad garment from a clipped offset surface of (part of) the body."""
 
-    def __init__(self, body: BodyInfo, cats, ease_fn, clip_fns, bbox, h=1.0):
+    def __init__(self, body: BodyInfo, cats, ease_fn, clip_fns, bbox, h=1.0, signed=False):
+        """``h``: grid cell (cm). ``signed``: negative distance inside the body, so the zero set is the
+        outer offset only; needed once ``h`` nears the 2 x ease thickness of the unsigned field's
+        shell (a coarse grid misses the shell and the cloth gets holes)."""
         self.body = body
         self.cp, self.tri_ids = body.submesh_cp(cats)
         self.ease_fn = ease_fn
@@ -106,6 +109,8 @@ class LevelSetGarment:
         G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         c, _, _ = self.cp.query(G)
         d = np.linalg.norm(G - c, axis=1)
+        if signed:
+            d = np.where(body.inside(G), -d, d)
         f = (d - ease_fn(G)).reshape(n)
         V, Q = surface_nets(f, lo, h)
         V = self.project(V)

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 import os
 
+from garment_specs import LOWPOLY_SKIRT_GRID, LOWPOLY_UPPER_H
+
 TEMPLATE_HEAD = """# Sample assets
 
 Studio-style sample data for `refit_pipeline`: seven MakeHuman bodies that share one mesh
-(13,380 vertices, 13,378 quads), skinned and posed with UsdSkel, and four garments with their own
-topology (tshirt, hoodie worn over it, jeans with rolled cuffs, skirt), posed on their source body.
+(13,380 vertices, 13,378 quads), skinned and posed with UsdSkel, and six garments with their own
+topology, posed on their source body: four dense ones (tshirt, hoodie worn over it, jeans with rolled
+cuffs, skirt) and low-poly versions of the tshirt and the skirt (`tshirt_lowpoly`, `skirt_lowpoly`).
 Everything here is generated; do not edit the `.usdc` files by hand.
 
 ![contact sheet](../docs/sample_assets.png)
@@ -17,14 +20,20 @@ Everything here is generated; do not edit the `.usdc` files by hand.
 ```
 python sample_assets/generator/build_sample_assets.py            # everything, ~1.5 min on 2 cores
 python sample_assets/generator/build_sample_assets.py --no-sheet # skip docs/sample_assets.png
+python sample_assets/generator/build_sample_assets.py --garments tshirt_lowpoly,skirt_lowpoly
 ```
 
 Needs the dev environment only (numpy, scipy, usd-core, embreex, adobe-lagrange, pillow). The
 MakeHuman data comes from the `anny` {anny} wheel on PyPI: if `sample_assets/_cache/{wheel}` is
 missing, the script runs `pip download --no-deps anny=={anny}` into `sample_assets/_cache/`
 (gitignored; torch is never installed or imported: the wheel is read as a zip). The output is
-deterministic: re-running gives byte-identical files. USD files are written with `Export()` to a
-`*.tmp.usdc` and `os.replace`d.
+deterministic on one machine: re-running gives byte-identical files. Another CPU may round
+differently (numpy's and Embree's SIMD kernels): the characters come out byte-identical, the dense
+garments' points can differ in the last float bits (~1e-5 cm at rest, up to ~0.02 cm posed, up to
+~1 cm in the skirt's seated drape). `--garments NAME,...` writes only those garment files and
+their `manifest.json` entries (everything is still built in memory; the contact sheet shows that
+rebuild), leaving the characters and the other garments as committed. USD files are written with
+`Export()` to a `*.tmp.usdc` and `os.replace`d.
 
 Users and tests need nothing but the committed files.
 
@@ -104,6 +113,28 @@ inner and outer sheets bind to the same body faces (over 80 % of the outer-sheet
 quad under the inner sheet, the rest to a neighbour). The skirt is a parametric A-line tube draped
 from the hips (outermost body radius by ray casting, made monotone downwards, plus ease and flare).
 
+Low-poly garments (`*_lowpoly`): the coarse case. Game assets are budgeted (Roblox caps layered
+clothing at 4,000 triangles), character-creator proxies have 700-3,000 vertices: their edges reach
+the refit's relaxation length (0.015 x the source body's bounding-box diagonal, about 3 cm).
+`skirt_lowpoly`'s median edge is {sk_rel:.2f} x that length, `tshirt_lowpoly`'s {ts_rel:.2f} x (the
+dense garments': {dense_rel} x; table below). They are their dense siblings built by the same code
+on a coarser grid: same ease, clip and region functions, panels (UV islands), tightness rule, time
+samples, and the same posing (`pose_garment`: weight transfer and smoothing, skirt rig and drape,
+stretch limit, push-out). `tshirt_lowpoly` is the tshirt's level set meshed by surface nets on a
+{ts_h:g} cm grid instead of 1 cm (with a signed distance, negative inside the body: the unsigned
+field's shell is only 2 x ease = 2.6 cm thick and a 2 cm grid misses it in places, leaving holes
+in the cloth); {ts_tris} triangles once triangulated, under the 4,000 cap. `skirt_lowpoly` is the
+skirt's shape (radii computed on the skirt's 160 x 0.9 cm grid) meshed on {sk_n} columns x
+{sk_step:g} cm rows, radii interpolated and never closer to the body than its outermost radius
+around each vertex (an even number of columns that is not a multiple of 4 puts vertex columns on
+the side seams: front and back get {sk_half} each); its waistband and hem are one face row each
+(the skirt: 2.7 cm and 3.6 cm), and the drape keeps the waistband's two vertex rows on the skinned
+waist.
+
+| garment | vertices | faces | median edge (cm) | median edge / source body bbox diagonal |
+| --- | --- | --- | --- | --- |
+{edges}
+
 Posing: skin weights transferred from the rest body (closest point, barycentric blend of the body's
 joint weights, smoothed over the garment); the hoodie takes its weights from the tshirt where the
 two are close so the layers deform alike; the skirt uses a classic skirt rig (waist follows the body,
@@ -128,8 +159,9 @@ Hoodie over tshirt: minimum distance from any tshirt vertex to the hoodie surfac
 
 `manifest.json` lists characters (file, baked file, prim paths, poses, macros, heights), garments
 (file, prim path, source character, vertex/face counts, panels, regions, layer group, measured
-inside-body percentages), layer groups (`upper`: tshirt -> hoodie, inner to outer) and the source
-wheel's sha256. Total size of the `.usdc` files: {size:.1f} MB.
+inside-body percentages, median rest edge length in cm and as a fraction of the source body's
+bounding-box diagonal), layer groups (`upper`: tshirt -> hoodie, inner to outer; `lowpoly_upper` and
+`lowpoly_skirt` hold one low-poly garment each) and the source wheel's sha256. Total size of the `.usdc` files: {size:.1f} MB.
 
 ## Known limitations
 
@@ -147,6 +179,9 @@ wheel's sha256. Total size of the `.usdc` files: {size:.1f} MB.
   break the tshirt/hoodie layering): they are apart at rest, in the walk and with arms raised; in the
   seated pose some edges still cross in the belly/thigh crease under the hems ({outfit} edge
   crossings), which is hidden in renders but a real intersection.
+* The low-poly garments' panels and regions are made of whole coarse faces, so their borders (the
+  sleeve/body seams, the collar, cuffs and hem bands) are staircases of 2-3 cm steps, and a band
+  is one or two face rows wide; the cloth is faceted where the dense garments are smooth.
 """
 
 
@@ -164,6 +199,16 @@ def write(manifest, path):
                     f"| {', '.join(g['uv_panels'])} | {', '.join(g['regions'])} | {g['layer_group']} ({g['layer_index']}) |")
         ins.append(f"| {n} | " + " | ".join(f"{v:.3f} %" for v in g["inside_body_percent"].values()) + " |")
     up = manifest["layers"]["upper"]
+    edges = []
+    for n, g in manifest["garments"].items():  # each low-poly garment next to its dense sibling
+        if n.endswith("_lowpoly"):
+            for m in (n[: -len("_lowpoly")], n):
+                e = manifest["garments"][m]
+                edges.append(f"| {m} | {e['vertex_count']} | {e['face_count']} | {e['median_edge_cm']:.2f} "
+                             f"| {e['median_edge_over_source_bbox_diagonal']:.4f} |")
+    ts = manifest["garments"]["tshirt_lowpoly"]
+    dense = [g["median_edge_over_source_bbox_diagonal"] for n, g in manifest["garments"].items()
+             if not n.endswith("_lowpoly")]
     outfit = manifest["layers"].get("outfit_adult_male", {}).get("edge_crossings", {})
     outfit_txt = "; ".join(f"{k}: " + ", ".join(f"t{t}={v}" for t, v in d.items()) for k, d in outfit.items())
     text = TEMPLATE_HEAD.format(
@@ -177,7 +222,12 @@ def write(manifest, path):
         inside="\n".join(ins),
         gaps=", ".join(f"t{t}: {v}" for t, v in up["min_gap_cm"].items()),
         cross=", ".join(f"t{t}: {v}" for t, v in up["edge_crossings"].items()),
-        size=manifest["total_usdc_bytes"] / 1e6, outfit=outfit_txt or "not measured")
+        size=manifest["total_usdc_bytes"] / 1e6, outfit=outfit_txt or "not measured",
+        edges="\n".join(edges), ts_tris=f"{2 * ts['face_count'] - ts['triangles']:,}",
+        ts_rel=ts["median_edge_over_source_bbox_diagonal"] / 0.015, ts_h=LOWPOLY_UPPER_H,
+        sk_n=LOWPOLY_SKIRT_GRID[0], sk_step=LOWPOLY_SKIRT_GRID[1], sk_half=LOWPOLY_SKIRT_GRID[0] // 2,
+        dense_rel="-".join(f"{f(dense) / 0.015:.2f}" for f in (min, max)),
+        sk_rel=manifest["garments"]["skirt_lowpoly"]["median_edge_over_source_bbox_diagonal"] / 0.015)
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
         f.write(text)
