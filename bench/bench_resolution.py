@@ -37,7 +37,8 @@ from refit_pipeline.geometry.subdivision import subdivide
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = ROOT / "sample_assets"
-SOURCE = {"tshirt": "adult_male", "hoodie": "adult_male", "jeans": "adult_male", "skirt": "adult_female"}
+SOURCE = {"tshirt": "adult_male", "hoodie": "adult_male", "jeans": "adult_male", "skirt": "adult_female",
+          "tshirt_lowpoly": "adult_male", "skirt_lowpoly": "adult_female"}
 
 
 def load(path: Path, prim: str, frame: int):

@@ -51,6 +51,8 @@ GROUPS = [  # (label, garments, source)
     ("tshirt+hoodie", ["tshirt", "hoodie"], "adult_male"),
     ("jeans", ["jeans"], "adult_male"),
     ("skirt", ["skirt"], "adult_female"),
+    ("tshirt_lowpoly", ["tshirt_lowpoly"], "adult_male"),  # low-poly: 1.8k vertices, 1.9 cm edges
+    ("skirt_lowpoly", ["skirt_lowpoly"], "adult_female"),  # 750 vertices, 2.9 cm edges (about the relax length)
 ]
 MODES = ["warp", "relax", "full", "full+post"]
 
