@@ -111,13 +111,15 @@ def main(argv=None):
     ap.add_argument("--plot", default=None)
     ap.add_argument("--json", default=None)
     ap.add_argument("--modes", default=",".join(MODES), help="comma list of " + ", ".join(MODES))
+    ap.add_argument("--groups", default=None, help="comma list of " + ", ".join(g[0] for g in GROUPS) + " (default: all)")
     add_set_option(ap, "a RefitOptions field for every method, e.g. --set relax_length=0.03 (repeatable)")
     args = ap.parse_args(argv)
     modes = args.modes.split(",")
     extra_opts = parse_refit_options(args.set)
     frames = [int(f) for f in args.frames.split(",")]
     rows = []
-    for label, names, source in GROUPS:
+    groups = [g for g in GROUPS if args.groups is None or g[0] in args.groups.split(",")]
+    for label, names, source in groups:
         targets = args.targets.split(",") if args.targets else [c for c in CHARACTERS if c != source]
         for frame in frames:
             parts = [garment(n, frame) for n in names]
