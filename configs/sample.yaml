@@ -55,6 +55,19 @@ garments:
     # and seated, LBS pulls the hem apart where the modelled skirt drapes across (p95 6-10.5 %
     # of the body height against 0.9 % at most for the other garments; docs/BENCHMARKS.md)
     quality: {skin_agreement_p95_percent: 12.0}
+  # low-poly siblings (game and character-creator sized: 1.8k and 750 vertices, edges of
+  # 1.9 and 2.9 cm, about the relaxation length): the coarse case (docs/BENCHMARKS.md#looseness-issue-26-first-measurements)
+  tshirt_lowpoly:
+    stage: ../sample_assets/garments/tshirt_lowpoly.usdc
+    prim: /Garment/Tshirt_lowpoly
+    source: adult_male
+    tightness: {primvar: "refit:tightness"}
+  skirt_lowpoly:
+    stage: ../sample_assets/garments/skirt_lowpoly.usdc
+    prim: /Garment/Skirt_lowpoly
+    source: adult_female
+    tightness: {primvar: "refit:tightness"}
+    quality: {skin_agreement_p95_percent: 12.0}
 
 frames: all
 

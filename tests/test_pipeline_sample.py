@@ -27,11 +27,13 @@ def test_sample_config_covers_every_garment_and_character(sample_assets):
     cfg = load_config(SAMPLE_CONFIG)
     manifest = json.loads((sample_assets / "manifest.json").read_text())
     assert set(cfg.model.characters) == set(manifest["characters"])
+    assert set(cfg.model.garments) == set(manifest["garments"])
     plan = make_plan(cfg)
     n_chars = len(cfg.model.characters)
-    # tshirt+hoodie (one layer group), jeans, skirt: each to every character but its source
-    assert len(plan.tasks) == 3 * (n_chars - 1)
-    assert [u for u, _ in cfg.units()] == ["upper", "jeans", "skirt"]
+    # tshirt+hoodie (one layer group), jeans, skirt and the two low-poly garments: each to
+    # every character but its source
+    assert len(plan.tasks) == 5 * (n_chars - 1)
+    assert [u for u, _ in cfg.units()] == ["upper", "jeans", "skirt", "tshirt_lowpoly", "skirt_lowpoly"]
     assert cfg.model.frames == "all"
 
 
