@@ -373,8 +373,8 @@ def connected_components(graph: sp.spmatrix) -> tuple[int, np.ndarray]:
     Roots are hooked under the smaller root across every edge, then paths are halved until
     every vertex points at its root (the smallest vertex of its component), so components
     are numbered by their smallest vertex, as scipy's breadth-first search numbers them.
-    Here because ``scipy.sparse.csgraph`` imports ``scipy.linalg`` and more: ~0.12 s of
-    every CLI call.
+    Here because ``scipy.sparse.csgraph`` imports ``scipy.linalg`` and more, a cost every
+    CLI call would pay (docs/BENCHMARKS.md).
 
     Parameters
     ----------

@@ -503,6 +503,10 @@ class GarmentRefitter:
         self._source_proximity = _BODY_POSES.get(("proximity", self.source_key), lambda: BodyProximity(source_body))
         self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
         self.displacement = self.garment.points - self.binding.point
+        # points no face uses (modelling leftovers) follow the warp and never rebind: far from
+        # the garment they would swing on a long lever and keep the loop from converging
+        self.unused = np.ones(self.garment.n_vertices, dtype=bool)
+        self.unused[self.garment.topology.used_vertices] = False
         t1 = time.perf_counter()
         self.timings["bind"] = t1 - t0
 
@@ -526,9 +530,7 @@ class GarmentRefitter:
         # the relaxation's tightness w × looseness, and the gap's κ w: each at most what the
         # mesh resolves
         w = user_tightness(self.garment, weights, self.options.tightness)
-        gap = np.zeros(self.garment.n_vertices)  # points no face uses: no looseness (their gap is any)
-        used = self.garment.topology.used_vertices
-        gap[used] = self.binding.distance[used]
+        gap = np.where(self.unused, 0.0, self.binding.distance)  # unused points: no looseness (any gap)
         self.tightness_cap = coarse_cap(self.garment, self.relax_length, self.options.min_reach_edges)
         self.mass = tightness_weights(self.garment, np.minimum(
             w * looseness(gap, self.relax_length, self.options.loose_gap), self.tightness_cap),
@@ -579,10 +581,6 @@ class GarmentRefitter:
                                  f"diagonal {self.garment.bbox_diagonal():.3g})") from None
             self.timings["factor"] = time.perf_counter() - t3
         self.bbox_diagonal = self.garment.bbox_diagonal()
-        # points no face uses (modelling leftovers) follow the warp and never rebind: far from
-        # the garment they would swing on a long lever and keep the loop from converging
-        self.unused = np.ones(self.garment.n_vertices, dtype=bool)
-        self.unused[self.garment.topology.used_vertices] = False
         self.timings["prepare"] = time.perf_counter() - t0
 
     def _vertex_sets(self) -> list[tuple[np.ndarray, np.ndarray]]:

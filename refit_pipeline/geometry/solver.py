@@ -85,7 +85,7 @@ class SPDSolver:
         -----
         With cvxopt the shift is added to the matrix already converted for CHOLMOD, and
         CHOLMOD called directly copies the kept symbolic analysis: converting the matrix
-        anew costs more than its analysis on the layered tops (0.06 s of 0.58).
+        anew costs more than its analysis (docs/BENCHMARKS.md).
         """
         d = np.zeros(self.n)
         d[:len(diagonal)] = diagonal

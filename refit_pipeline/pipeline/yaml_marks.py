@@ -20,20 +20,20 @@ __all__ = ["MAX_CONFIG_BYTES", "MAX_NODES", "MAX_DEPTH", "Loc", "Marks", "compos
            "dotted"]
 
 
-#: Largest config file read, in bytes. A real config is a few hundred lines (configs/sample.yaml:
-#: 3 kB); one generated up to the node limit below is 0.6-2 MB. Bounds the memory and parse
-#: time (pure-Python YAML, about 1 s a MB) of anything handed to the tool, even /dev/zero.
+#: Largest config file read, in bytes: far above any real config (a few hundred lines) and
+#: above one generated up to the node limit below. Bounds the memory and parse time of
+#: anything handed to the tool, even /dev/zero (figures: docs/BENCHMARKS.md, "Config limits").
 MAX_CONFIG_BYTES = 2 * 1024 * 1024
 
 #: Largest number of YAML nodes after every alias is expanded (each mapping, sequence and
-#: scalar counts one, an alias counts its anchor's whole subtree). configs/sample.yaml has 137,
-#: and 6,000 garments fit; a "billion laughs" (aliases of aliases) reaches 10^9 from a few
-#: hundred bytes, so it is refused while composing, before anything is expanded.
+#: scalar counts one, an alias counts its anchor's whole subtree): thousands of garments fit,
+#: while a "billion laughs" (aliases of aliases) reaches 10^9 from a few hundred bytes and is
+#: refused while composing, before anything is expanded.
 MAX_NODES = 100_000
 
-#: Deepest nesting of mappings and sequences, aliases expanded. A real config nests 4 deep;
-#: composing and walking recurse a few frames per level, and 100 levels keep them far below
-#: Python's recursion limit (20,000 nested `[` would exhaust it).
+#: Deepest nesting of mappings and sequences, aliases expanded. A real config nests a few
+#: levels; composing and walking recurse a few frames per level, and 100 levels keep them far
+#: below Python's recursion limit.
 MAX_DEPTH = 100
 
 Loc = tuple[Any, ...]
@@ -169,8 +169,8 @@ class _BoundedLoader(yaml.SafeLoader):
 def _prescan(text: str, filename: str) -> None:
     """Refuse an oversized or cyclic document fast, from libyaml's event stream (if installed).
 
-    Pure-Python parsing takes about 70 us a node, so reaching MAX_NODES would take seconds;
-    libyaml gives the same events 20x faster. Its syntax errors are left for the composer,
+    Pure-Python parsing would take seconds to reach MAX_NODES; libyaml gives the same events
+    many times faster. Its syntax errors are left for the composer,
     which reports them in its own words and counts with the same limits.
     """
     if not getattr(yaml, "__with_libyaml__", False):
