@@ -160,6 +160,15 @@ def main(argv=None):
                         "layer_violation_pct": layer_violation(tgt, refitter, r.points) if len(meshes) > 1 else float("nan"),
                         "fold_swapped_pct": fold_swapped(tgt, r.points, cuff_pairs) if cuff_pairs is not None else float("nan"),
                     }
+                    if len(meshes) > 1:  # each layer's own figures: a tight shirt under a loose hoodie
+                        cuts = np.cumsum([0] + [m_.n_vertices for m_ in meshes])
+                        extra["parts"] = {
+                            n_: {"nonaffine_p95": float(np.percentile(res[a:b], 95)),
+                                 "bend_p95": float(np.percentile(metrics.dihedral_change(m_, r.points[a:b]), 95)),
+                                 "gap_err_mean": float(gap_err[a:b].mean()),
+                                 "gap_err_p95": float(np.percentile(gap_err[a:b], 95)),
+                                 "new_inside_pct": float((inside[a:b] & ~inside_src[a:b]).mean() * 100)}
+                            for n_, m_, a, b in zip(names, meshes, cuts[:-1], cuts[1:])}
                     rows.append({
                         "garment": label, "frame": frame, "target": target, "mode": mode,
                         "vertices": merged.n_vertices, "rounds": r.iterations, "converged": bool(r.converged),
