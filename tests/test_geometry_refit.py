@@ -278,7 +278,7 @@ def test_a_locked_vertex_keeps_the_target_it_had():
     rng = np.random.default_rng(3)
     target = BODY.with_points(BODY.points + rng.normal(scale=0.05, size=BODY.points.shape))
     # loose (4 rounds); one reach everywhere, so the rounds do not hang on the reach rule
-    refitter = GarmentRefitter(g, BODY, RefitOptions(loose_gap=0, min_reach_edges=0),
+    refitter = GarmentRefitter(g, BODY, RefitOptions(gap_reach=0),
                                tightness=np.full(g.n_vertices, 0.01))
     rotations = vertex_rotations(BODY, target)
     z, d = refitter.warp(target, rotations)
@@ -300,33 +300,24 @@ def test_a_locked_vertex_keeps_the_target_it_had():
     assert loop.residual < tol and np.all(np.isfinite(loop.x))
 
 
-def test_looseness_doubles_the_reach_at_its_gap_and_leaves_the_body_alone():
-    from refit_pipeline.geometry.refitter import looseness
+def test_looseness_makes_the_reach_a_smooth_max_of_the_length_and_the_gap():
+    from refit_pipeline.geometry.refitter import LOOSENESS_SHARPNESS, looseness
 
-    ell = 0.2
-    s = looseness(np.array([0.0, 0.5 * ell, ell, 3 * ell]), ell, loose_gap=0.5)
-    reach = ell * s ** -0.25  # at tightness 1
-    np.testing.assert_allclose(reach, ell * np.array([1.0, 2.0, 5.0, 37.0]), rtol=1e-12)
-    assert np.array_equal(looseness(np.array([0.0, 1.0]), ell, loose_gap=0), np.ones(2))
-
-
-def test_coarse_cap_is_the_tightness_whose_reach_is_min_reach_edges_edges():
-    from refit_pipeline.geometry.refitter import coarse_cap
-
-    g = band_garment()
-    h = g.mean_edge_lengths()
-    assert np.all(h > 0)
-    cap = coarse_cap(g, 0.3, min_reach_edges=2.0)
-    np.testing.assert_allclose(0.3 * cap ** -0.25, 2.0 * h, rtol=1e-12)  # reach at the cap: two edges
-    assert np.all(np.isinf(coarse_cap(g, 0.3, min_reach_edges=0)))
+    ell, gaps = 0.2, np.array([0.0, 0.1, 0.2, 0.6, 2.0])
+    for gap_reach in (1.0, 1.5):
+        reach = ell * looseness(gaps, ell, gap_reach) ** -0.25  # at tightness 1
+        p = LOOSENESS_SHARPNESS
+        np.testing.assert_allclose(reach ** p, ell ** p + (gap_reach * gaps) ** p, rtol=1e-12)
+        assert reach[0] == ell and np.all(reach >= np.maximum(ell, gap_reach * gaps))
+    assert np.array_equal(looseness(gaps, ell, gap_reach=0), np.ones(5))
 
 
-def test_looseness_scales_the_relaxation_tightness_not_the_gap_tightness():
-    g = band_garment()
-    off = GarmentRefitter(g, BODY, RefitOptions())
-    on = GarmentRefitter(g, BODY, RefitOptions(loose_gap=0.5))
-    gap = off.binding.distance
-    assert gap.max() > 0.25 * off.relax_length  # the band stands off the sphere somewhere
-    assert np.all(on.mass <= off.mass) and np.all(on.mass[gap > 0.25 * off.relax_length]
-                                                  < 0.5 * off.mass[gap > 0.25 * off.relax_length])
-    np.testing.assert_allclose(on.normal_mass, off.normal_mass, rtol=1e-15)
+def test_looseness_scales_the_layout_and_the_gap_tightness_alike():
+    ell = RefitOptions().relax_length * BODY.bbox_diagonal()
+    for gap, scale in ((0.1 * ell, (1 - 1e-4, 1.0)), (3 * ell, (0.0, 0.2))):  # hugging the body; standing off it
+        g = band_garment(gap=gap)
+        off = GarmentRefitter(g, BODY, RefitOptions(gap_reach=0))
+        on = GarmentRefitter(g, BODY, RefitOptions())
+        ratio = on.mass / off.mass
+        assert scale[0] <= ratio.min() and ratio.max() <= scale[1], (gap / ell, ratio.min(), ratio.max())
+        np.testing.assert_allclose(on.normal_mass, on.options.normal_tightness * on.mass, rtol=1e-15)

@@ -92,3 +92,14 @@ def test_subdivision_keeps_the_surface_the_original_vertices_and_the_panels():
     np.testing.assert_allclose(blend @ garment.points, fine.points)
     assert len(np.unique(fine.uv_islands())) == len(np.unique(garment.uv_islands())) == 2
     assert abs(fine.face_areas().sum() / garment.face_areas().sum() - 1) < 0.01
+
+
+def test_low_poly_skirt_refits_like_its_subdivisions():
+    """Edges as long as the relaxation length: looseness lets its loose hem relax as the
+    subdivided skirt's does (one reach everywhere, the coarse hem relaxes less)."""
+    from refit_pipeline.usd.mesh import load_mesh
+
+    skirt, weights = load_mesh(ASSETS / "garments" / "skirt_lowpoly.usdc", "/Garment/Skirt_lowpoly", 1)
+    source, _ = load_mesh(ASSETS / "characters" / "adult_female_baked.usdc", "/Character/Body", 1)
+    target, _ = load_mesh(ASSETS / "characters" / "heavy_adult_baked.usdc", "/Character/Body", 1)
+    _check_strength_and_agreement(skirt, _refits_at_levels(skirt, source, target, weights))

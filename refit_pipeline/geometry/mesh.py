@@ -305,14 +305,6 @@ class Mesh:
         """(f,) float polygon areas."""
         return np.linalg.norm(self.face_vector_areas(), axis=1)
 
-    def mean_edge_lengths(self) -> np.ndarray:
-        """(n,) float: mean length of the edges at each vertex (0 for points no face uses)."""
-        e = self.topology.edges
-        length = np.linalg.norm(self.points[e[:, 1]] - self.points[e[:, 0]], axis=1)
-        total = np.bincount(e.ravel(), weights=np.repeat(length, 2), minlength=self.n_vertices)
-        count = np.bincount(e.ravel(), minlength=self.n_vertices)
-        return np.divide(total, count, out=np.zeros(self.n_vertices), where=count > 0)
-
     def vertex_areas(self) -> np.ndarray:
         """(n,) float: each face's area shared equally by its corners (barycentric areas)."""
         t = self.topology

@@ -59,9 +59,15 @@ from .pose_cache import PoseCache, pose_key
 from .solver import SchurSolver
 from .stencils import Stencils, layer_clusters, one_ring_stencils, panel_outlines
 
-__all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "coarse_cap", "looseness", "tightness_weights"]
+__all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "looseness", "tightness_weights"]
 
 Mode = Literal["full", "relax", "warp"]
+
+# looseness (:func:`looseness`): the relaxation reaches at least GAP_REACH × a vertex's gap to
+# the source body, turning from ℓ to that over a smooth max of this sharpness (a lower one
+# loosens the tight garments too: docs/BENCHMARKS.md, "Looseness")
+GAP_REACH = 1.0
+LOOSENESS_SHARPNESS = 8.0
 
 
 @dataclass(frozen=True)
@@ -129,19 +135,15 @@ class RefitOptions:
     cluster_weight : float
         Stiffness of each layer cluster's affine fit, relative to the bending energy of
         the garment area it covers.
-    loose_gap : float
-        Looseness: where the garment stands off the source body, the relaxation reaches
-        farther. The tightness of the relaxation (not of the gap, see
-        ``normal_tightness``) is scaled by (1 + (g / (loose_gap ℓ))²)^-4, g the vertex's
-        distance to the source body, so its reach ℓ w^(-1/4) grows to
-        ℓ (1 + (g / (loose_gap ℓ))²): unchanged where the garment hugs the body, doubled
-        at a gap of ``loose_gap`` ℓ. 0 (default) turns it off: one reach for every vertex.
-        Not on by default yet: on the sample garments it lowers crumpling by 10-20 % but
-        raises the gap error (docs/BENCHMARKS.md, "Looseness").
-    min_reach_edges : float
-        The coarse limit: the relaxation (and the gap's) reach at least this many of a
-        vertex's own mean edge length, whatever its tightness (the tightness is capped
-        where ℓ w^(-1/4) would be shorter). 0 (default) turns it off.
+    gap_reach : float
+        Looseness: the relaxation reaches at least ``gap_reach`` times each vertex's gap to
+        the source body. Where the garment stands off the body (a skirt's hem, a hood) the
+        body's shape is smoothed over a reach as long as the gap, so details of the body
+        smaller than the gap do not print through; where it hugs the body the reach stays
+        ℓ and the garment follows the skin. Both tightnesses (the layout's and the gap's,
+        ``normal_tightness``) are scaled by :func:`looseness`, and the user's tightness
+        multiplies the result as before (1 = as tight as modelled). 0 turns it off: one
+        reach everywhere.
     normal_tightness : float
         κ, how much tighter the garment keeps its gap to the body than its place along
         it: each relaxation is followed by one of the offsets across the body (along the
@@ -198,8 +200,7 @@ class RefitOptions:
     refuse_flips: bool = True
     set_weight: float = 1.0
     cluster_weight: float = 1.0
-    loose_gap: float = 0.0
-    min_reach_edges: float = 0.0
+    gap_reach: float = GAP_REACH
     normal_tightness: float = 16.0
     solver: str = "auto"
 
@@ -222,8 +223,8 @@ class RefitOptions:
             raise ValueError("RefitOptions.set_weight and cluster_weight must be >= 0")
         if not self.normal_tightness >= 1:
             raise ValueError("RefitOptions.normal_tightness must be >= 1")
-        if not (self.loose_gap >= 0 and self.min_reach_edges >= 0):
-            raise ValueError("RefitOptions.loose_gap and min_reach_edges must be >= 0")
+        if not self.gap_reach >= 0:
+            raise ValueError("RefitOptions.gap_reach must be >= 0")
 
     @property
     def use_seams(self) -> bool:
@@ -345,11 +346,12 @@ def user_tightness(garment: Mesh, user_weights: np.ndarray | None = None, defaul
     return w
 
 
-def looseness(gap: np.ndarray, length: float, loose_gap: float = 0.5) -> np.ndarray:
-    """(n,) float in (0, 1]: the tightness scale that lengthens the reach where the garment is loose.
+def looseness(gap: np.ndarray, length: float, gap_reach: float = GAP_REACH) -> np.ndarray:
+    """(n,) float in (0, 1]: the tightness scale that makes the reach at least the gap.
 
-    s = (1 + (g / (loose_gap ℓ))²)^-4 makes the reach ℓ (w s)^(-1/4) = ℓ w^(-1/4) (1 + (g /
-    (loose_gap ℓ))²): unchanged on the body, doubled at a gap of ``loose_gap`` ℓ.
+    s = (1 + (gap_reach g / ℓ)^p)^(-4/p), p = ``LOOSENESS_SHARPNESS``, makes the reach at
+    tightness 1, ℓ s^(-1/4) = (ℓ^p + (gap_reach g)^p)^(1/p), a smooth max(ℓ, gap_reach g):
+    ℓ on the body, growing with the gap once it is about as long as ℓ.
 
     Parameters
     ----------
@@ -357,35 +359,14 @@ def looseness(gap: np.ndarray, length: float, loose_gap: float = 0.5) -> np.ndar
         Each vertex's distance to the source body (its binding distance), scene units.
     length : float
         ℓ in scene units.
-    loose_gap : float
+    gap_reach : float
         0 turns the rule off (s = 1).
     """
     g = np.asarray(gap, dtype=np.float64)
-    if not loose_gap > 0:
+    if not gap_reach > 0:
         return np.ones(g.shape)
-    return (1.0 + (g / (loose_gap * length)) ** 2) ** -4.0
-
-
-def coarse_cap(garment: Mesh, length: float, min_reach_edges: float = 2.0) -> np.ndarray:
-    """(n,) float: the largest tightness each vertex's mesh resolves (inf: no limit).
-
-    A tightness above (ℓ / (min_reach_edges h_v))⁴, h_v the mean length of the vertex's
-    edges, would make the reach ℓ w^(-1/4) shorter than ``min_reach_edges`` edges: too short
-    for the mesh to resolve, so a coarse garment would relax less than its subdivisions.
-
-    Parameters
-    ----------
-    garment : Mesh
-    length : float
-        ℓ in scene units.
-    min_reach_edges : float
-        0 turns the limit off. Points no face uses have no limit.
-    """
-    if not min_reach_edges > 0:
-        return np.full(garment.n_vertices, np.inf)
-    h = garment.mean_edge_lengths()
-    with np.errstate(divide="ignore", over="ignore"):  # unused points and collapsed edges: inf
-        return (length / (min_reach_edges * h)) ** 4
+    p = LOOSENESS_SHARPNESS
+    return (1.0 + (gap_reach * g / length) ** p) ** (-4.0 / p)
 
 
 def tightness_weights(garment: Mesh, user_weights: np.ndarray | None = None, default: float = 1.0,
@@ -527,17 +508,12 @@ class GarmentRefitter:
                 if np.ndim(tightness) == 0 else tightness
         self.relax_length = self.options.relax_length * source_body.bbox_diagonal()
         self.areas = _vertex_areas(self.garment)
-        # the relaxation's tightness w × looseness, and the gap's κ w: each at most what the
-        # mesh resolves
+        # the user's tightness w × looseness for the layout, κ times that for the gap
         w = user_tightness(self.garment, weights, self.options.tightness)
         gap = np.where(self.unused, 0.0, self.binding.distance)  # unused points: no looseness (any gap)
-        self.tightness_cap = coarse_cap(self.garment, self.relax_length, self.options.min_reach_edges)
-        self.mass = tightness_weights(self.garment, np.minimum(
-            w * looseness(gap, self.relax_length, self.options.loose_gap), self.tightness_cap),
-            length=self.relax_length, areas=self.areas)
-        self.normal_mass = tightness_weights(self.garment, np.minimum(self.options.normal_tightness * w,
-                                                                      self.tightness_cap),
-                                             length=self.relax_length, areas=self.areas)
+        self.mass = tightness_weights(self.garment, w * looseness(gap, self.relax_length, self.options.gap_reach),
+                                      length=self.relax_length, areas=self.areas)
+        self.normal_mass = self.options.normal_tightness * self.mass
 
         # 3. stencils: one-rings, plus whole seam outlines and layer clusters
         self.stencils: Stencils = one_ring_stencils(self.garment)

@@ -182,15 +182,11 @@ class SolverSpec(_Strict):
         None, gt=0, description="Length over which the relaxation smooths the warp at tightness 1, as a "
         "fraction of the source body's bounding-box diagonal (default: the engine's, "
         "RefitOptions.relax_length).")
-    loose_gap: Optional[float] = Field(
-        None, ge=0, description="Looseness: the gap to the source body, in relaxation lengths, at which the "
-        "relaxation's reach has doubled; where the garment stands off the body (skirt hems, hoods) it relaxes "
-        "farther, where it hugs the body it follows the skin. 0: one reach everywhere (default: the engine's, "
-        "RefitOptions.loose_gap).")
-    min_reach_edges: Optional[float] = Field(
-        None, ge=0, description="The coarse limit: the relaxation reaches at least this many of a vertex's own "
-        "edge lengths, so a low-poly garment relaxes as its subdivisions do. 0: no floor (default: the "
-        "engine's, RefitOptions.min_reach_edges).")
+    gap_reach: Optional[float] = Field(
+        None, ge=0, description="Looseness: the relaxation reaches at least this many times each vertex's gap "
+        "to the source body, so where the garment stands off the body (skirt hems, hoods) the body's details "
+        "smaller than the gap do not print through, and where it hugs the body it follows the skin. 0: one "
+        "reach everywhere (default: the engine's, RefitOptions.gap_reach).")
     normal_tightness: Optional[float] = Field(
         None, ge=1, description="Tightness across the body relative to along it: the garment keeps its gap to "
         "the body over a length normal_tightness^(-1/4) times the relaxation length (default: the engine's, "

@@ -227,7 +227,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     from refit_pipeline.usd.stage import usd_read_errors
 
     extra = {}
-    for name in ("relax_length", "loose_gap", "min_reach_edges", "normal_tightness"):
+    for name in ("relax_length", "gap_reach", "normal_tightness"):
         if solver.get(name) is not None:  # None: keep the engine's default
             extra[name] = solver[name]
     opts = RefitOptions(mode=solver["mode"], seams=any(p.uv is not None for p in data.flat_pieces()),
