@@ -120,14 +120,15 @@ def test_run_json_summarises_every_task(config_file, assets, capsys):
     assert _cli("validate", config_file, "--json", root / "validate.json") == 0
     gate = [r for r in json.loads((root / "validate.json").read_text())["results"]
             if r["check"] == "refitPipeline:EdgeDistortion" and r["subject"] == "outputs.shirt.wide"]
-    # the same tie rule on validate's figures (the frames repeat one pose: their figures are
-    # 1e-13 apart, and which is larger is round-off)
-    from refit_pipeline.pipeline.quality import worst_frame
-
+    # the run's figures are of the float64 points it made, validate's of the float32 points
+    # written: the same to about 1e-6. The frames here repeat one pose, so which of them is
+    # the worst is that write's round-off; the run's worst frame must be one whose written
+    # figure is the largest, to that precision, and its figure the same
     by_frame = {float(r["frame"]): r["value"] for r in gate}
-    worst = worst_frame(by_frame)
+    top = max(by_frame.values())
     q = tasks["upper__wide"]["quality"]["shirt"]
-    assert float(q["worst_frame"]) == worst and q["edge_distortion_p95"] == pytest.approx(by_frame[worst], rel=1e-4)
+    assert by_frame[float(q["worst_frame"])] == pytest.approx(top, rel=1e-5)
+    assert q["edge_distortion_p95"] == pytest.approx(top, rel=1e-5)
     # a re-run reports the same figures from the manifest, without seconds
     capsys.readouterr()
     assert _cli("run", config_file, "--progress", "none", "--json", "-") == 0
