@@ -147,8 +147,8 @@ class RefitOptions:
     normal_tightness : float
         κ, how much tighter the garment keeps its gap to the body than its place along
         it: each relaxation is followed by one of the offsets across the body (along the
-        smoothed body normals) with tightness κ w, so the gap follows the body's new
-        shape over ℓ κ^(-1/4) (16: half of ℓ) while the layout is smoothed over ℓ. 1
+        smoothed body normals) with κ times the layout's tightness, so the gap follows the
+        body's new shape over κ^(-1/4) of the layout's reach (16: half of it). 1
         turns it off (one factorisation fewer). On the sample refits, 16 brings the gap
         error back to the old area-weighted discretisation's (within 0.02 mm) with
         1.25-1.7x less distortion (docs/BENCHMARKS.md, "Gap and layout: the normal
