@@ -209,6 +209,18 @@ def test_control_character_in_any_path_field_is_one_error(project, edit, key, ch
     assert_load_error(cfg, key, rf"control character U\+{char} in a path")
 
 
+@pytest.mark.parametrize("extra, key, char", [
+    ('tightness: {primvar: "refit:\\ttightness"}', r"garments\.shirt\.tightness\.primvar", "0009"),
+    ('tightness: {subset_family: "reg\\0ion"}', r"garments\.shirt\.tightness\.subset_family", "0000"),
+    ('tightness: {subsets: {"coll\\x01ar": 1.5}}', r"garments\.shirt\.tightness\.subsets\.coll\\x01ar", "0001"),
+    ('seams: {uv: "s\\nt"}', r"garments\.shirt\.seams\.uv", "000A"),
+], ids=["primvar", "subset-family", "subset-name", "uv"])
+def test_control_character_in_a_usd_name_field_is_one_error(project, extra, key, char):
+    cfg = write_config(project, "control-name-" + key.split(".")[-1].strip("\\"),
+                       edited(("targets: [wide]\n", "targets: [wide]\n    " + extra + "\n")))
+    assert_load_error(cfg, key, rf"control character U\+{char} in a USD name")
+
+
 # -- item 5: names too long for the file system ----------------------------------------------------
 
 def _name_max(folder: Path) -> int:

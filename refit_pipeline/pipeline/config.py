@@ -44,20 +44,30 @@ Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
                                         "Used as a variant name and in file names.")]
 
 
-def _no_control_characters(value: str) -> str:
-    """A path as given, refused if it holds a control character (NUL, tab, newline, DEL...).
+def _refuse_control_characters(value: str, what: str) -> str:
+    """``value`` as given, refused if it holds a control character (NUL, tab, newline, DEL...).
 
-    YAML escapes (``"a\\0b"``) can put them in a string; the OS and USD cannot open such paths.
+    YAML escapes (``"a\\0b"``) can put them in a string; the OS cannot open such paths and
+    USD has no such names.
     """
     bad = next((c for c in value if ord(c) < 0x20 or ord(c) == 0x7F), None)
     if bad is not None:
-        raise ValueError(f"control character U+{ord(bad):04X} in a path (at offset {value.index(bad)})")
+        raise ValueError(f"control character U+{ord(bad):04X} in {what} (at offset {value.index(bad)})")
     return value
+
+
+def _no_control_characters(value: str) -> str:
+    return _refuse_control_characters(value, "a path")
+
+
+def _no_control_characters_in_name(value: str) -> str:
+    return _refuse_control_characters(value, "a USD name")
 
 
 FilePath = Annotated[str, AfterValidator(_no_control_characters)]
 PrimPath = Annotated[str, Field(pattern=r"^/", description="An absolute USD prim path, e.g. /Character/Body."),
                      AfterValidator(_no_control_characters)]
+UsdName = Annotated[str, AfterValidator(_no_control_characters_in_name)]  # a primvar, subset or family name
 
 
 class _Strict(BaseModel):
@@ -77,12 +87,12 @@ class TightnessSpec(_Strict):
     """Per-vertex tightness weights: (primvar value or default) x subset multiplier."""
 
     default: float = Field(1.0, gt=0, description="Weight where no primvar value applies (1 = as modelled).")
-    primvar: str | None = Field(
+    primvar: UsdName | None = Field(
         None, description="Vertex (or constant) float primvar holding per-vertex weights, without the "
                           "'primvars:' prefix, e.g. 'refit:tightness'. Meshes without it use `default`.")
-    subset_family: str | None = Field(
+    subset_family: UsdName | None = Field(
         None, description="GeomSubset family whose subsets `subsets` names (default: any family).")
-    subsets: dict[str, Annotated[float, Field(gt=0)]] = Field(
+    subsets: dict[UsdName, Annotated[float, Field(gt=0)]] = Field(
         default_factory=dict, description="Multiplier per GeomSubset name; a vertex in several listed "
                                           "subsets takes the largest multiplier.")
 
@@ -91,7 +101,7 @@ class SeamSpec(_Strict):
     """Seam handling: UV panel boundaries keep their shape."""
 
     enabled: bool = Field(True, description="Use UV islands as sewing panels.")
-    uv: str = Field("st", description="Texture-coordinate primvar name (faceVarying or vertex).")
+    uv: UsdName = Field("st", description="Texture-coordinate primvar name (faceVarying or vertex).")
 
 
 #: default posed-agreement gate of skinned refits, % of body height (docs/CONFIG.md#quality)

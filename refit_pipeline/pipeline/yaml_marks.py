@@ -341,10 +341,12 @@ def read_yaml(path: str | Path) -> Any:
 
 
 def dotted(loc: Loc) -> str:
+    """``a.b[0].c``; control characters in a key shown as ``\\xNN`` (an error stays one line)."""
     parts: list[str] = []
     for seg in loc:
         if isinstance(seg, int):
             parts.append(f"[{seg}]")
         else:
-            parts.append(("." if parts else "") + str(seg))
+            text = "".join(f"\\x{ord(c):02x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in str(seg))
+            parts.append(("." if parts else "") + text)
     return "".join(parts) or "<root>"
