@@ -321,3 +321,47 @@ def test_looseness_scales_the_layout_and_the_gap_tightness_alike():
         ratio = on.mass / off.mass
         assert scale[0] <= ratio.min() and ratio.max() <= scale[1], (gap / ell, ratio.min(), ratio.max())
         np.testing.assert_allclose(on.normal_mass, on.options.normal_tightness * on.mass, rtol=1e-15)
+
+
+def _patch(x: float, n: int = 4, half: float = 0.3) -> Mesh:
+    """An n×n quad grid in the plane at ``x``, facing along x."""
+    ys, zs = np.meshgrid(np.linspace(-half, half, n), np.linspace(-half, half, n), indexing="ij")
+    pts = np.stack([np.full(n * n, x), ys.ravel(), zs.ravel()], axis=1)
+    faces = [k for i in range(n - 1) for j in range(n - 1)
+             for k in (i * n + j, i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j)]
+    return Mesh(pts, [4] * (n - 1) ** 2, faces, name="patch")
+
+
+def test_a_kept_binding_holds_each_vertex_to_the_body_part_of_the_first_pose():
+    """Between two body parts the closest one changes with a small move of the garment: bound
+    per pose the warp jumps with the part; bound where the first pose binds it moves as the
+    garment does."""
+    left, right = body_sphere(16, 8, center=(-1.2, 0, 0)), body_sphere(16, 8, center=(1.2, 0, 0))
+    body = Mesh.concatenate([left, right])
+    lift = np.where(np.arange(body.n_vertices)[:, None] < left.n_vertices, [0.0, 0.2, 0.0], 0.0)
+    target = body.with_points(body.points + lift)  # the left part rises, the right stays
+    poses = [_patch(-0.01), _patch(0.01)]  # nearer the left part, then nearer the right
+    warp = RefitOptions(mode="warp")
+    fresh = [GarmentRefitter(p, body, warp).refit(target).points for p in poses]
+    np.testing.assert_allclose(fresh[1] - fresh[0], np.tile([0.02, -0.2, 0.0], (16, 1)), atol=1e-9)
+    first = GarmentRefitter(poses[0], body, warp)
+    second = GarmentRefitter(poses[1], body, warp, binding=first.binding)
+    assert np.array_equal(second.binding.triangle, first.binding.triangle)
+    kept = second.refit(target).points
+    np.testing.assert_allclose(kept - fresh[0], np.tile([0.02, 0.0, 0.0], (16, 1)), atol=1e-9)
+
+
+def test_a_kept_binding_is_the_closest_point_binding_when_body_and_garment_move_rigidly():
+    g = band_garment()
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    moved_body, moved_g = BODY.with_points(BODY.points @ rot.T + 0.3), g.with_points(g.points @ rot.T + 0.3)
+    target = BODY.with_points(BODY.points * [1.2, 1.0, 0.9])
+    first = GarmentRefitter(g, BODY)
+    kept = GarmentRefitter(moved_g, moved_body, binding=first.binding)
+    fresh = GarmentRefitter(moved_g, moved_body)
+    np.testing.assert_array_equal(kept.binding.triangle, fresh.binding.triangle)
+    np.testing.assert_allclose(kept.binding.distance, fresh.binding.distance, atol=1e-12)
+    moved_target = target.with_points(target.points @ rot.T + 0.3)
+    np.testing.assert_allclose(kept.refit(moved_target).points, fresh.refit(moved_target).points, atol=1e-9)
+    with pytest.raises(InputError, match="a binding of"):
+        GarmentRefitter(band_garment(n_around=20), BODY, binding=first.binding)

@@ -442,6 +442,18 @@ RESIDUAL_AFTER_STEP = 4.0
 REVERSAL_FLOOR = 1e-6
 
 
+def _rebound(binding: SurfacePoints, body: Mesh, points: np.ndarray) -> SurfacePoints:
+    """``binding``'s surface coordinates evaluated on ``body`` for the garment ``points`` (n,3)."""
+    n = len(points)
+    if len(binding.triangle) != n:
+        raise InputError(f"a binding of {len(binding.triangle)} vertices for a garment of {n}")
+    if binding.triangle.size and not 0 <= binding.triangle.min() <= binding.triangle.max() < len(body.triangles):
+        raise InputError(f"the binding's triangles are not the body's ({len(body.triangles)} triangles)")
+    point = binding.evaluate(body)
+    return SurfacePoints(binding.triangle.copy(), binding.bary.copy(), point,
+                         np.linalg.norm(points - point, axis=1), binding.face.copy())
+
+
 class GarmentRefitter:
     """Everything a refit needs that does not depend on the target: prepared once.
 
@@ -455,6 +467,11 @@ class GarmentRefitter:
     options : RefitOptions, optional
     tightness : (n,) float, or sequence of them (one per garment), optional
         Per-vertex user tightness weights (default ``options.tightness``).
+    binding : SurfacePoints, optional
+        Surface coordinates (triangle, barycentrics) on ``source_body``'s topology to bind
+        the garment to, instead of each vertex's closest point: the ``binding`` of
+        another pose's refitter in the same sequence, so that every pose binds each
+        vertex to the same spot of the body.
 
     Examples
     --------
@@ -463,7 +480,7 @@ class GarmentRefitter:
     """
 
     def __init__(self, garment: Mesh | Sequence[Mesh], source_body: Mesh,
-                 options: RefitOptions | None = None, tightness=None):
+                 options: RefitOptions | None = None, tightness=None, binding: SurfacePoints | None = None):
         self.options = options or RefitOptions()
         t0 = time.perf_counter()
         garments = [garment] if isinstance(garment, Mesh) else list(garment)
@@ -482,7 +499,10 @@ class GarmentRefitter:
 
         # 1. binding to the source body
         self._source_proximity = _BODY_POSES.get(("proximity", self.source_key), lambda: BodyProximity(source_body))
-        self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
+        if binding is None:
+            self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
+        else:
+            self.binding = _rebound(binding, source_body, self.garment.points)
         self.displacement = self.garment.points - self.binding.point
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
         # the garment they would swing on a long lever and keep the loop from converging
