@@ -536,9 +536,12 @@ def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, 
               help="Intersection post-pass (default: as a config's solver.resolve_intersections default).")
 @click.option("--skinning", type=click.Choice(["none", "transfer"]), default="none", show_default=True,
               help="transfer: bind the refit to TARGET's UsdSkel skeleton (as output.skinning in a config).")
+@click.option("--binding", type=click.Choice(["per_pose", "first_pose"]), default="per_pose", show_default=True,
+              help="first_pose: bind every frame where the garment's first frame binds (an animation does not "
+                   "pop; as solver.binding in a config).")
 @_json_option("Write a summary (frames, seconds, convergence, fit quality) to FILE, atomically; '-' for stdout.")
 def refit(source, target, garment, output, frames, tightness, tightness_primvar, seams, mode, units_policy,
-          progress_mode, resolve_intersections, skinning, json_file) -> int:
+          progress_mode, resolve_intersections, skinning, binding, json_file) -> int:
     """One-off refit of GARMENT from SOURCE to TARGET, no config needed.
 
     OUTPUT references the garment asset at its own prim path and carries the refit
@@ -573,7 +576,7 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                          target=parse_stage_prim(target, "--target-prim"), out=output, frames=frame_sel,
                          tightness=tightness if tightness is not None else 1.0, tightness_primvar=primvar,
                          seams="auto" if seams else False,
-                         solver={**SOLVER_DEFAULTS, "mode": mode,
+                         solver={**SOLVER_DEFAULTS, "mode": mode, "binding": binding,
                                  **({} if resolve_intersections is None else
                                     {"resolve_intersections": resolve_intersections}),
                                  **({"skinning": {"mode": "transfer"}} if skinning == "transfer" else {})},

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Usd
+from pxr import Usd, Vt
 
 from conftest import tree_hashes
 from refit_pipeline.cli import main
@@ -223,3 +223,34 @@ def test_failed_chunk_leaves_no_record_and_exit_3(config_file, assets, capsys):
     records = sorted(p.name for p in (assets["root"] / "out/records/upper").iterdir())
     assert records == ["tall.1-3.json"]  # the good target is done and recorded
     assert _cli("assemble", config_file) == 5
+
+
+def test_first_pose_binding_gives_the_same_frames_for_any_chunking(config_file, assets):
+    """solver.binding first_pose binds every frame where the garment's first frame binds:
+    a chunk without that frame still binds there, so chunked and plain runs agree."""
+    text = config_file.read_text().replace("solver: {max_iterations: 10}",
+                                           "solver: {max_iterations: 10, binding: first_pose}")
+    assert text != config_file.read_text()
+    config_file.write_text(text)
+    # the shirt slides along the body from frame to frame (its frames repeat one pose otherwise),
+    # so each frame's own closest points are not the first frame's
+    stage = Usd.Stage.Open(str(assets["root"] / "garments" / "shirt.usdc"))
+    points = stage.GetPrimAtPath(PRIMS["shirt"]).GetAttribute("points")
+    for t in (2.0, 3.0):
+        p = np.asarray(points.Get(t), dtype=np.float64)
+        points.Set(Vt.Vec3fArray.FromNumpy((p + [0.02 * (t - 1), 0.0, 0.0]).astype(np.float32)), t)
+    stage.GetRootLayer().Save()
+    per_pose = assets["root"] / "per_pose"
+    config_file.write_text(text.replace("binding: first_pose", "binding: per_pose"))
+    assert _cli("run", config_file, "--output", per_pose, "--progress", "none") == 0
+    config_file.write_text(text)
+    plain = assets["root"] / "plain"
+    assert _cli("run", config_file, "--output", plain, "--progress", "none") == 0
+    chunked = assets["root"] / "chunked"
+    for task in ("upper@2-3", "upper@1"):  # the chunk without the first frame runs first
+        assert _cli("run", config_file, "--task", task, "--output", chunked, "--progress", "none") == 0
+    assert _cli("assemble", config_file, "--output", chunked) == 0
+    _assert_same_resolution(chunked, plain)
+    # and the binding is the first frame's: frame 3 differs from its per-pose refit
+    first, own = _resolved(plain, "shirt", "wide")[2], _resolved(per_pose, "shirt", "wide")[2]
+    assert np.abs(first - own).max() > 1e-4

@@ -185,6 +185,12 @@ class SolverSpec(_Strict):
         SOLVER_DEFAULTS["resolve_intersections"], description="Post-pass: move garment vertices that ended inside the target "
         "body (and outer layers that sank below inner ones) out, smoothly. Vertices already inside the source "
         "body (tucked in) stay.")
+    binding: Literal["per_pose", "first_pose"] = Field(
+        SOLVER_DEFAULTS["binding"], description="per_pose: each garment pose is bound to its own source pose "
+        "by closest points. first_pose: every pose binds each vertex where the garment's first time sample "
+        "binds it (the same surface coordinates of the source body, evaluated in each pose), so an animated "
+        "garment does not pop between frames where a vertex lies between two body parts; the same for any "
+        "frame selection or farm chunking.")
     clearance: Optional[float] = Field(
         None, gt=0, description="Clearance of that post-pass in scene units (default 0.15% of the target "
         "body's bounding-box diagonal, about 3 mm on a 1.8 m character).")

@@ -127,6 +127,9 @@ class UnitData:
                                  f"layer-group partner {first.stage} ({self.units.meters_per_unit}, "
                                  f"{self.units.up_axis})")
         all_times = sorted({t for ps in self.pieces.values() for p in ps for t in p.times})
+        # the garment's first pose, whatever the frames selected or the chunk: where
+        # solver.binding first_pose binds every pose
+        self.first_time: float | None = all_times[0] if all_times else None
         animated = [p for ps in self.pieces.values() for p in ps if p.times]
         if any(p.times != animated[0].times for p in animated[1:]):
             # a piece without a sample at some frame holds its nearest pose there
@@ -259,8 +262,10 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     # an animated body without a sample at a garment frame would be held or interpolated
     # by USD: a refit to a pose the garment was never in, silently; refuse it instead
     timed = [t for t in data.times if t is not None]  # this chunk's frames
+    first_pose = solver.get("binding", "per_pose") == "first_pose" and data.first_time is not None
+    src_timed = sorted({*timed, data.first_time}) if first_pose else timed
     for b in [src, *bodies.values()]:
-        lacking = _frames_lacking(b, timed)
+        lacking = _frames_lacking(b, src_timed if b is src else timed)
         if not lacking:
             continue
         msg = (f"{b.ref.stage}: body of {b.ref.name!r} has no time sample at frames {format_frames(lacking)} "
@@ -281,14 +286,26 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     stats: dict[str, dict] = {name: {} for name in bodies}
     unit_name = unit or "+".join(data.pieces)
     n_frames = len(data.all_times)
-    for t in data.times:
-        tc = data.usd_time(t)
-        meshes = []
+
+    def garment_meshes(tc):
+        out = []
         for g, p in owner:
             with usd_read_errors(data.files[g]):
-                meshes.append(p.engine_mesh(p.world_points(tc)))
+                out.append(p.engine_mesh(p.world_points(tc)))
+        return out
+
+    binding = None
+    if first_pose and bodies:
+        from refit_pipeline.geometry.binding import closest_points
+
+        first = garment_meshes(data.usd_time(data.first_time))
+        binding = closest_points(src.mesh(data.first_time), np.concatenate([m.points for m in first]))
+    for t in data.times:
+        tc = data.usd_time(t)
+        meshes = garment_meshes(tc)
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
-                                   tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness)
+                                   tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness,
+                                   binding=binding)
         for name in list(bodies):
             started = _time.perf_counter()
             try:

@@ -14,4 +14,7 @@ SOLVER_DEFAULTS = {
     "tolerance": 5e-4,
     # the intersection post-pass (see docs/BENCHMARKS.md)
     "resolve_intersections": True,
+    # per_pose: each garment pose bound to its own source pose; first_pose: every pose bound
+    # where the garment's first time sample binds (an animation then does not pop)
+    "binding": "per_pose",
 }
