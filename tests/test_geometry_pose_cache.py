@@ -41,5 +41,5 @@ def test_refits_are_the_same_with_a_cold_or_warm_cache():
     np.testing.assert_array_equal(cold.points, warm.points)
     # the cached arrays are frozen: a consumer writing into them would corrupt later refits
     rotations = refitter_module._BODY_POSES.get(
-        ("rotations", pose_key(body), pose_key(target)), lambda: None)
+        ("rotations", pose_key(body), pose_key(target), RefitOptions().rotation_rings), lambda: None)
     assert rotations is not None and not rotations.flags.writeable

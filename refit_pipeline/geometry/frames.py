@@ -42,6 +42,9 @@ log = logging.getLogger(__name__)
 _WARNED: set[str] = set()  # bodies whose field failed, logged once each
 
 
+# rounds of neighbour sums of each body vertex's rotation fit (:func:`vertex_rotations`)
+ROTATION_RINGS = 1
+
 def _polar_rotation(h: np.ndarray) -> np.ndarray:
     """(g,3,3) rotations R maximising tr(R H) (Kabsch), proper (det +1)."""
     u, _, vt = np.linalg.svd(h)
@@ -53,13 +56,20 @@ def _polar_rotation(h: np.ndarray) -> np.ndarray:
     return np.matmul(np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2))
 
 
-def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
+def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS) -> np.ndarray:
     """Per-vertex best rotation from the source body's one-ring to the target's.
+
+    Each vertex's fit is summed with its neighbours' ``rings`` times, so a one-ring that
+    folds over (body parts pressed into each other, a seated heavy body's thigh and belly)
+    does not decide its rotation alone: fitted on its own it can turn by more than 90°
+    where its neighbours turn by a few, and a garment bound there swings with it.
 
     Parameters
     ----------
     source, target : Mesh
         Bodies with the same connectivity.
+    rings : int
+        0: each vertex's own one-ring only.
 
     Returns
     -------
@@ -80,6 +90,9 @@ def vertex_rotations(source: Mesh, target: Mesh) -> np.ndarray:
     valence = np.bincount(i, minlength=n).astype(float)
     # the normal weighs as much as all ring edges together: align normals first
     h += (nt[:, :, None] * ns[:, None, :] * valence[:, None, None]).reshape(-1, 9)
+    adjacency = source.topology.vertex_adjacency
+    for _ in range(rings):
+        h = h + adjacency @ h
     return _polar_rotation(h.reshape(n, 3, 3).transpose(0, 2, 1))
 
 

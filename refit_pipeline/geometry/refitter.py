@@ -53,6 +53,7 @@ from .frames import (
     smooth_normals,
     transport,
     vertex_rotations,
+    ROTATION_RINGS,
 )
 from .mesh import Mesh, check_same_connectivity
 from .pose_cache import PoseCache, pose_key
@@ -144,6 +145,11 @@ class RefitOptions:
         ``normal_tightness``) are scaled by :func:`looseness`, and the user's tightness
         multiplies the result as before (1 = as tight as modelled). 0 turns it off: one
         reach everywhere.
+    rotation_rings : int
+        The warp's body rotations (source to target, per body vertex) are fitted on each
+        vertex's one-ring summed with its neighbours' this many times
+        (:func:`.frames.vertex_rotations`): a folded ring then does not turn the garment
+        bound there by its own, possibly flipped, rotation. 0: one-rings alone.
     normal_tightness : float
         κ, how much tighter the garment keeps its gap to the body than its place along
         it: each relaxation is followed by one of the offsets across the body (along the
@@ -201,6 +207,7 @@ class RefitOptions:
     set_weight: float = 1.0
     cluster_weight: float = 1.0
     gap_reach: float = GAP_REACH
+    rotation_rings: int = ROTATION_RINGS
     normal_tightness: float = 16.0
     solver: str = "auto"
 
@@ -632,7 +639,7 @@ class GarmentRefitter:
         """
         check_same_connectivity(self.source, target_body)
         if rotations is None:
-            rotations = vertex_rotations(self.source, target_body)
+            rotations = vertex_rotations(self.source, target_body, self.options.rotation_rings)
         rot = blend_rotations(rotations, self.binding, target_body)
         d = apply_rotations(rot, self.displacement)
         return self.binding.evaluate(target_body) + d, d
@@ -658,8 +665,8 @@ class GarmentRefitter:
         _require_area(target_body, "target body")
         check_target_scale(self.source, target_body)
         target_key = pose_key(target_body)
-        rotations = _BODY_POSES.get(("rotations", self.source_key, target_key),
-                                    lambda: vertex_rotations(self.source, target_body))
+        rotations = _BODY_POSES.get(("rotations", self.source_key, target_key, opts.rotation_rings),
+                                    lambda: vertex_rotations(self.source, target_body, opts.rotation_rings))
         z, d = self.warp(target_body, rotations)
         timings = {"warp": time.perf_counter() - t0}
         tol = opts.tolerance * self.bbox_diagonal
