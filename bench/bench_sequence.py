@@ -27,7 +27,9 @@ Per method, per target, per frame pair (t, t+1):
 
 Methods: ``per_frame`` binds every pose afresh to its own source pose (what the pipeline
 does); ``kept`` binds once, at the sequence's first frame, and every pose reuses those
-surface coordinates (``GarmentRefitter(..., binding=...)``).
+surface coordinates (``GarmentRefitter(..., binding=...)``); ``near:S`` keeps the first
+frame's binding of a vertex while it is at most S relaxation lengths farther than the
+vertex's closest point, else binds it to the closest point.
 
 Usage::
 
@@ -113,6 +115,18 @@ def rigged_sequence(meshes: list[Mesh], source: Character, times: list[float]):
     return poses
 
 
+def near_binding(kept, closest, body: Mesh, points: np.ndarray, slack: float):
+    """The kept binding where it is within ``slack`` of the closest point's distance, else the closest."""
+    from refit_pipeline.geometry.binding import SurfacePoints  # noqa: PLC0415
+
+    at = kept.evaluate(body)
+    d = np.linalg.norm(points - at, axis=1)
+    keep = d <= closest.distance + slack
+    pick = lambda a, b: np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+    return SurfacePoints(pick(kept.triangle, closest.triangle), pick(kept.bary, closest.bary),
+                         pick(at, closest.point), np.where(keep, d, closest.distance), pick(kept.face, closest.face))
+
+
 def body_parts(source: Character) -> np.ndarray:
     """(t,) int: the dominant joint of each body triangle's first corner."""
     skin = source.skinned.skin
@@ -172,10 +186,14 @@ def run(group: str, targets: list[str], n_frames: int, modes: list[str], methods
                 for k in range(n_frames):
                     t0 = time.perf_counter()
                     pose = garment_poses[k]
+                    binding = kept if method == "kept" else None
+                    if method.startswith("near") and kept is not None:
+                        binding = near_binding(kept, src_bind[k], src_bodies[k], src_points[k],
+                                               float(method.split(":")[1]) * opts.relax_length
+                                               * src_bodies[k].bbox_diagonal())
                     r = GarmentRefitter(pose if len(pose) > 1 else pose[0], src_bodies[k], opts,
-                                        tightness=weights if len(pose) > 1 else weights[0],
-                                        binding=kept if method == "kept" else None)
-                    if method == "kept" and kept is None:
+                                        tightness=weights if len(pose) > 1 else weights[0], binding=binding)
+                    if method != "per_frame" and kept is None:
                         kept = r.binding
                     x = r.refit(tgt_bodies[k]).points
                     seconds.append(time.perf_counter() - t0)
