@@ -5,7 +5,8 @@ sequence: ``--frames`` time codes spread evenly over 1..4, the skeleton animatio
 interpolated by UsdSkel (rotations slerped), every body skinned by its own rig. The
 source garment is posed by its rig too: its weights transferred from the source body
 (:func:`refit_pipeline.geometry.skinning.transfer_weights`) at frame 1, then linear blend
-skinning, which is what a rigged garment hands a pipeline. Each frame is refit onto the
+skinning, which is what a rigged garment hands a pipeline; a layered outfit's outer layer is then
+pushed outside the inner one per frame, as the sample generator does for its authored poses. Each frame is refit onto the
 target character at the same time code.
 
 Per method, per target, per frame pair (t, t+1):
@@ -111,8 +112,33 @@ def rigged_sequence(meshes: list[Mesh], source: Character, times: list[float]):
     poses = []
     for t in times:
         pts = linear_blend_skinning(rest, skin, source.world_transforms(t))
-        poses.append([m.with_points(pts[a:b]) for m, a, b in zip(meshes, cuts[:-1], cuts[1:])])
+        pose = [m.with_points(pts[a:b]) for m, a, b in zip(meshes, cuts[:-1], cuts[1:])]
+        poses.append(_layers_in_order(pose) if len(pose) > 1 else pose)
     return poses
+
+
+def _layers_in_order(pose: list[Mesh]) -> list[Mesh]:
+    """Each outer layer pushed outside the ones under it, as the sample generator does for the
+    authored poses (``posing.push_outside_layer``, 0.8 cm): skinning alone crushes layered
+    garments at the shoulders, and a source out of layer order is not what a rig hands over."""
+    import sys  # noqa: PLC0415
+
+    sys.path.insert(0, str(ASSETS / "generator"))
+    from geom import adjacency  # noqa: PLC0415
+    from posing import push_outside_layer  # noqa: PLC0415
+
+    def quads(m: Mesh) -> np.ndarray:
+        t = m.topology
+        assert np.all(t.face_vertex_counts == 4), f"{m.name}: the generator's layer push takes quads"
+        return t.face_vertex_indices.reshape(-1, 4)
+
+    out = [pose[0]]
+    for m in pose[1:]:
+        pts = m.points
+        for inner in out:
+            pts = push_outside_layer(pts, inner.points, quads(inner), 0.8, adjacency(quads(m), m.n_vertices))
+        out.append(m.with_points(pts))
+    return out
 
 
 def near_binding(kept, closest, body: Mesh, points: np.ndarray, slack: float):
