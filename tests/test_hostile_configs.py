@@ -375,3 +375,17 @@ def test_a_plain_alias_reused_in_two_garments_works(project):
         extra="  jacket: {stage: garments/shirt.usdc, prim: /Garment/Shirt, source: base, targets: *t}\n"))
     loaded = load_config(cfg)
     assert loaded.targets_of("shirt") == loaded.targets_of("jacket") == ["wide"]
+
+
+def test_a_config_with_many_problems_lists_the_first_ones_and_counts_the_rest(project):
+    from refit_pipeline.pipeline.config import MAX_ERROR_LINES
+
+    bad = "".join(f"    bad_key_{i:03d}: 1\n" for i in range(MAX_ERROR_LINES + 30))
+    cfg = write_config(project, "many-problems", edited(("targets: [wide]\n", "targets: [wide]\n" + bad)))
+    with pytest.raises(ConfigError) as info:
+        load_config(cfg)
+    lines = str(info.value).splitlines()
+    assert len(lines) == MAX_ERROR_LINES + 1
+    assert all(re.match(rf"^{re.escape(str(cfg))}:\d+:5: garments\.shirt\.bad_key_{i:03d}: unknown key$", line)
+               for i, line in enumerate(lines[:-1]))  # in file order
+    assert lines[-1] == f"{cfg}: 30 more problems not shown"

@@ -347,6 +347,19 @@ def _located_errors(exc: ValidationError, marks: Marks) -> list[tuple[Loc, tuple
             if not (err["type"] in _WRONG_TYPE and path in explained)]
 
 
+#: problems a config error lists one per line; past this, one line counts the rest (a generated
+#: config with thousands of bad keys would otherwise print thousands of lines)
+MAX_ERROR_LINES = 20
+
+
+def _error_lines(lines: list[str], filename: str) -> str:
+    """The first ``MAX_ERROR_LINES`` problems, one per line, and a last line counting the rest."""
+    if len(lines) <= MAX_ERROR_LINES:
+        return "\n".join(lines)
+    more = len(lines) - MAX_ERROR_LINES
+    return "\n".join(lines[:MAX_ERROR_LINES] + [f"{filename}: {more} more problem{'s' * (more > 1)} not shown"])
+
+
 def _format_pydantic(exc: ValidationError, marks: Marks, filename: str) -> list[str]:
     grouped: dict[Loc, tuple[tuple[int, int], list[str]]] = {}
     for path, pos, err in _located_errors(exc, marks):
@@ -534,7 +547,7 @@ def load_config(path: str | Path) -> LoadedConfig:
     try:
         model = Config.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError("\n".join(_format_pydantic(exc, marks, display))) from None
+        raise ConfigError(_error_lines(_format_pydantic(exc, marks, display), display)) from None
     loaded = LoadedConfig(model, path.resolve())
     errs = _cross_errors(model, loaded)
     if errs:
@@ -542,7 +555,7 @@ def load_config(path: str | Path) -> LoadedConfig:
         for loc, msg in errs:
             line, col = marks.get(loc, marks.get(loc[:-1], (1, 1)))
             lines.append(f"{display}:{line}:{col}: {dotted(loc)}: {msg}")
-        raise ConfigError("\n".join(lines))
+        raise ConfigError(_error_lines(lines, display))
     return loaded
 
 
