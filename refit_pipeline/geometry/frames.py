@@ -45,6 +45,7 @@ _WARNED: set[str] = set()  # bodies whose field failed, logged once each
 # rounds of neighbour sums of each body vertex's rotation fit (:func:`vertex_rotations`)
 ROTATION_RINGS = 1
 
+
 def _polar_rotation(h: np.ndarray) -> np.ndarray:
     """(g,3,3) rotations R maximising tr(R H) (Kabsch), proper (det +1)."""
     u, _, vt = np.linalg.svd(h)
