@@ -123,7 +123,8 @@ def _layers_in_order(pose: list[Mesh]) -> list[Mesh]:
     garments at the shoulders, and a source out of layer order is not what a rig hands over."""
     import sys  # noqa: PLC0415
 
-    sys.path.insert(0, str(ASSETS / "generator"))
+    if str(ASSETS / "generator") not in sys.path:
+        sys.path.insert(0, str(ASSETS / "generator"))
     from geom import adjacency  # noqa: PLC0415
     from posing import push_outside_layer  # noqa: PLC0415
 
@@ -168,8 +169,7 @@ def run(group: str, targets: list[str], n_frames: int, modes: list[str], methods
     def garment_at(n, frame):
         return load_mesh(ASSETS / "garments" / f"{n}.usdc", f"/Garment/{n.capitalize()}", frame)
 
-    meshes = [garment_at(n, 1)[0] for n in names]
-    weights = [garment_at(n, 1)[1] for n in names]
+    meshes, weights = map(list, zip(*(garment_at(n, 1) for n in names)))
     source = Character(source_name)
     if authored:  # the sample's own four poses (modelled per pose, not an animation)
         times = [1.0, 2.0, 3.0, 4.0]
@@ -292,6 +292,8 @@ def main(argv=None):
     ap.add_argument("--markdown", default=None)
     add_set_option(ap, "a RefitOptions field, e.g. --set gap_reach=0 (repeatable)")
     args = ap.parse_args(argv)
+    if args.frames < 3:
+        ap.error("--frames: at least 3 (popping needs two steps, jerk three frames)")
     rows = []
     for group in args.garments.split(","):
         rows += run(group, args.targets.split(","), args.frames, args.modes.split(","), args.methods.split(","),

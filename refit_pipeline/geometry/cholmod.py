@@ -1,11 +1,11 @@
 """CHOLMOD called directly, through ctypes, on the library cvxopt's wheels ship.
 
-cvxopt's own interface leaves speed on the table in three places, measured on the layered
-tops (a 12.6M non-zero factor; docs/BENCHMARKS.md, "Speed against issue #18's goals"):
+cvxopt's own interface leaves speed on the table in three places (figures:
+docs/BENCHMARKS.md, "Speed against issue #18's goals" and "Figures behind code choices"):
 
-- its ``solve`` loops over the right-hand sides, one pass over the factor each (13-18 ms,
-  memory-bound); ``cholmod_l_solve`` takes all columns in one pass (BLAS3 on the
-  supernodes): 3 columns cost under 2 passes, 8 about 2.5 (``bench/bench_solves.py``);
+- its ``solve`` loops over the right-hand sides, one memory-bound pass over the factor
+  each; ``cholmod_l_solve`` takes all columns in one pass (BLAS3 on the supernodes), so
+  several right-hand sides cost far less than one pass each (``bench/bench_solves.py``);
 - every factor of a shifted system (the normal tightness, the post-pass pins) repeats the
   symbolic analysis of the same pattern; here a kept analysis is copied;
 - it holds the GIL while it factors, so two factors cannot run on two cores; ctypes

@@ -41,14 +41,14 @@ from .binding import BodyProximity
 from .mesh import Mesh
 from .rays import body_rays
 
-#: back-substitutions a round may add to a factor's update; more: factor anew. One costs 1/17 to
-#: 1/33 of a factorisation at 13k-54k vertices (docs/BENCHMARKS.md, "Memory"): deterministic,
-#: so a re-run gives the same bytes, unlike a timed choice
+#: back-substitutions a round may add to a factor's update; more: factor anew (where that is
+#: cheaper: docs/BENCHMARKS.md, "Memory"). A count, not a timed choice, so a re-run gives the
+#: same bytes
 MAX_LOW_RANK = 24
 _BLOCK_BYTES = 128 << 20  # back-substitutions solved together: an n x b block of at most this, dropped after use
 #: the pinned columns A⁻¹U are kept while they fit in this: a solve is then one back-substitution
-#: instead of two (on the layered tops, 62 ms each); 64 MB is 275 columns at the tops' 29k
-#: vertices, 37 at 215k, where the factor itself takes ~400 MB
+#: instead of two; past it memory stays bounded however large the garment (what it holds at
+#: which size: docs/BENCHMARKS.md, "Figures behind code choices")
 _COLUMNS_BYTES = 64 << 20
 
 __all__ = ["IntersectionReport", "PinnedUpdate", "resolve_intersections"]

@@ -449,6 +449,19 @@ RESIDUAL_AFTER_STEP = 4.0
 REVERSAL_FLOOR = 1e-6
 
 
+def _proximity(body: Mesh, key: str | None = None) -> BodyProximity:
+    """The closest-point index of a body pose (``key``: its :func:`.pose_key`, if known),
+    shared by every refit from or to that pose."""
+    return _BODY_POSES.get(("proximity", key or pose_key(body)), lambda: BodyProximity(body))
+
+
+def closest_binding(points: np.ndarray, source_body: Mesh) -> SurfacePoints:
+    """The binding :class:`GarmentRefitter` makes of garment ``points`` (n,3): closest points
+    on ``source_body``, with the index that pose's refitters share. For the ``binding`` of
+    other poses of a sequence."""
+    return _proximity(source_body).query(points)
+
+
 def _rebound(binding: SurfacePoints, body: Mesh, points: np.ndarray) -> SurfacePoints:
     """``binding``'s surface coordinates evaluated on ``body`` for the garment ``points`` (n,3)."""
     n = len(points)
@@ -505,7 +518,7 @@ class GarmentRefitter:
         self.timings: dict[str, float] = {}
 
         # 1. binding to the source body
-        self._source_proximity = _BODY_POSES.get(("proximity", self.source_key), lambda: BodyProximity(source_body))
+        self._source_proximity = _proximity(source_body, self.source_key)
         if binding is None:
             self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
         else:
@@ -909,7 +922,7 @@ class _Rebinder:
         self.opts = opts
         self.body = target_body
         key = target_key or pose_key(target_body)
-        self.proximity = _BODY_POSES.get(("proximity", key), lambda: BodyProximity(target_body))
+        self.proximity = _proximity(target_body, key)
         self.normals = _BODY_POSES.get(("normals", key, opts.normal_smoothing),
                                        lambda: smooth_normals(target_body, opts.normal_smoothing))
         if opts.frame_field == "normals":

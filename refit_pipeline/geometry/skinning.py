@@ -268,7 +268,8 @@ def limit_influences(weights: np.ndarray | sp.spmatrix, k: int, joints: np.ndarr
     k : int, >= 1
     joints : (J,) int, optional
         The joint of each column, when ``weights`` holds only some joints' columns (the
-        others all zero): 30 of a rig's 163 joints on 29k rows select in 41 ms, not 310.
+        others all zero): selecting among the few columns given is much faster than among
+        all the rig's joints (docs/BENCHMARKS.md, "Figures behind code choices").
 
     Returns
     -------

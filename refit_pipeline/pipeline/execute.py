@@ -287,22 +287,26 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     unit_name = unit or "+".join(data.pieces)
     n_frames = len(data.all_times)
 
-    def garment_meshes(tc):
-        out = []
-        for g, p in owner:
-            with usd_read_errors(data.files[g]):
-                out.append(p.engine_mesh(p.world_points(tc)))
-        return out
+    read: dict = {}  # time -> the garment's meshes there (the first pose's is read once)
+
+    def garment_meshes(t):
+        if t not in read:
+            read.clear()
+            read[t] = []
+            for g, p in owner:
+                with usd_read_errors(data.files[g]):
+                    read[t].append(p.engine_mesh(p.world_points(data.usd_time(t))))
+        return read[t]
 
     binding = None
     if first_pose and bodies:
-        from refit_pipeline.geometry.binding import closest_points
+        from refit_pipeline.geometry.refitter import closest_binding
 
-        first = garment_meshes(data.usd_time(data.first_time))
-        binding = closest_points(src.mesh(data.first_time), np.concatenate([m.points for m in first]))
+        first = garment_meshes(data.first_time)
+        binding = closest_binding(np.concatenate([m.points for m in first]), src.mesh(data.first_time))
     for t in data.times:
         tc = data.usd_time(t)
-        meshes = garment_meshes(tc)
+        meshes = garment_meshes(t)
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness,
                                    binding=binding)

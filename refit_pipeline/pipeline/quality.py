@@ -42,8 +42,9 @@ def edge_distortion_p95(rests: list[np.ndarray], points: list[np.ndarray], edges
 
 
 #: Figures within this relative difference of the largest are tied; the earliest frame wins.
-#: The same pose repeated over frames gives figures 1e-13 apart whose order is round-off
-#: (refit points in float64 here, the float32 ones written to the task file in ``validate``).
+#: The same pose repeated over frames gives figures 1e-13 apart whose order is round-off.
+#: (``run`` measures its float64 points, ``validate`` the float32 ones written: those differ
+#: by more than this, so the two can name different frames among near-equal ones.)
 TIE_RELATIVE = 1e-6
 
 
@@ -54,7 +55,7 @@ def worst_frame(values: dict) -> Any:
     ----------
     values : {time: float}
         One figure per frame; times are time codes (float) or None for the default, which
-        sorts first. ``run`` and ``validate`` figures pick the same frame by this rule.
+        sorts first. ``run``'s figures and ``validate``'s go through this same rule.
 
     Returns
     -------
