@@ -44,10 +44,15 @@ _WARNED: set[str] = set()  # bodies whose field failed, logged once each
 
 # rounds of neighbour sums of each body vertex's rotation fit (:func:`vertex_rotations`)
 ROTATION_RINGS = 1
+# _polar_rotation: fits whose determinant (at unit Frobenius norm; a rotation's is 3^(-3/2))
+# is below POLAR_MIN_DET, or whose Newton step is still above POLAR_STEP, take the SVD
+POLAR_MIN_DET = 1e-6
+POLAR_STEP = 1e-12
+POLAR_MAX_ITERATIONS = 30
 
 
-def _polar_rotation(h: np.ndarray) -> np.ndarray:
-    """(g,3,3) rotations R maximising tr(R H) (Kabsch), proper (det +1)."""
+def _svd_rotation(h: np.ndarray) -> np.ndarray:
+    """(g,3,3) rotations R maximising tr(R H) by SVD (Kabsch), proper (det +1)."""
     u, _, vt = np.linalg.svd(h)
     v_ut = np.matmul(np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2))  # V Uᵀ
     d = np.sign(np.linalg.det(v_ut))
@@ -55,6 +60,47 @@ def _polar_rotation(h: np.ndarray) -> np.ndarray:
     vt = vt.copy()
     vt[:, 2, :] *= d[:, None]
     return np.matmul(np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2))
+
+
+def _cofactors(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cofactor matrices and determinants of 3x3 matrices stored as (9,g) rows (row-major)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    c = np.stack([a4 * a8 - a5 * a7, a5 * a6 - a3 * a8, a3 * a7 - a4 * a6,
+                  a7 * a2 - a8 * a1, a8 * a0 - a6 * a2, a6 * a1 - a7 * a0,
+                  a1 * a5 - a2 * a4, a2 * a3 - a0 * a5, a0 * a4 - a1 * a3])
+    return c, a0 * c[0] + a1 * c[1] + a2 * c[2]
+
+
+def _polar_rotation(h: np.ndarray) -> np.ndarray:
+    """(g,3,3) rotations R maximising tr(R H) (Kabsch), proper (det +1).
+
+    R is the orthogonal factor of Hᵀ = R P. Where det H > 0 (every well-posed vertex fit)
+    it is found by Newton's iteration X <- (ζX + (ζX)⁻ᵀ) / 2 with determinant scaling
+    ζ = |det X|^(-1/3) (Higham 1986): a few elementwise passes instead of a batched SVD.
+    Near-singular or reflected fits, and any not converged, take the SVD.
+    """
+    g = len(h)
+    x = np.ascontiguousarray(np.swapaxes(h, 1, 2)).reshape(g, 9).T.copy()  # Hᵀ as (9,g) rows
+    norm = np.sqrt(np.einsum("ij,ij->j", x, x))
+    x /= np.where(norm > 0, norm, 1.0)
+    _, det = _cofactors(x)
+    newton = np.flatnonzero(det > POLAR_MIN_DET)
+    xn, moved = x[:, newton], np.zeros(newton.size)
+    for _ in range(POLAR_MAX_ITERATIONS):
+        c, det = _cofactors(xn)
+        z = np.cbrt(det)
+        step = 0.5 * (xn / z + c * (z / det))
+        moved = np.abs(step - xn).max(axis=0)
+        xn = step
+        if moved.max(initial=0.0) < POLAR_STEP:
+            break
+    out = np.empty((9, g))
+    out[:, newton] = xn
+    svd = np.ones(g, dtype=bool)
+    svd[newton[moved < POLAR_STEP]] = False
+    if svd.any():
+        out[:, svd] = _svd_rotation(h[svd]).reshape(-1, 9).T
+    return np.ascontiguousarray(out.T).reshape(g, 3, 3)
 
 
 def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS) -> np.ndarray:

@@ -518,10 +518,9 @@ class GarmentRefitter:
         self.timings: dict[str, float] = {}
 
         # 1. binding to the source body
-        self._source_proximity = _proximity(source_body, self.source_key)
         if binding is None:
-            self.binding: SurfacePoints = self._source_proximity.query(self.garment.points)
-        else:
+            self.binding: SurfacePoints = _proximity(source_body, self.source_key).query(self.garment.points)
+        else:  # no closest-point index of this pose needed
             self.binding = _rebound(binding, source_body, self.garment.points)
         self.displacement = self.garment.points - self.binding.point
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
