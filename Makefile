@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the runtime dependencies; tests and benchmarks add the dev extra
 RUN_STAMP := $(VENV)/.installed-run
 
-.PHONY: install constraints browser strace lint test test-all demo report bench bench-blender assets clean
+.PHONY: install constraints browser strace lint test test-all demo demo-sequence report report-sequence bench bench-blender assets clean
 
 # every install takes the versions the suite is tested with (constraints.txt, refreshed on
 # purpose by `make constraints`), so a fresh machine gets the same numerics as CI
@@ -70,6 +70,17 @@ demo: $(RUN_STAMP)
 	@echo "View: usdview out/sample/garments/tshirt.usda (pick a 'fit' variant; add the character"
 	@echo "from sample_assets/characters/ to see it worn), or:"
 	@echo "  $(VENV)/bin/refit-pipeline inspect out/sample/garments/tshirt.usda"
+
+# the sample animation (48 frames, sample_assets/sequences) refit frame by frame, bound once
+demo-sequence: $(RUN_STAMP)
+	$(VENV)/bin/refit-pipeline run configs/sequence.yaml --workers 2
+	@echo ""
+	@echo "Done. Outputs are in out/sequence/ (one time sample per frame); 'make report-sequence'"
+	@echo "plays every frame of every refit in out/sequence_report/index.html."
+
+report-sequence: $(STAMP)
+	$(VENV)/bin/refit-pipeline report configs/sequence.yaml -o out/sequence_report --workers 2
+	@echo "Open out/sequence_report/index.html in a browser."
 
 # the visual report of the demo's refits (run `make demo` first)
 report: $(STAMP)

@@ -44,6 +44,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -54,7 +55,7 @@ from refit_pipeline import GarmentRefitter, Mesh, RefitOptions
 from refit_pipeline.geometry.affine import affine_residuals
 from refit_pipeline.geometry.binding import closest_points
 from refit_pipeline.geometry.rays import points_inside
-from refit_pipeline.geometry.skinning import linear_blend_skinning, transfer_weights, unpose
+from refit_pipeline.geometry.metrics import popping
 from refit_pipeline.geometry.stencils import one_ring_stencils
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -63,83 +64,8 @@ GROUPS = {"tshirt+hoodie": (["tshirt", "hoodie"], "adult_male"), "jeans": (["jea
           "skirt": (["skirt"], "adult_female"), "skirt_lowpoly": (["skirt_lowpoly"], "adult_female"),
           "tshirt_lowpoly": (["tshirt_lowpoly"], "adult_male")}
 POP_PERCENT = 0.5  # a vertex "pops" when it jumps this % of the body height more than transported
-
-
-class Character:
-    """One sample character's body at any time code, skinned by its rig (UsdSkel)."""
-
-    def __init__(self, name: str):
-        from refit_pipeline.usd.mesh import load_mesh  # noqa: PLC0415
-        from refit_pipeline.usd.skel import BodyEvaluator  # noqa: PLC0415
-        from refit_pipeline.usd.skinning import skinned_body  # noqa: PLC0415
-        from refit_pipeline.usd.stage import get_prim, open_stage  # noqa: PLC0415
-
-        self.name = name
-        self.stage = open_stage(ASSETS / "characters" / f"{name}.usdc")
-        prim = get_prim(self.stage, "/Character/Body")
-        self.evaluator = BodyEvaluator(prim)
-        self.skinned = skinned_body(prim)
-        self.mesh = load_mesh(ASSETS / "characters" / f"{name}_baked.usdc", "/Character/Body", 1)[0]
-
-    def body(self, t: float) -> Mesh:
-        from pxr import Usd  # noqa: PLC0415
-
-        return self.mesh.with_points(self.evaluator.points(Usd.TimeCode(t)))
-
-    def world_transforms(self, t: float) -> np.ndarray:
-        """(J,4,4) skinning transforms composed with the skeleton's local-to-world."""
-        from pxr import Usd  # noqa: PLC0415
-
-        tc = Usd.TimeCode(t)
-        return self.skinned.skinning_transforms(tc) @ self.skinned.skeleton_to_world(tc)
-
-
-def rigged_sequence(meshes: list[Mesh], source: Character, times: list[float]):
-    """The garment(s) posed by a rig: weights transferred at ``times[0]``, then LBS.
-
-    Returns
-    -------
-    poses : list of list of Mesh, one list (one mesh per garment) per time
-    joint : (n,) int, the dominant joint of each garment vertex (for the part changes)
-    """
-    body0 = source.body(times[0])
-    transfer = transfer_weights(meshes, body0, source.skinned.skin)
-    skin = transfer.skin
-    merged = np.concatenate([m.points for m in meshes])
-    world0 = source.world_transforms(times[0])
-    rest = unpose(merged, skin, world0)
-    cuts = np.cumsum([0] + [m.n_vertices for m in meshes])
-    poses = []
-    for t in times:
-        pts = linear_blend_skinning(rest, skin, source.world_transforms(t))
-        pose = [m.with_points(pts[a:b]) for m, a, b in zip(meshes, cuts[:-1], cuts[1:])]
-        poses.append(_layers_in_order(pose) if len(pose) > 1 else pose)
-    return poses
-
-
-def _layers_in_order(pose: list[Mesh]) -> list[Mesh]:
-    """Each outer layer pushed outside the ones under it, as the sample generator does for the
-    authored poses (``posing.push_outside_layer``, 0.8 cm): skinning alone crushes layered
-    garments at the shoulders, and a source out of layer order is not what a rig hands over."""
-    import sys  # noqa: PLC0415
-
-    if str(ASSETS / "generator") not in sys.path:
-        sys.path.insert(0, str(ASSETS / "generator"))
-    from geom import adjacency  # noqa: PLC0415
-    from posing import push_outside_layer  # noqa: PLC0415
-
-    def quads(m: Mesh) -> np.ndarray:
-        t = m.topology
-        assert np.all(t.face_vertex_counts == 4), f"{m.name}: the generator's layer push takes quads"
-        return t.face_vertex_indices.reshape(-1, 4)
-
-    out = [pose[0]]
-    for m in pose[1:]:
-        pts = m.points
-        for inner in out:
-            pts = push_outside_layer(pts, inner.points, quads(inner), 0.8, adjacency(quads(m), m.n_vertices))
-        out.append(m.with_points(pts))
-    return out
+sys.path.insert(0, str(ASSETS / "generator"))
+from sequence import Character, rigged_sequence  # noqa: E402  (the sample animation's own rig)
 
 
 def near_binding(kept, closest, body: Mesh, points: np.ndarray, slack: float):
@@ -195,13 +121,6 @@ def run(group: str, targets: list[str], n_frames: int, modes: list[str], methods
         tgt = Character(target)
         tgt_bodies = [tgt.body(t) for t in times]
         height = float(np.ptp(tgt_bodies[0].points[:, 1]))
-        transported = []
-        for k in range(n_frames - 1):
-            b = src_bind[k]
-            ds = src_points[k + 1] - src_points[k]
-            dbs = b.evaluate(src_bodies[k + 1]) - b.evaluate(src_bodies[k])
-            dbt = b.evaluate(tgt_bodies[k + 1]) - b.evaluate(tgt_bodies[k])
-            transported.append(ds - dbs + dbt)
         reference = None
         for mode in modes:
             for method in methods:
@@ -229,18 +148,20 @@ def run(group: str, targets: list[str], n_frames: int, modes: list[str], methods
                                                         - src_bind[k].distance))))
                     new_inside.append(float(100 * np.mean(points_inside(tgt_bodies[k], x)
                                                           & ~points_inside(src_bodies[k], src_points[k]))))
-                pops = np.stack([np.linalg.norm(points[k + 1] - points[k] - transported[k], axis=1)
+                pops = np.stack([popping(np.stack(points[k:k + 2]), np.stack(src_points[k:k + 2]), src_bind[k],
+                                         np.stack([b.points for b in src_bodies[k:k + 2]]),
+                                         np.stack([b.points for b in tgt_bodies[k:k + 2]]), source.mesh.triangles)
                                  for k in range(n_frames - 1)]) / height * 100
                 # jumps show as acceleration: the second difference over frames, against the
                 # source garment's own (scaled to the target's height)
                 jerk = np.stack([np.linalg.norm(points[k + 1] - 2 * points[k] + points[k - 1], axis=1)
                                  for k in range(1, n_frames - 1)]) / height * 100
-                popping = pops > POP_PERCENT
+                jumps = pops > POP_PERCENT
                 changed = np.stack(part_change)
                 row = {"garment": group, "target": target, "mode": mode, "method": method, "frames": n_frames,
                        "pop_p99": float(np.percentile(pops, 99)), "pop_max": float(pops.max()),
-                       "popping_vertices_per_frame": float(popping.sum(axis=1).mean()),
-                       "popping_with_part_change_pct": float(100 * (popping & changed).sum() / max(popping.sum(), 1)),
+                       "popping_vertices_per_frame": float(jumps.sum(axis=1).mean()),
+                       "popping_with_part_change_pct": float(100 * (jumps & changed).sum() / max(jumps.sum(), 1)),
                        "part_changes_per_frame": float(changed.sum(axis=1).mean()),
                        "jerk_p99": float(np.percentile(jerk, 99)), "jerk_max": float(jerk.max()),
                        "source_jerk_p99": src_jerk_p99, "source_jerk_max": src_jerk_max,

@@ -108,3 +108,50 @@ def test_full_sample_run(sample_assets, tmp_path):
             for t, p in src.items():
                 q = np.asarray(attr.Get(t))
                 assert np.isfinite(q).all() and np.abs(q - p).max() > 0.5
+
+
+SEQUENCE_CONFIG = REPO / "configs" / "sequence.yaml"
+
+
+def test_sequence_sample_plays_the_key_poses(sample_assets):
+    """The sample animation (sample_assets/sequences, configs/sequence.yaml): every frame a time
+    sample of body and garment, the bodies exactly the characters' key poses interpolated by
+    USD at each frame's key time, the garment at frame 1 exactly as modelled."""
+    import sys
+
+    sys.path.insert(0, str(sample_assets / "generator"))
+    from sequence import FRAMES, Character, key_time
+
+    from refit_pipeline.usd.mesh import load_mesh
+
+    cfg = load_config(SEQUENCE_CONFIG)
+    assert cfg.model.solver.binding == "first_pose"
+    seq = sample_assets / "sequences"
+    original = Character("heavy_adult")
+    played = Character("heavy_adult", seq / "characters" / "heavy_adult.usdc")
+    assert played.evaluator.time_samples() == [float(f) for f in range(1, FRAMES + 1)]
+    for f in (1, 2, 17, 30, FRAMES):
+        assert np.array_equal(played.body(f).points, original.body(key_time(f)).points)
+    modelled = load_mesh(sample_assets / "garments" / "skirt.usdc", "/Garment/Skirt", 1)[0]
+    first = load_mesh(seq / "garments" / "skirt.usdc", "/Garment/Skirt", 1)[0]
+    last = load_mesh(seq / "garments" / "skirt.usdc", "/Garment/Skirt", FRAMES)[0]
+    assert np.array_equal(first.points, modelled.points)
+    assert np.abs(last.points - first.points).max() > 10.0  # centimetres: it is seated by then
+    stage = Usd.Stage.Open(str(seq / "garments" / "skirt.usdc"))
+    assert stage.GetPrimAtPath("/Garment/Skirt").GetAttribute("points").GetTimeSamples() == \
+        [float(f) for f in range(1, FRAMES + 1)]
+
+
+def test_sequence_sample_slice_runs(sample_assets, tmp_path, hashes):
+    before = hashes(sample_assets / "sequences")
+    out = tmp_path / "out"
+    args = ["-q", "run", str(SEQUENCE_CONFIG), "--garment", "tshirt_lowpoly", "--target", "child",
+            "--frames", "2-4", "--output", str(out), "--progress", "none"]
+    with no_diagnostics():
+        assert main(args) == 0
+    stage = Usd.Stage.Open(str(out / "garments/tshirt_lowpoly.usda"))
+    stage.GetPrimAtPath("/Garment").GetVariantSets().GetVariantSet("fit").SetVariantSelection("child")
+    attr = stage.GetPrimAtPath("/Garment/Tshirt_lowpoly").GetAttribute("points")
+    assert attr.GetTimeSamples() == [2.0, 3.0, 4.0]
+    assert all(np.isfinite(np.asarray(attr.Get(t))).all() for t in (2, 3, 4))
+    assert hashes(sample_assets / "sequences") == before
