@@ -257,6 +257,19 @@ def save_png(image: np.ndarray, path: str, optimize: bool = True) -> None:
     Image.fromarray(np.asarray(image, dtype=np.uint8)).save(path, optimize=optimize)
 
 
+def save_animated_png(images: Sequence[np.ndarray], path: str, durations_ms: Sequence[int]) -> None:
+    """Write (H, W, 3) uint8 frames of one size to ``path`` as an animated PNG (APNG, needs Pillow).
+
+    Browsers play it with no script; viewers without APNG support show the first frame.
+    ``durations_ms`` gives each frame's display time; the animation loops.
+    """
+    from PIL import Image
+
+    frames = [Image.fromarray(np.asarray(im, dtype=np.uint8)) for im in images]
+    frames[0].save(path, format="PNG", save_all=True, append_images=frames[1:], duration=list(durations_ms),
+                   loop=0, optimize=False)
+
+
 def contact_sheet(rows: Iterable[Sequence[np.ndarray]], labels=None, pad=6, background=(255, 255, 255),
                   label_height=18):
     """Tile images (equal heights per row) into one sheet, with optional text labels.

@@ -90,6 +90,23 @@ def test_every_refit_has_pictures_showing_garment_and_body(report):
             assert on_body.any(), s  # the body shows around the garment
 
 
+def test_an_animation_is_played_with_its_popping(report):
+    """Three frames or more make an animation: one animated PNG per garment and target with
+    every frame, and the popping figures beside it in the page and report.json."""
+    data = json.loads((report / "report.json").read_text())
+    html = (report / "index.html").read_text()
+    for g in data["garments"]:
+        assert len(g["frames"]) == 3
+        assert sorted(p["target"] for p in g["playback"]) == sorted({c["target"] for c in g["cells"]})
+        for p in g["playback"]:
+            with Image.open(report / p["image"]) as im:
+                assert im.format == "PNG" and getattr(im, "is_animated", False) and im.n_frames == 3
+            assert 0 <= p["pop_p99_percent"] <= p["pop_max_percent"] < 100
+            assert p["worst_frames"] in (["1", "2"], ["2", "3"])
+            assert p["image"] in _srcs(html)
+            assert f"popping p99 {p['pop_p99_percent']:.3f} %" in html
+
+
 def test_links_point_at_the_usd_outputs(refit_run, report):
     root, _ = refit_run
     html = (report / "index.html").read_text()
@@ -256,11 +273,17 @@ def test_a_file_at_the_report_path_is_refused(refit_run, tmp_path):
 
 
 def _unsign(refit_run, tmp_path) -> Path:
-    """A report as an older version wrote it: index.html, report.json, img/ and no signature."""
+    """A report as an older version wrote it: index.html, report.json, img/, no signature and
+    no players (those came with signatures)."""
     _, config = refit_run
     out = tmp_path / "old"
     assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
     (out / SIGNATURE).unlink()
+    data = json.loads((out / "report.json").read_text())
+    for section in data["garments"]:
+        for p in section.pop("playback"):
+            (out / p["image"]).unlink()
+    (out / "report.json").write_text(json.dumps(data))
     return out
 
 

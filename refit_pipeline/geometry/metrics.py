@@ -22,6 +22,7 @@ __all__ = [
     "triangle_dihedrals",
     "signed_gaps",
     "stacked_pairs",
+    "popping",
 ]
 
 
@@ -189,3 +190,43 @@ def laplacian_growth(garment: Mesh, points: np.ndarray) -> np.ndarray:
     """
     points = np.asarray(points, dtype=np.float64)
     return _umbrella_offsets(garment, points) - _umbrella_offsets(garment, garment.points)
+
+
+def _surface_at(points: np.ndarray, triangles: np.ndarray, binding) -> np.ndarray:
+    """(n,3) float: ``binding``'s surface points on a body pose with vertex ``points`` (b,3)."""
+    tri = triangles[binding.triangle]
+    return np.einsum("nk,nkc->nc", binding.bary, points[tri])
+
+
+def popping(refit: np.ndarray, source: np.ndarray, binding, source_bodies: np.ndarray,
+            target_bodies: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(n,) float: how far each refit vertex jumps between two frames more than the source moved.
+
+    The source garment's motion against its body, carried to the target body at the same
+    surface coordinates, is the motion a coherent refit makes:
+    Δs − Δb_S + Δb_T, with Δs the source garment's motion, Δb_S the source body's at each
+    vertex's binding and Δb_T the target body's there. Popping is |Δx − that| for the refit's
+    motion Δx. A refit that moves with its inputs pops by about the change of the body's
+    shape under the garment; one that changes its mind (a vertex rebound to the other leg)
+    pops by the jump. The transported motion moves a vertex's offset from the body without
+    turning it: where a body part turns by θ between frames, a garment standing d off it
+    scores up to about θ·d without popping, so denser frames measure more exactly.
+
+    Parameters
+    ----------
+    refit, source : (2,n,3) float
+        The refit and the source garment at frames t and t+1.
+    binding : SurfacePoints
+        The source garment's binding (closest points) on the source body at frame t.
+    source_bodies, target_bodies : (2,b,3) float
+        Body vertex positions at t and t+1 (same connectivity).
+    triangles : (s,3) int
+        The bodies' fan triangles (:attr:`.mesh.Topology.triangles`), as ``binding`` uses.
+    """
+    moved_source = source[1] - source[0]
+    moved_source_body = _surface_at(source_bodies[1], triangles, binding) - _surface_at(source_bodies[0], triangles,
+                                                                                        binding)
+    moved_target_body = _surface_at(target_bodies[1], triangles, binding) - _surface_at(target_bodies[0], triangles,
+                                                                                        binding)
+    transported = moved_source - moved_source_body + moved_target_body
+    return np.linalg.norm(refit[1] - refit[0] - transported, axis=1)

@@ -134,6 +134,9 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
         write_text_atomic(tmp / "report.json", json.dumps({
             "config": str(config), "refits_dir": str(plan.out_dir), "heat": heat,
             "garments": [{"name": s.name, "source": s.source, "unit": s.unit, "frames": s.frames,
+                          "playback": [{"target": p.target, "image": p.image, "pop_p99_percent": p.pop_p99,
+                                        "pop_max_percent": p.pop_max, "worst_frames": list(p.worst)}
+                                       for p in s.playback],
                           "cells": [{"target": c.target, "frame": c.frame, "values": c.values, "limits": c.limits,
                                      "failed": c.failed, "severity": None if c.problem else c.severity, "problem": c.problem, "state": c.state, "tile": c.tile,
                                      "detail": c.detail, "strip": c.strip, "links": c.links} for c in s.cells]}
@@ -173,7 +176,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     """Pictures and cells of one unit's targets: ([GarmentSection], images, render seconds)."""
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
-    from refit_pipeline.render import save_png
+    from refit_pipeline.render import contact_sheet, save_png
     from refit_pipeline.report.collect import collect_unit, unit_tasks
     from refit_pipeline.report.page import METRICS, Cell, GarmentSection
     from refit_pipeline.report.pictures import (GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet,
@@ -207,6 +210,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
         section = GarmentSection(g, data.source, unit, [_frame_label(t) for t in data.times], [],
                                  vertices=len(data.sources[(g, data.times[0])].points))
         source_shots: dict = {}  # frame -> (tile view, {view: sheet view}), shared by every target
+        tiles: dict = {}  # target -> {frame: tile picture}, for the animations
         for r in (r for r in data.refits if r.garment == g):
             label = _frame_label(r.frame)
             links = {"assembly": os.path.relpath(plan.assembly_file(g), out),
@@ -225,8 +229,9 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 src_small, src_large = source_shots[r.frame]
                 scene = GarmentScene(r.body_points, data.body_triangles, r.points, src.triangles, color,
                                      quality=r.quality, heat_max=heat_max)
-                save_png(tile(src_small, scene.shot("shaded", "front", tw, tile_h),
-                              scene.shot(job.heat, "front", tw, tile_h)), str(tmp / f"{stem}_tile.png"), optimize=False)
+                picture = tile(src_small, scene.shot("shaded", "front", tw, tile_h), scene.shot(job.heat, "front", tw, tile_h))
+                tiles.setdefault(r.target, {})[r.frame] = picture
+                save_png(picture, str(tmp / f"{stem}_tile.png"), optimize=False)
                 save_png(detail_sheet(src_large, scene, views=VIEWS, width=dw, height=detail_h,
                                       source_name=data.source, target=r.target), str(tmp / f"{stem}.png"),
                          optimize=False)
@@ -244,8 +249,53 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"
             section.cells.append(cell)
             log.info("report: %s on %s frame %s%s", g, r.target, label, f": {r.problem}" if r.problem else "")
+        tr = time.perf_counter()
+        for target, pictures in tiles.items():
+            pb = _playback(data, g, target, pictures, tmp, contact_sheet)
+            if pb is not None:
+                section.playback.append(pb)
+                images += 1
+        render_s += time.perf_counter() - tr
         sections.append(section)
     return sections, images, render_s
+
+
+PLAYBACK_MIN_FRAMES = 3  # a unit with this many frames or more is an animation: it gets a player
+
+
+def _playback(data, garment: str, target: str, pictures: dict, tmp: Path, contact_sheet):
+    """The animated picture of one garment on one target and its popping figures, or None.
+
+    Only for an animation (:data:`PLAYBACK_MIN_FRAMES` timed frames or more, every one refit).
+    Frames are shown for their time-code spacing at the garment stage's rate.
+    """
+    from refit_pipeline.geometry.metrics import popping
+    from refit_pipeline.render import save_animated_png
+    from refit_pipeline.report.page import Playback
+
+    times = [t for t in data.times if t is not None]
+    refits = {r.frame: r for r in data.refits if r.garment == garment and r.target == target and not r.problem}
+    if len(times) < PLAYBACK_MIN_FRAMES or any(t not in refits or t not in pictures for t in times):
+        return None
+    src = [data.sources[(garment, t)] for t in times]
+    height = float(np.ptp(refits[times[0]].body_points, axis=0).max())  # the bbox's largest extent
+    worst, pops = (times[0], times[1]), []
+    for k in range(len(times) - 1):
+        a, b = times[k], times[k + 1]
+        d = popping(np.stack([refits[a].points, refits[b].points]), np.stack([src[k].points, src[k + 1].points]),
+                    src[k].binding, np.stack([src[k].body_points, src[k + 1].body_points]),
+                    np.stack([refits[a].body_points, refits[b].body_points]), data.body_triangles)
+        if pops and d.max() > max(p.max() for p in pops):
+            worst = (a, b)
+        pops.append(d)
+    pops = np.concatenate(pops) / height * 100
+    frames = [contact_sheet([[pictures[t]]], labels=[[f"{target}, frame {_frame_label(t)}"]]) for t in times]
+    tcps = data.tcps or 24.0
+    durations = [max(20, round(1000 * (b - a) / tcps)) for a, b in zip(times, times[1:])] + [500]
+    image = f"img/{garment}/{target}_play.png"
+    save_animated_png(frames, str(tmp / image), durations)
+    return Playback(target, image, float(np.percentile(pops, 99)), float(pops.max()),
+                    (_frame_label(worst[0]), _frame_label(worst[1])))
 
 
 def _merge_sections(parts) -> list:
@@ -260,6 +310,7 @@ def _merge_sections(parts) -> list:
                 if known.frames == ["?"] and s.frames != ["?"]:  # a readable item knows the frames
                     known.frames, known.vertices = s.frames, s.vertices
                 known.cells.extend(s.cells)
+                known.playback.extend(s.playback)
     return list(merged.values())
 
 

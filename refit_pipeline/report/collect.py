@@ -32,6 +32,7 @@ class GarmentFrame:
     body_points: np.ndarray   # (b, 3) float source body
     body_triangles: np.ndarray
     gap: np.ndarray           # (n,) distance of each garment vertex to the source body
+    binding: object = None    # SurfacePoints: each garment vertex's closest source-body point
 
 
 @dataclass
@@ -59,6 +60,7 @@ class UnitRefits:
     sources: dict[tuple[str, float | None], GarmentFrame] = field(default_factory=dict)
     refits: list[RefitFrame] = field(default_factory=list)
     body_triangles: np.ndarray | None = None
+    tcps: float = 24.0  # the garment stages' time codes per second
 
 
 def unit_tasks(plan: Plan) -> dict[str, list[Task]]:
@@ -147,7 +149,7 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
     policy = model.units
     source = open_body(plan.bodies[plan.sources[unit]], data.units, data.tcps, policy)
     result = UnitRefits(unit, plan.sources[unit], list(names), list(data.times),
-                        body_triangles=source.base_mesh.triangles)
+                        body_triangles=source.base_mesh.triangles, tcps=data.tcps)
     # per garment: prim paths, triangles, edges; the source fit per frame
     info = {}
     for g in names:
@@ -167,8 +169,9 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
             prox.update(body)  # same connectivity every frame: refit the BVH, keep the index
         for g in names:
             pts = np.concatenate([p.world_points(data.usd_time(t)) for p in data.pieces[g]])
-            result.sources[(g, t)] = GarmentFrame(pts, info[g][1], body.points, body.triangles,
-                                                  prox.query(pts).distance)
+            bound = prox.query(pts)
+            result.sources[(g, t)] = GarmentFrame(pts, info[g][1], body.points, body.triangles, bound.distance,
+                                                  bound)
     variant_set = model.output.variant_set
     for task in tasks:
         try:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 from refit_pipeline.render import HEAT_STOPS
 
-__all__ = ["Cell", "GarmentSection", "METRICS", "badge_state", "write_page"]
+__all__ = ["Cell", "GarmentSection", "METRICS", "Playback", "badge_state", "write_page"]
 
 #: gated metric -> (badge label, unit suffix, format)
 METRICS = {
@@ -61,6 +61,17 @@ class Cell:
 
 
 @dataclass
+class Playback:
+    """One garment on one target played over its frames, and how much it pops."""
+
+    target: str
+    image: str             # animated PNG, relative to the page
+    pop_p99: float         # popping (:func:`refit_pipeline.geometry.metrics.popping`), % of the target's height
+    pop_max: float
+    worst: tuple[str, str]  # the frame pair of pop_max
+
+
+@dataclass
 class GarmentSection:
     name: str
     source: str
@@ -68,6 +79,7 @@ class GarmentSection:
     frames: list[str]
     cells: list[Cell]
     vertices: int = 0
+    playback: list[Playback] = field(default_factory=list)  # animations (3 frames or more)
 
     @property
     def severity(self) -> float:
@@ -96,6 +108,7 @@ background:#fff4f4;border:1px dashed #d99;padding:6px;text-align:center}
 .legend{display:inline-block;width:180px;height:12px;vertical-align:middle;border:1px solid #ccc}
 .summary td{border-bottom:1px solid #e3e3e3} .worst{display:flex;flex-direction:column;gap:12px}
 .worst figure{margin:0;background:#fff;border:1px solid #e3e3e3;padding:8px}
+.play{display:flex;flex-wrap:wrap;gap:12px} .play figure{margin:0;background:#fff;border:1px solid #e3e3e3;padding:8px}
 """
 
 
@@ -181,6 +194,15 @@ def write_page(path, *, title: str, config: str, refits_dir: str, sections: list
         parts.append(f'<h2 id="g-{e(s.name)}">{e(s.name)}</h2><div class="sub">modelled on {e(s.source)}'
                      f'{" (layer group " + e(s.unit) + ")" if s.unit != s.name else ""} &middot; {s.vertices:,} '
                      f'vertices</div>')
+        if s.playback:
+            parts.append('<p class="sub">Played over the frames (source | refit | heat). Popping: how far a refit '
+                         'vertex jumps between two frames more than the source garment moved against its body '
+                         '(carried to the target), % of the target\'s height.</p><div class="play">')
+            for pb in s.playback:
+                parts.append(f'<figure><img src="{e(pb.image)}" alt="{e(s.name)} on {e(pb.target)}, every frame">'
+                             f'<figcaption><b>{e(pb.target)}</b>: popping p99 {pb.pop_p99:.3f} %, max '
+                             f'{pb.pop_max:.2f} % (frames {e(pb.worst[0])} to {e(pb.worst[1])})</figcaption></figure>')
+            parts.append("</div>")
         rows: dict[str, list[Cell]] = {}
         for c in s.cells:
             rows.setdefault(c.target, []).append(c)
