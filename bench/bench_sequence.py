@@ -24,7 +24,9 @@ Per method, per target, per frame pair (t, t+1):
   between frames, and how many of the popping vertices (over ``POP_PERCENT``) did;
 - fit per frame: distance to the per-frame refit (the method of a single-frame refit, the
   default), mean and max in % of height, and non-affine distortion (mean of p95);
-- seconds per frame.
+- seconds per frame, cold: the engine's per-pose caches are emptied before each method, so
+  every frame pays for its body poses (rotations, closest-point indices, ray scenes) as a
+  sequence does.
 
 Methods: ``per_frame`` binds every pose afresh to its own source pose (what the pipeline
 does); ``kept`` binds once, at the sequence's first frame, and every pose reuses those
@@ -66,6 +68,14 @@ GROUPS = {"tshirt+hoodie": (["tshirt", "hoodie"], "adult_male"), "jeans": (["jea
 POP_PERCENT = 0.5  # a vertex "pops" when it jumps this % of the body height more than transported
 sys.path.insert(0, str(ASSETS / "generator"))
 from sequence import Character, rigged_sequence  # noqa: E402  (the sample animation's own rig)
+
+
+def _forget_body_poses() -> None:
+    """Empty the engine's per-pose caches (rotations, closest-point indices, frame fields, ray scenes)."""
+    from refit_pipeline.geometry import frames, rays, refitter  # noqa: PLC0415
+
+    for cache in (refitter._BODY_POSES, frames._FIELDS, rays._RAYS):
+        cache.clear()
 
 
 def near_binding(kept, closest, body: Mesh, points: np.ndarray, slack: float):
@@ -128,6 +138,7 @@ def run(group: str, targets: list[str], n_frames: int, modes: list[str], methods
                     else RefitOptions(mode=mode, **extra)
                 kept = None
                 points, seconds, residual_p95, gap_err, new_inside = [], [], [], [], []
+                _forget_body_poses()  # every method timed cold: each frame a body pose not seen before
                 for k in range(n_frames):
                     t0 = time.perf_counter()
                     pose = garment_poses[k]
