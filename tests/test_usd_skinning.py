@@ -335,3 +335,48 @@ def test_sample_tshirt_and_hoodie_share_one_transfer():
     alone = mismatch(transfer_weights(shirt, body, skin).skin, transfer_weights(hoodie, body, skin).skin)
     assert together.max() < 0.5 < alone.max()
     assert together.mean() <= alone.mean()
+
+
+def test_a_static_garment_on_a_rigged_body_is_refit_in_the_bind_pose_and_comes_out_skinned(tmp_path):
+    """The common production case: a garment modelled once on the character's bind pose, no
+    time samples. It is refit between the bind poses (not the animation's first frame: the
+    synthetic walk starts 0.5 cm off the bind pose) and delivered skinned: its refit is the
+    rest shape and the target's skeleton poses it through the animation."""
+    from synthetic_stages import body_points, frame_offset, write_garment, write_skel_character
+
+    from refit_pipeline import Mesh, refit
+    from refit_pipeline.usd.mesh import load_mesh
+
+    project = make_project(tmp_path / "project")
+    _skinned_target(project)
+    base = project.path("characters/base.usdc")
+    base.unlink()
+    write_skel_character(base)
+    garment = project.path("garments/shirt.usdc")
+    garment.unlink()
+    write_garment(garment, frames=None, name="Shirt")
+    proc = _run(*project.argv)
+    assert "point caches" not in proc.stderr
+    layer = Sdf.Layer.FindOrOpen(str(project.out / "tasks/shirt/wide.usdc"))
+    mesh = layer.GetPrimAtPath("/Garment/Shirt")
+    assert "SkelBindingAPI" in mesh.GetInfo("apiSchemas").prependedItems
+    assert mesh.GetInfo("customData")["refit"]["skinning"]["restFrame"] == "bind pose"
+    assert layer.ListTimeSamplesForPath(mesh.attributes["points"].path) == []
+    stage = _variant_stage(project.out / "garments/shirt.usda", "wide")
+    prim = stage.GetPrimAtPath("/Garment/Shirt")
+    assert validate_joint_influences(prim) == []
+    rest = _posed_world(prim, Usd.TimeCode.Default())
+    # the refit is the one between the two bind poses (the engine on the bodies as bound)
+    shirt, weights = load_mesh(garment, "/Garment/Shirt", None)
+    topo = load_mesh(project.path("characters/wide.usdc"), "/Character/Body", None)[0]
+    bodies = [Mesh(body_points(s), topo.face_vertex_counts, topo.face_vertex_indices)
+              for s in ((1.0, 1.0, 1.0), (1.2, 1.0, 1.1))]
+    expected = refit(shirt, *bodies, tightness=weights).points
+    assert np.abs(rest - expected).max() < 1e-3
+    # UsdSkel poses it with the skeleton: the 1-joint walk carries it by each frame's offset
+    for t, pts in skinned_world_points(stage, "/Garment/Shirt", [1.0, 2.0, 3.0]).items():
+        np.testing.assert_allclose(pts, rest + frame_offset(t), atol=1e-3)
+    # and validate reads it back: skin valid, the output frame a refit
+    code, rows = _validate(project.config, tmp_path / "validate.json")
+    assert code == 0, [r for r in rows if r["status"] == "fail"]
+    assert any(r["check"].endswith("SkinWeights") and r["status"] == "pass" for r in rows)

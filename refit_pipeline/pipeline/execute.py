@@ -79,13 +79,17 @@ class _Body:
     stage: object = None  # keeps the stage (and its locked layers) alive
 
     def mesh(self, time: float | None):
+        """The body at garment time ``time``; None (a static garment): a skinned body's bind
+        pose, the pose a garment with no time samples is modelled on, else its earliest points."""
         from pxr import Usd
 
         from refit_pipeline.usd.stage import usd_read_errors
 
-        tc = Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time * self.time_scale)
         with usd_read_errors(self.ref.stage):
-            pts = self.evaluator.points(tc) @ self.matrix
+            if time is None:
+                pts = self.evaluator.bind_points() @ self.matrix
+            else:
+                pts = self.evaluator.points(Usd.TimeCode(time * self.time_scale)) @ self.matrix
         return self.base_mesh.with_points(pts)
 
 

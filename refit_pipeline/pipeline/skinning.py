@@ -43,9 +43,10 @@ def transfer_options(spec: dict):
 def skinning_target(body, times: list[float | None]):
     """(SkinnedBody, rest frame) for a job's target body, or None (point cache).
 
-    ``body`` is the job's opened body (execute._Body). None is returned, with one log
-    line, for a body without UsdSkel skinning, a static garment, or a body in other
-    units than the garment (skeleton transforms are not converted).
+    ``body`` is the job's opened body (execute._Body). The rest frame is None for a static
+    garment: it is refit on the body's bind pose (``_Body.mesh(None)``) and that refit is its
+    rest shape. None is returned, with one log line, for a body without UsdSkel skinning or
+    a body in other units than the garment (skeleton transforms are not converted).
 
     Raises
     ------
@@ -61,13 +62,12 @@ def skinning_target(body, times: list[float | None]):
         _once("plain", body, "%s: body of %r is not UsdSkel-skinned; its refits stay point caches")
         return None
     timed = [t for t in times if t is not None]
-    if not timed:
-        _once("static", body, "%s: the garment is static; refits to %r stay point caches")
-        return None
     if not np.allclose(body.matrix, np.eye(3)):
         _once("units", body, "%s: body of %r is in other units or up axis than the garment; its refits stay "
               "point caches (skinning does not convert skeletons)")
         return None
+    if not timed:  # a static garment, modelled on the bind pose: its refit there is the rest shape
+        return sb, None
     bind = sb.bind_points_world()
     gaps = [float(np.linalg.norm(body.evaluator.points(Usd.TimeCode(t * body.time_scale)) - bind, axis=1).mean())
             for t in timed]
@@ -85,6 +85,8 @@ def garment_skins(pieces, tc, parts_world: list[np.ndarray], body_mesh, body, sb
     tc : the garment time code of ``rest_time``
     parts_world : per piece (n_i, 3) world refit points at ``rest_time``
     body_mesh : engine Mesh of the target at ``rest_time``
+    rest_time : the garment frame of the rest shape; None: the bind pose (a static garment,
+        whose refit needs no unposing)
     body : execute._Body of the target; sb : its SkinnedBody
     spec : the ``skinning`` options
     """
@@ -96,9 +98,13 @@ def garment_skins(pieces, tc, parts_world: list[np.ndarray], body_mesh, body, sb
 
     meshes = [p.engine_mesh(w) for p, w in zip(pieces, parts_world)]
     result = transfer_weights(meshes, body_mesh, sb.skin, transfer_options(spec))
-    btc = Usd.TimeCode(rest_time * body.time_scale)
-    xforms = sb.skinning_transforms(btc)
-    skel_world = sb.skeleton_to_world(btc)
+    if rest_time is None:  # the bind pose: every skinning transform is the identity
+        skel_world = sb.skeleton_to_world(Usd.TimeCode.EarliestTime())
+        xforms = np.broadcast_to(np.eye(4), (len(sb.joints), 4, 4))
+    else:
+        btc = Usd.TimeCode(rest_time * body.time_scale)
+        xforms = sb.skinning_transforms(btc)
+        skel_world = sb.skeleton_to_world(btc)
     world_to_skel = np.linalg.inv(skel_world)
     offsets = np.cumsum([0] + [m.n_vertices for m in meshes])
     out = {}
@@ -108,7 +114,7 @@ def garment_skins(pieces, tc, parts_world: list[np.ndarray], body_mesh, body, sb
         rest_skel = unpose(posed_skel, skin, xforms)
         rest_world = rest_skel @ skel_world[:3, :3] + skel_world[3, :3]
         if not np.isfinite(rest_world).all():
-            raise InputError(f"{p.name}: unposing the refit at frame {rest_time:g} gave non-finite points")
+            raise InputError(f"{p.name}: unposing the refit at frame {rest_time} gave non-finite points")
         mesh_world = local_to_world(p.prim, tc)
         root_world = local_to_world(p.prim.GetStage().GetPrimAtPath(_root_of(p.prim)), tc)
         matched = result.matched[offsets[i]:offsets[i + 1]]
@@ -116,7 +122,7 @@ def garment_skins(pieces, tc, parts_world: list[np.ndarray], body_mesh, body, sb
         for f in filled:
             log.warning("%s: a piece of %d vertices has no vertex near the body of %r; it copies the weights of "
                         "the nearest matched vertex (%.3g away)", p.name, f["vertices"], body.ref.name, f["distance"])
-        info = {"restFrame": float(rest_time), "matchedPercent": round(float(matched.mean() * 100), 3),
+        info = {"restFrame": "bind pose" if rest_time is None else float(rest_time), "matchedPercent": round(float(matched.mean() * 100), 3),
                 "filledPieces": len(filled), "maxInfluences": skin.element_size,
                 "matchRadius": float(f"{result.max_distance:.6g}")}
         out[p.path] = GarmentSkin(

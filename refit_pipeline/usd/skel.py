@@ -48,6 +48,14 @@ def check_bind_transforms(skel: UsdSkel.Skeleton) -> None:
                          f"{len(joints)} joints (skinning needs one per joint)")
 
 
+def bind_points_world(mesh_prim: Usd.Prim, skinning_query, skel_prim: Usd.Prim) -> np.ndarray:
+    """(n, 3) a skinned mesh in its bind pose, world space: its rest points × geomBindTransform
+    (skeleton space) × the Skeleton prim's local-to-world, blend shapes not applied."""
+    pts = np.asarray(as_mesh(mesh_prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime()), dtype=np.float64)
+    g = np.array(skinning_query.GetGeomBindTransform(), dtype=np.float64)
+    return apply_matrix(apply_matrix(pts, g), local_to_world(skel_prim, Usd.TimeCode.EarliestTime()))
+
+
 class BodyEvaluator:
     """World-space points of a body Mesh at any time code.
 
@@ -101,6 +109,16 @@ class BodyEvaluator:
             times.update(anim.GetBlendShapeWeightTimeSamples())
         times.update(points_time_samples(self._skel_prim))
         return sorted(times)
+
+    def bind_points(self) -> np.ndarray:
+        """World-space points of a skinned body in its bind pose, (n, 3) float64 (what a garment
+        with no time samples is modelled on); a body that is not skinned: its earliest points."""
+        if not self.skinned:
+            return world_points(self.prim, Usd.TimeCode.EarliestTime())
+        out = bind_points_world(self.prim, self._skinning, self._skel_prim)
+        if not np.isfinite(out).all():
+            raise InputError(f"{where(self.prim)}: bind-pose points are not finite")
+        return out
 
     def points(self, time: Usd.TimeCode) -> np.ndarray:
         """World-space points at ``time``, (n, 3) float64."""

@@ -31,7 +31,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from refit_pipeline.errors import InputError
 from refit_pipeline.geometry.skinning import BodySkin, SkinWeights
 from refit_pipeline.usd.mesh import as_mesh, local_to_world, where
-from refit_pipeline.usd.skel import check_bind_transforms
+from refit_pipeline.usd.skel import bind_points_world, check_bind_transforms
 
 #: name of the Skeleton prim authored under the garment's root
 SKELETON_NAME = "Skeleton"
@@ -79,11 +79,7 @@ class SkinnedBody:
 
     def bind_points_world(self) -> np.ndarray:
         """(b, 3) the body in the bind pose: rest points × geomBindTransform, in world space."""
-        pts = np.asarray(as_mesh(self._mesh_prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime()), dtype=np.float64)
-        g = np.array(self._skinning_query.GetGeomBindTransform(), dtype=np.float64)
-        skel = pts @ g[:3, :3] + g[3, :3]
-        w = self.skeleton_to_world(Usd.TimeCode.EarliestTime())
-        return skel @ w[:3, :3] + w[3, :3]
+        return bind_points_world(self._mesh_prim, self._skinning_query, self._skel_prim)
 
 
 def skinned_body(prim: Usd.Prim) -> SkinnedBody | None:
@@ -247,6 +243,8 @@ def author_skinned_overs(layer: Sdf.Layer, root_path: str, skins: dict[str, Garm
         ext.default = _extent(rest)
         posed_attr = Sdf.AttributeSpec(spec, POSED_POINTS, Sdf.ValueTypeNames.Point3fArray)
         posed_attr.custom = True
+        if posed.get(prim_path, {}).get(None) is not None:  # a static garment: its refit in the bind pose
+            posed_attr.default = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(posed[prim_path][None], dtype=np.float32))
         for t in sorted(t for t in posed.get(prim_path, {}) if t is not None):
             layer.SetTimeSample(posed_attr.path, float(t),
                                 Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(posed[prim_path][t], dtype=np.float32)))
