@@ -243,6 +243,42 @@ def test_validate_gates_posed_agreement_and_fails_a_broken_skin(sample_jeans, tm
         Sdf.Layer.FindOrOpen(str(task)).Reload()
 
 
+def test_range_of_motion_poses_the_skinned_garment_through_the_animation_and_gates_its_worst_frame(
+        sample_jeans, tmp_path):
+    """validate poses the skinned jeans through every sample of the child's own animation: the
+    worst frame's new inside vertices, their depth and the edge stretch are gated (one row each).
+    A skin with every weight on the root does not walk or sit with the legs: they go through the
+    jeans (4.9 % of the height deep against 0.95 %), and the depth gate fails."""
+    import json
+
+    tmp, cfg = sample_jeans
+
+    def rom(report):
+        proc = _run("validate", cfg, "--json", report, check=False)
+        rows = [r for r in json.loads(report.read_text())["results"] if "RangeOfMotion" in r["check"]]
+        return proc.returncode, {r["check"].split(":")[1]: r for r in rows}
+
+    code, rows = rom(tmp_path / "ok.json")
+    assert code == 0 and sorted(rows) == ["RangeOfMotionDepth", "RangeOfMotionInside", "RangeOfMotionStretch"]
+    assert all(r["status"] == "pass" and "worst of 4 animation frames" in r["message"] for r in rows.values())
+    assert 0 < rows["RangeOfMotionStretch"]["value"] < rows["RangeOfMotionStretch"]["limit"]
+    task = tmp / "out/tasks/jeans/child.usdc"
+    saved = task.read_bytes()
+    try:
+        layer = Sdf.Layer.FindOrOpen(str(task))
+        spec = layer.GetAttributeAtPath("/Garment/Jeans.primvars:skel:jointIndices")
+        spec.default = Vt.IntArray([0] * len(spec.default))
+        layer.Save()
+        code, broken = rom(tmp_path / "broken.json")
+        assert code == 1 and broken["RangeOfMotionDepth"]["status"] == "fail", broken
+        assert broken["RangeOfMotionDepth"]["value"] > 4 * rows["RangeOfMotionDepth"]["value"]
+        assert broken["RangeOfMotionInside"]["value"] > 3 * rows["RangeOfMotionInside"]["value"]
+        assert broken["RangeOfMotionStretch"]["value"] < 1e-3  # a rigid skin does not stretch
+    finally:
+        task.write_bytes(saved)
+        Sdf.Layer.FindOrOpen(str(task)).Reload()
+
+
 def test_rest_shape_unposed_from_a_walk_matches_the_bind_pose_refit(sample_jeans, sample_assets, tmp_path):
     """Without frame 1 (the bind pose) the rest shape comes from unposing the refit of the
     pose nearest the bind pose; skinned back it is that refit exactly, and it lies close to

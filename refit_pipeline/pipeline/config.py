@@ -106,6 +106,11 @@ class SeamSpec(_Strict):
 
 #: default posed-agreement gate of skinned refits, % of body height (docs/CONFIG.md#quality)
 SKIN_AGREEMENT_P95_DEFAULT = 2.0
+# range-of-motion gates (the figures on the sample characters behind them: docs/BENCHMARKS.md,
+# "Range of motion")
+ROM_INSIDE_PERCENT_DEFAULT = 10.0
+ROM_INSIDE_DEPTH_DEFAULT = 3.0
+ROM_STRETCH_P95_DEFAULT = 1.0
 
 
 class QualitySpec(_Strict):
@@ -127,6 +132,18 @@ class QualitySpec(_Strict):
         SKIN_AGREEMENT_P95_DEFAULT, gt=0, description="Skinned refits (output.skinning: transfer): largest "
         "allowed 95th percentile of the distance between the skinned garment (UsdSkel, the target's own pose) "
         "and the per-pose refit, in % of the target body's height.")
+    rom_inside_percent: float = Field(
+        ROM_INSIDE_PERCENT_DEFAULT, ge=0, le=100, description="Skinned refits, range of motion (the garment posed "
+        "by UsdSkel through every time sample of the target's own animation): largest allowed percentage of "
+        "garment vertices inside the posed body that are outside it in the bind pose, at the worst frame.")
+    rom_inside_depth_percent: float = Field(
+        ROM_INSIDE_DEPTH_DEFAULT, gt=0, description="Skinned refits, range of motion: largest allowed depth of a "
+        "garment vertex inside the posed body (its distance to the body surface), in % of the body's height, at "
+        "the worst frame.")
+    rom_stretch_p95: float = Field(
+        ROM_STRETCH_P95_DEFAULT, gt=0, description="Skinned refits, range of motion: largest allowed 95th "
+        "percentile over edges of |l / l_rest - 1| (the posed garment's edge length against its rest shape's), "
+        "at the worst frame.")
 
 
 class GarmentSpec(_Strict):

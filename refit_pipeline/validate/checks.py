@@ -210,6 +210,17 @@ def edge_distortion(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> 
     return np.abs(r / med - 1.0) if med > 0 else np.full(r.size, np.inf)
 
 
+def edge_stretch(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(e,) float64 ``|l / l_rest - 1|`` per edge (zero-length rest edges left out): how much
+    posing a skinned garment stretches or squashes it against its rest shape."""
+    rest = np.asarray(rest, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    l0 = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    l1 = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
+    keep = l0 > 0
+    return np.abs(l1[keep] / l0[keep] - 1.0)
+
+
 @dataclass
 class FitQuality:
     """How one refit garment (one frame) compares with the garment as modelled.

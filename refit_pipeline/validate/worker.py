@@ -36,6 +36,9 @@ TIGHTNESS = "refitPipeline:TightnessDeviation"
 CONVERGENCE = "refitPipeline:Convergence"
 SKIN_WEIGHTS = "refitPipeline:SkinWeights"
 SKIN_AGREEMENT = "refitPipeline:SkinPosedAgreement"
+ROM_INSIDE = "refitPipeline:RangeOfMotionInside"
+ROM_DEPTH = "refitPipeline:RangeOfMotionDepth"
+ROM_STRETCH = "refitPipeline:RangeOfMotionStretch"
 
 
 def _fmt_time(t: float | None) -> str:
@@ -487,7 +490,7 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
         _convergence_check(ctx, _recorded_convergence(a_stage, root, [str(m.GetPath()) for m in meshes]), root,
                            frames)
         body = _body(target, units, tcps, ctx)
-        _skin_checks(ctx, a_stage, root, [str(m.GetPath()) for m in meshes], frames, body, units, gates)
+        _skin_checks(ctx, a_stage, root, [str(m.GetPath()) for m in meshes], frames, body, units, gates, topo)
         for t in frames:
             frame = _fmt_time(t)
             parts, ok = [], True
@@ -556,10 +559,12 @@ def _world_of(prim, attr, t):
     return apply_matrix(pts, local_to_world(prim, _tc(t)))
 
 
-def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: list, body, units, gates) -> None:
+def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: list, body, units, gates,
+                 topo: dict) -> None:
     """Skinned refits only (meshes with refit:posedPoints): UsdSkel reads the skin back
-    (skinning query valid, joint indices in range, weights finite, >= 0, summing to 1) and
-    the skinned garment in each pose lands near that pose's refit (% of the body height)."""
+    (skinning query valid, joint indices in range, weights finite, >= 0, summing to 1), the
+    skinned garment in each pose lands near that pose's refit (% of the body height), and
+    it holds up through the character's own animation (:func:`_range_of_motion`)."""
     from refit_pipeline.errors import InputError
     from refit_pipeline.geometry.skinning import posed_agreement
     from refit_pipeline.usd.skinning import POSED_POINTS, skinned_world_points, validate_joint_influences
@@ -595,6 +600,63 @@ def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: l
         ctx.add(SKIN_AGREEMENT, FAIL if a["p95_percent"] > lim else PASS, prim=root, frame=_fmt_time(t),
                 message=f"skinned vs per-pose refit: mean {a['mean_percent']:.3f} %, p95 {a['p95_percent']:.3f} % "
                         f"of the body height (limit {lim:g} %)", value=a["p95_percent"], limit=lim)
+    _range_of_motion(ctx, a_stage, root, skinned, body, up, gates, topo)
+
+
+def _range_of_motion(ctx: _Ctx, a_stage, root: str, skinned: list[str], body, up: int, gates, topo: dict) -> None:
+    """The skinned garment posed by UsdSkel through every time sample of the target's own
+    animation (whether or not the garment has a refit there), its worst frame gated: new
+    vertices inside the posed body (outside it in the bind pose) in % and their depth in %
+    of the body height, and the p95 stretch of its edges against the rest shape."""
+    from refit_pipeline.geometry.binding import BodyProximity
+    from refit_pipeline.geometry.rays import points_inside
+    from refit_pipeline.usd.mesh import apply_matrix, local_to_world
+    from refit_pipeline.usd.skinning import skinned_world_points
+    from refit_pipeline.validate import checks
+
+    times = [t / body.time_scale for t in body.evaluator.time_samples()]
+    if not times:
+        ctx.add(ROM_INSIDE, SKIP, prim=root, message="the target body has no animation to pose the garment through")
+        return
+    rest, edges, off = [], [], 0
+    for p in skinned:
+        prim = a_stage.GetPrimAtPath(p)
+        pts = np.asarray(prim.GetAttribute("points").Get(), dtype=np.float64)
+        rest.append(apply_matrix(pts, local_to_world(prim, _tc(None))))
+        edges.append(checks.unique_edges(topo[p].counts, topo[p].indices) + off)
+        off += len(pts)
+    rest, edges = np.concatenate(rest), np.concatenate(edges)
+    inside_at_bind = points_inside(body.mesh(None), rest)  # tucked in as bound: not the rig's doing
+    posed = [skinned_world_points(a_stage, p, times) for p in skinned]
+    worst = {"inside": (-1.0, None), "depth": (-1.0, None), "stretch": (-1.0, None)}
+    prox = None
+    for t in times:
+        pts = np.concatenate([pp[t] for pp in posed])
+        bmesh = body.mesh(t)
+        height = float(np.ptp(bmesh.points[:, up]))
+        inside = points_inside(bmesh, pts) & ~inside_at_bind
+        depth = 0.0
+        if inside.any():
+            if prox is None:
+                prox = BodyProximity(bmesh)
+            else:
+                prox.update(bmesh)
+            depth = float(prox.query(pts[inside]).distance.max()) / height * 100
+        values = {"inside": float(inside.mean() * 100), "depth": depth,
+                  "stretch": float(np.percentile(checks.edge_stretch(rest, pts, edges), 95))}
+        for k, v in values.items():
+            if v > worst[k][0]:
+                worst[k] = (v, t)
+    n = f"worst of {len(times)} animation frames"
+    for check, key, gate, text in (
+            (ROM_INSIDE, "inside", "rom_inside_percent", "{:.3f} % of garment vertices inside the posed body"),
+            (ROM_DEPTH, "depth", "rom_inside_depth_percent", "deepest vertex inside the posed body {:.3f} % of its "
+                                                             "height"),
+            (ROM_STRETCH, "stretch", "rom_stretch_p95", "p95 edge stretch against the rest shape {:.3f}")):
+        value, t = worst[key]
+        lim = gates[gate]
+        ctx.add(check, FAIL if value > lim else PASS, prim=root, frame=_fmt_time(t),
+                message=f"{text.format(value)} ({n}; limit {lim:g})", value=value, limit=lim)
 
 
 JOBS = {"stage": stage_job, "fit": fit_job, "output": output_job}
