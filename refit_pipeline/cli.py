@@ -636,7 +636,11 @@ def inspect(stage, json_file) -> int:
                  aliases=("--jobs",))
 @click.option("--timeout", type=click.FloatRange(min=1), default=600, show_default=True, metavar="SECONDS",
               help="Seconds one asset may take before it is reported as a failure.")
-def validate(path, outputs, out_dir, frames, role, prim, junit_file, json_file, strict, workers, timeout) -> int:
+@click.option("--waive", multiple=True, metavar="CHECK=REASON",
+              help="Report this check's failures and warnings on inputs as waived, with the reason (repeatable; "
+                   "adds to the config's validate.waive). Outputs stay strict.")
+def validate(path, outputs, out_dir, frames, role, prim, junit_file, json_file, strict, workers, timeout,
+             waive) -> int:
     """Check a config's assets and refit outputs, or one USD stage (docs/VALIDATE.md).
 
     Exit code 1 when a check fails (with --strict also on warnings).
@@ -650,7 +654,7 @@ def validate(path, outputs, out_dir, frames, role, prim, junit_file, json_file, 
 
     return validate_command(path, outputs=outputs, out_dir=out_dir, frames=frames, role=role, prim=prim,
                             junit_file=junit_file, json_file=json_file, strict=strict, jobs=workers,
-                            timeout=timeout)
+                            timeout=timeout, waive=waive)
 
 
 @cli.command(short_help="Print the config's JSON Schema (editor completion of the YAML).")

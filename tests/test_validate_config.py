@@ -222,3 +222,45 @@ def test_broken_source_garment_is_reported_without_internal_errors(project):
     assert ("outputs.shirt.source", "refitPipeline:Prims") in found
     assert "refitPipeline:Worker" not in {c for _, c in found}  # no internal error
     assert report.exit_code == 1
+
+
+def test_a_waived_input_check_is_reported_with_its_reason_and_outputs_stay_strict(project, capsys):
+    """Studio stages often have no defaultPrim although the config names every prim: one
+    documented waiver (config or --waive) lets validate pass, with the reason in every report;
+    the same check name does not waive anything on outputs."""
+    layer = Sdf.Layer.FindOrOpen(str(project / "garments/shirt.usdc"))
+    layer.defaultPrim = ""
+    layer.Save()
+    named = SYNTHETIC_CONFIG.replace("    stage: garments/shirt.usdc\n", "    stage: garments/shirt.usdc\n"
+                                     "    prim: /Garment/Shirt\n")
+    set_config(project, named)
+    found = problems(validate(project))
+    assert found == {("inputs.garment.shirt", "usdValidation:StageMetadataChecker", "fail", "")}
+    reason = "studio stages have no defaultPrim; the config names every prim"
+    set_config(project, named + f'validate:\n  waive:\n    "usdValidation:StageMetadataChecker": "{reason}"\n'
+               '    "refitPipeline:InsideBody": "not an input check: outputs stay strict"\n')
+    task = project / "out/tasks/jacket/tall.usdc"
+    saved = task.read_bytes()
+    edit_task_points(task, "/Garment/Jacket", 3.0, lambda p: p.mean(0) + 0.3 * (p - p.mean(0)))  # into the body
+    report = validate(project)
+    waived = [r for r in report.merged() if r.status == "waived"]
+    assert [(r.subject, r.check) for r in waived] == [("inputs.garment.shirt", "usdValidation:StageMetadataChecker")]
+    assert waived[0].message.startswith(f"waived ({reason}): ")
+    assert problems(report) - {("inputs.garment.shirt", "usdValidation:StageMetadataChecker", "waived", "")} == {
+        ("outputs.jacket.tall", "refitPipeline:InsideBody", "fail", "3"),
+        ("outputs.jacket.tall", "refitPipeline:TightnessDeviation", "fail", "3")}
+    assert report.counts()["waived"] == 1 and "1 waived" in report.summary()
+    junit = project / "junit.xml"
+    report.write_junit(junit)
+    case = next(c for c in ET.parse(junit).getroot().iter("testcase")
+                if c.get("name").startswith("usdValidation:StageMetadataChecker") and c.find("skipped") is not None)
+    assert reason in case.find("skipped").get("message")
+    # the CLI's --waive adds to the config's waivers
+    task.write_bytes(saved)
+    Sdf.Layer.FindOrOpen(str(task)).Reload()
+    set_config(project, named)
+    config = str(project / "config.yaml")
+    assert main(["validate", config]) == 1
+    assert main(["validate", config, "--waive", f"usdValidation:StageMetadataChecker={reason}"]) == 0
+    assert main(["validate", config, "--waive", "no-reason"]) == 2
+    assert "--waive: expected CHECK=REASON" in capsys.readouterr().err

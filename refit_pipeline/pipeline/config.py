@@ -253,6 +253,21 @@ class OutputSpec(_Strict):
     skin_transfer: SkinTransferSpec = Field(default_factory=SkinTransferSpec)
 
 
+CheckName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*:[A-Za-z_][A-Za-z0-9_]*$",
+                                  description="A validate check, e.g. usdValidation:StageMetadataChecker.")]
+WaiverReason = Annotated[str, Field(min_length=1, max_length=500, pattern=r"\S",
+                                    description="Why the check is waived (recorded in every report).")]
+
+
+class ValidateSpec(_Strict):
+    """How ``refit-pipeline validate`` treats this project's assets."""
+
+    waive: dict[CheckName, WaiverReason] = Field(
+        default_factory=dict, description="Input checks to waive, each with the reason: their failures and "
+        "warnings on the config's garment and character stages are reported as waived (with the reason) and "
+        "do not fail validate. Refit outputs stay strict.")
+
+
 class Config(_Strict):
     """refit_pipeline batch configuration."""
 
@@ -269,6 +284,7 @@ class Config(_Strict):
                                "convert the body into the garment's units, or refuse.")
     solver: SolverSpec = Field(default_factory=SolverSpec)
     output: OutputSpec = Field(default_factory=OutputSpec)
+    validate_: ValidateSpec = Field(default_factory=ValidateSpec, alias="validate")
 
     @field_validator("frames")
     @classmethod

@@ -16,7 +16,7 @@ STAGE_SUFFIXES = {".usd", ".usda", ".usdc", ".usdz"}
 
 def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, frames: str | None, role: str,
                      prim: str | None, junit_file: str | None, json_file: str | None, strict: bool, jobs: int,
-                     timeout: float) -> int:
+                     timeout: float, waive: tuple[str, ...] = ()) -> int:
     """Validate, print the summary on stdout, write the reports; returns the exit code (0 or 1).
 
     ``json_file`` ``"-"`` prints the JSON report on stdout and the summary on stderr.
@@ -29,12 +29,19 @@ def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, fr
     from refit_pipeline.pipeline.frame_ranges import parse_frames
     from refit_pipeline.validate.runner import validate_config, validate_stage
 
+    waivers = {}
+    for item in waive:
+        check, sep, reason = item.partition("=")
+        if not sep or not check.strip() or not reason.strip():
+            raise ConfigError(f"--waive: expected CHECK=REASON (e.g. usdValidation:StageMetadataChecker=\"no "
+                              f"defaultPrim in studio stages\"), got {item!r}")
+        waivers[check.strip()] = reason.strip()
     suffix = Path(path).suffix.lower()
     if suffix in CONFIG_SUFFIXES:
         if prim or role != "stage":
             raise ConfigError("--role/--prim: only for a STAGE, not a config")
         report = validate_config(path, outputs=outputs, out_dir=out_dir, frames=frames, jobs=jobs,
-                                 timeout=timeout, strict=strict)
+                                 timeout=timeout, strict=strict, waive=waivers)
     elif suffix in STAGE_SUFFIXES:
         if outputs or out_dir:
             raise ConfigError("--outputs/--output-dir: only for a config")
@@ -45,7 +52,7 @@ def validate_command(path: str, *, outputs: bool | None, out_dir: str | None, fr
         except ConfigError as exc:
             raise ConfigError(f"--{exc}") from None
         report = validate_stage(path, frames=frame_sel, role=role, prim=prim, jobs=jobs, timeout=timeout,
-                                strict=strict)
+                                strict=strict, waive=waivers)
     else:
         raise ConfigError(f"{path}: expected a config (.yaml/.yml) or a USD stage "
                           f"({', '.join(sorted(STAGE_SUFFIXES))})")

@@ -18,7 +18,8 @@ from refit_pipeline.files import write_text_atomic
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
 SKIP = "skip"  # the check could not run and that is not a finding (e.g. an output with no record)
-_RANK = {SKIP: -1, PASS: 0, WARN: 1, FAIL: 2}
+WAIVED = "waived"  # a failure or warning the project waives for its inputs, with the reason (never fails)
+_RANK = {SKIP: -1, PASS: 0, WAIVED: 0.5, WARN: 1, FAIL: 2}
 
 
 @dataclass
@@ -28,7 +29,9 @@ class CheckResult:
     Attributes
     ----------
     check : validator or gate name, e.g. ``refitPipeline:DegenerateFaces``
-    status : "pass", "warn", "fail" or "skip" (not checked, said why: never a failure)
+    status : "pass", "warn", "fail", "skip" (not checked, said why: never a failure) or
+        "waived" (a failure or warning of a check the config waives for inputs; the message
+        starts with the reason)
     subject : what the check is about, e.g. ``inputs.garment.tshirt``, ``outputs.tshirt.child``
     asset : the file checked
     prim : prim path ("" for the stage as a whole)
@@ -70,6 +73,17 @@ class Report:
     def extend(self, results) -> None:
         self.results.extend(results)
 
+    def waive(self, waivers: dict[str, str], subjects: str = "") -> set[str]:
+        """Mark failures and warnings of the ``waivers`` checks ({check: reason}) as waived,
+        on subjects starting with ``subjects``; returns the checks that waived something."""
+        used = set()
+        for r in self.results:
+            if r.check in waivers and r.status in (FAIL, WARN) and r.subject.startswith(subjects):
+                r.status = WAIVED
+                r.message = f"waived ({waivers[r.check]}): {r.message}"
+                used.add(r.check)
+        return used
+
     def merged(self) -> list[CheckResult]:
         """Results with one entry per (subject, check, prim, frame): worst status wins,
         messages are joined. Keeps the first-seen order."""
@@ -88,7 +102,7 @@ class Report:
         return list(out.values())
 
     def counts(self) -> dict[str, int]:
-        c = {PASS: 0, WARN: 0, FAIL: 0, SKIP: 0}
+        c = {PASS: 0, WARN: 0, FAIL: 0, SKIP: 0, WAIVED: 0}
         for r in self.merged():
             c[r.status] += 1
         return c
@@ -111,7 +125,7 @@ class Report:
         for r in problems[:limit]:
             where = f"{r.asset}:{r.prim}" if r.prim else r.asset
             frame = f" frame {r.frame}" if r.frame else ""
-            tag = "FAIL" if self.failed(r) else ("info" if r.status == SKIP else "warn")
+            tag = "FAIL" if self.failed(r) else {SKIP: "info", WAIVED: "waived"}.get(r.status, "warn")
             lines.append(f"{tag} [{r.subject}] {r.check} {where}{frame}: {r.message}")
         if len(problems) > limit:
             lines.append(f"... and {len(problems) - limit} more (see --json / --junit)")
@@ -119,7 +133,8 @@ class Report:
         verdict = "FAILED" if self.exit_code else "ok"
         lines.append(f"validate {self.target}: {verdict}: {sum(c.values())} checks, {c[FAIL]} failed, "
                      f"{c[WARN]} warnings{' (strict: warnings fail)' if self.strict else ''}, "
-                     + (f"{c[SKIP]} skipped, " if c[SKIP] else "") + f"{self.seconds:.1f} s")
+                     + (f"{c[SKIP]} skipped, " if c[SKIP] else "") + (f"{c[WAIVED]} waived, " if c[WAIVED] else "")
+                     + f"{self.seconds:.1f} s")
         return "\n".join(lines)
 
     def to_json(self) -> dict:
@@ -135,11 +150,12 @@ class Report:
             suites.setdefault(r.subject, []).append(r)
         total_fail = sum(self.failed(r) for r in merged)
         root = ET.Element("testsuites", name="refit-pipeline validate", tests=str(len(merged)),
-                          failures=str(total_fail), errors="0", skipped=str(sum(r.status == SKIP for r in merged)),
+                          failures=str(total_fail), errors="0",
+                          skipped=str(sum(r.status in (SKIP, WAIVED) for r in merged)),
                           time=f"{self.seconds:.3f}")
         for subject, results in suites.items():
             fails = sum(self.failed(r) for r in results)
-            skips = sum(r.status == SKIP for r in results)
+            skips = sum(r.status in (SKIP, WAIVED) for r in results)
             suite = ET.SubElement(root, "testsuite", name=subject, tests=str(len(results)),
                                   failures=str(fails), errors="0", skipped=str(skips))
             seen: set[str] = set()
@@ -155,7 +171,7 @@ class Report:
                     f.text = _detail(r)
                 elif r.status == WARN:
                     ET.SubElement(case, "system-out").text = "warning: " + _detail(r)
-                elif r.status == SKIP:
+                elif r.status in (SKIP, WAIVED):
                     ET.SubElement(case, "skipped", message=r.message[:500]).text = _detail(r)
         ET.indent(root)
         return ET.ElementTree(root)

@@ -122,7 +122,7 @@ def _collect(report: Report, outs: list[dict]) -> None:
 
 def validate_stage(path: str, *, frames: tuple[int, ...] | None = None, role: str = "stage",
                    prim: str | None = None, jobs: int = 1, timeout: float = 600.0, strict: bool = False,
-                   isolate: bool = True) -> Report:
+                   isolate: bool = True, waive: dict[str, str] | None = None) -> Report:
     """Validate one stage: pxr's validators plus the project's, per mesh (× frame).
 
     Parameters
@@ -131,6 +131,7 @@ def validate_stage(path: str, *, frames: tuple[int, ...] | None = None, role: st
     role : "stage" (every Mesh), "garment" (``prim`` and the meshes under it) or "body"
         (the one Mesh at or under ``prim``; non-manifold and degenerate faces fail).
     isolate : open the asset in a worker process (False: in this process, for trusted assets).
+    waive : {check: reason}, checks whose failures and warnings are reported as waived.
     """
     t0 = time.perf_counter()
     report = Report(_rel(path), strict=strict)
@@ -141,8 +142,15 @@ def validate_stage(path: str, *, frames: tuple[int, ...] | None = None, role: st
     elif role == "body":
         job["prim"] = prim
     _collect(report, _Pool(jobs, timeout, isolate).map([job]))
+    _apply_waivers(report, waive or {}, "", str(path))
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def _apply_waivers(report: Report, waive: dict[str, str], subjects: str, where: str) -> None:
+    used = report.waive(waive, subjects)
+    for check in sorted(set(waive) - used):  # a typo'd check name waives nothing: say so
+        log.warning("%s: the waiver for %s matched no failure or warning", where, check)
 
 
 def _outputs_exist(out_dir: Path) -> bool:
@@ -151,8 +159,11 @@ def _outputs_exist(out_dir: Path) -> bool:
 
 def validate_config(path: str, *, outputs: bool | None = None, out_dir: str | None = None,
                     frames: str | None = None, jobs: int = 1, timeout: float = 600.0,
-                    strict: bool = False, isolate: bool = True) -> Report:
+                    strict: bool = False, isolate: bool = True, waive: dict[str, str] | None = None) -> Report:
     """Validate a config's inputs and (``outputs`` True, or None and they exist) its refit outputs.
+
+    The config's ``validate.waive`` checks, and ``waive``'s ({check: reason}, taking precedence),
+    are reported as waived where they fail or warn on inputs; outputs stay strict.
 
     Raises
     ------
@@ -227,6 +238,7 @@ def validate_config(path: str, *, outputs: bool | None = None, out_dir: str | No
         _collect(report, pool.map(ojobs))
     else:
         log.info("no outputs in %s; validated inputs only (--outputs to require them)", base)
+    _apply_waivers(report, {**model.validate_.waive, **(waive or {})}, "inputs.", _rel(path))
     report.seconds = time.perf_counter() - t0
     return report
 
