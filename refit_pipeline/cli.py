@@ -273,45 +273,46 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
     if chunk_size is not None:
         raise ConfigError("--chunk-size is only used with --task or --shard")
     if dry_run:
-        from refit_pipeline.pipeline.execute import body_fingerprint
+        from refit_pipeline.pipeline.inputs import check_inputs, task_problem
 
         status = task_status(plan, force)
-        prints: dict[str, str] = {}
-
-        def fingerprint(name: str) -> str:
-            if name not in prints:
-                try:
-                    prints[name] = body_fingerprint(plan.bodies[name])
-                except InputError as exc:
-                    prints[name] = f"error: {exc}"
-            return prints[name]
-
+        found, _ = check_inputs(plan)  # every named stage, prim and body, once per config key
         problems = 0
         for t in selected:
             state = "up-to-date" if status[t.id] else "run"
-            src, tgt = fingerprint(plan.sources[t.unit]), fingerprint(t.target)
-            note = ""
-            if tgt.startswith("error: ") or src.startswith("error: "):
-                state, note = "bad-input", "  " + (tgt if tgt.startswith("error: ") else src)
-            elif src != tgt:
-                state, note = "bad-input", f"  connectivity differs from {plan.sources[t.unit]} ({tgt} vs {src})"
+            bad = task_problem(found, plan, t)
+            note = f"  {bad.where.split(': ', 1)[1]}" if bad else ""
+            if bad:
+                state = "bad-input"
             problems += state == "bad-input"
             outs = ", ".join(os.path.relpath(p) for p in t.outputs.values())
             click.echo(f"{state:10s} {t.id:30s} {outs}{note}")
+        for problem in found.values():
+            click.echo(f"error: {problem.line()}", err=True)
         click.echo(f"{sum(not s for s in status.values())} to run, {sum(status.values())} up to date, "
                    f"{problems} with bad inputs; output {plan.out_dir}", err=True)
         return EXIT_INPUT if problems else EXIT_OK
     summary = run_plan(plan, workers=workers, force=force, progress_mode=progress_mode,
                        log_level=ctx.obj["level"], log_json=ctx.obj["log_json"], executor=executor,
                        scheduler=scheduler, threads=threads)
-    for tid, (kind, msg) in summary.failed.items():
-        click.echo(f"error: task {tid}: {msg}", err=True)
+    _echo_failures(summary.failed)
     logging.getLogger("refit_pipeline").info(
         "%d ran, %d up to date, %d failed; %d assembly layers in %s", len(summary.ran), len(summary.skipped),
         len(summary.failed), len(summary.assemblies), plan.out_dir / "garments")
     if json_file:
         _write_json(json_file, run_report(plan, summary, time.perf_counter() - started, summary.exit_code))
     return summary.exit_code
+
+
+def _echo_failures(failed: dict) -> None:
+    """One line per distinct problem, naming the tasks it stops (a wrong prim stops every task of
+    its garment: one line, not one per task)."""
+    by_message: dict[str, list[str]] = {}
+    for tid, (_kind, msg, *_rest) in failed.items():
+        by_message.setdefault(msg, []).append(tid)
+    for msg, tids in by_message.items():
+        shown = ", ".join(tids[:4]) + (f" and {len(tids) - 4} more" if len(tids) > 4 else "")
+        click.echo(f"error: task{'s' * (len(tids) > 1)} {shown}: {msg}", err=True)
 
 
 def _run_farm(ctx, plan, task_ids, shard, chunk_size, *, force, dry_run, workers, progress_mode, executor,
@@ -333,8 +334,7 @@ def _run_farm(ctx, plan, task_ids, shard, chunk_size, *, force, dry_run, workers
     summary = farm.run_farm_tasks(plan, tasks, force=force, progress_mode=progress_mode, workers=workers,
                                   executor=executor, scheduler=scheduler, threads=threads,
                                   log_level=ctx.obj["level"], log_json=ctx.obj["log_json"])
-    for tid, (kind, msg) in summary.failed.items():
-        click.echo(f"error: task {tid}: {msg}", err=True)
+    _echo_failures(summary.failed)
     logging.getLogger("refit_pipeline").info(
         "%d ran, %d up to date, %d failed; run `assemble` when every task is done", len(summary.ran),
         len(summary.skipped), len(summary.failed))

@@ -17,6 +17,7 @@ test_concurrent_runs.py, kills in test_fault_injection.py.
 
 from __future__ import annotations
 
+import re
 import hashlib
 import json
 import os
@@ -27,7 +28,8 @@ from pathlib import Path
 import pytest
 from pxr import Usd
 
-from bad_inputs.cases import CASES, FOLDER, Case, Project, make_project
+from bad_inputs.cases import CASES, FOLDER, Case, Project, edit_config, make_project
+from refit_pipeline.errors import EXIT_INPUT
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -184,3 +186,41 @@ def test_an_absurd_target_fails_only_its_own_task_in_every_mode(tmp_path, mode):
     assert (project.out / "tasks/shirt/wide.usdc").is_file() and not (project.out / "tasks/shirt/huge.usdc").exists()
     assert set(json.loads((project.out / "manifest.json").read_text())["tasks"]) == {"shirt__wide"}
     assert source_state(project.root, project.out) == before
+
+
+def test_input_problems_are_said_once_per_config_key_before_any_work(tmp_path):
+    """A wrong garment prim stops both of its tasks and a target of other connectivity its own:
+    `--dry-run` flags the tasks and says each problem once, at its config line, with what the
+    stage holds or both bodies' counts; `run` says each once too, naming the tasks it stops."""
+    from synthetic_stages import write_baked_character
+
+    project = make_project(tmp_path / "project")
+    write_baked_character(project.path("characters/wide2.usdc"), (1.1, 1.0, 1.2))
+    write_baked_character(project.path("characters/odd.usdc"), n=5)
+    edit_config(project, "  wide: {stage: characters/wide.usdc, prim: /Character/Body}\n",
+                "  wide: {stage: characters/wide.usdc, prim: /Character/Body}\n"
+                "  wide2: {stage: characters/wide2.usdc, prim: /Character/Body}\n"
+                "  odd: {stage: characters/odd.usdc, prim: /Character/Body}\n")
+    edit_config(project, "    targets: [wide]\n", "    targets: [wide, wide2]\n"
+                "  pants:\n    stage: garments/shirt.usdc\n    prim: /Garment/Shirt\n    source: base\n"
+                "    targets: [wide, odd]\n")
+    edit_config(project, "    prim: /Garment/Shirt\n    source: base\n    targets: [wide, wide2]",
+                "    prim: /Garment/Shrit\n    source: base\n    targets: [wide, wide2]")
+    proc = run_cli(["run", str(project.config), "--dry-run"])
+    assert proc.returncode == EXIT_INPUT
+    rows = {line.split()[1]: line.split()[0] for line in proc.stdout.splitlines()}
+    assert rows == {"shirt__wide": "bad-input", "shirt__wide2": "bad-input", "pants__wide": "run",
+                    "pants__odd": "bad-input"}
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    cfg = str(project.config)
+    assert len(errors) == 2, proc.stderr
+    assert re.match(rf"error: {re.escape(cfg)}:\d+:\d+: garments\.shirt\.prim: .*shirt\.usdc: no prim at "
+                    r"/Garment/Shrit; /Garment holds /Garment/Shirt", errors[0]), errors
+    assert re.match(rf"error: {re.escape(cfg)}:\d+:\d+: characters\.odd: body .*odd\.usdc:/Character/Body \(152 "
+                    r"vertices, 150 faces\) does not share connectivity with the source 'base', .*\(98 vertices, "
+                    r"96 faces\)", errors[1]), errors
+    proc = run_cli(project.argv)
+    assert proc.returncode == EXIT_INPUT
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 2 and errors[0].startswith("error: tasks shirt__wide, shirt__wide2: "), proc.stderr
+    assert errors[1].startswith("error: task pants__odd: ") and (project.out / "tasks/pants/wide.usdc").is_file()

@@ -45,6 +45,16 @@ def _run(p, fault: str, *extra: str, **env_extra) -> subprocess.CompletedProcess
                           text=True, env=env, timeout=300)
 
 
+def failed_tasks(lines: list[str]) -> list[str]:
+    """The task ids of the CLI's failure lines, sorted: ``error: task ID: ...`` or, for tasks
+    stopped by one problem, ``error: tasks ID, ID: ...``."""
+    ids = []
+    for line in lines:
+        head = line.split(": ", 2)[1] if line.startswith("error: ") else ""
+        ids += head.removeprefix("tasks ").removeprefix("task ").split(", ")
+    return sorted(ids)
+
+
 @pytest.mark.parametrize("fault, culprit, signal_name, extra", [
     ("pants_crashes", "garments/pants_crashes.usdc", "SIGSEGV", ()),
     ("abort:tall_crashes", "characters/tall_crashes.usdc", "SIGABRT", ()),
@@ -55,10 +65,10 @@ def test_a_file_that_crashes_the_reader_fails_only_its_tasks(tmp_path, fault, cu
     res = _run(p, fault, *extra)
     assert res.returncode == 3, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert lines and all(line.startswith("error: task ") for line in lines), res.stderr
+    assert lines and all(line.startswith("error: task") for line in lines), res.stderr
     assert all(f"{tmp_path}/{culprit}: the USD reader crashed on this file ({signal_name})" in line
                for line in lines)
-    failed = sorted(line.removeprefix("error: task ").split(":")[0] for line in lines)
+    failed = failed_tasks(lines)
     expected_failed = (["pants__tall", "pants__wide"] if "pants" in culprit else ["pants__tall", "shirt__tall"])
     assert failed == expected_failed
     manifest = json.loads((p.out / "manifest.json").read_text())
@@ -92,7 +102,7 @@ def test_a_worker_that_dies_mid_refit_fails_only_its_jobs(tmp_path):
                          capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 4, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert sorted(line.removeprefix("error: task ").split(":")[0] for line in lines) == ["pants__tall", "pants__wide"]
+    assert failed_tasks(lines) == ["pants__tall", "pants__wide"]
     assert all("the worker process died refitting pants" in line for line in lines)
     manifest = json.loads((p.out / "manifest.json").read_text())
     assert sorted(manifest["tasks"]) == ["shirt__tall", "shirt__wide"]
@@ -106,8 +116,9 @@ def test_dry_run_reports_a_crashing_body_instead_of_crashing(tmp_path):
     res = _run(p, "abort:tall_crashes", "--dry-run")
     assert res.returncode == 3, res.stderr
     rows = [line for line in res.stdout.splitlines() if "__tall" in line]
-    assert rows and all(line.startswith("bad-input") and "the USD reader crashed on this file (SIGABRT)" in line
-                        for line in rows), res.stdout
+    assert rows and all(line.startswith("bad-input") and "characters.tall" in line for line in rows), res.stdout
+    errors = [line for line in res.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "the USD reader crashed on this file (SIGABRT)" in errors[0], res.stderr
 
 
 def test_a_file_that_hangs_the_reader_fails_only_its_tasks(tmp_path):
@@ -115,6 +126,6 @@ def test_a_file_that_hangs_the_reader_fails_only_its_tasks(tmp_path):
     res = _run(p, "hang:pants_crashes", REFIT_PIPELINE_READ_TIMEOUT="3")
     assert res.returncode == 3, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert sorted(line.removeprefix("error: task ").split(":")[0] for line in lines) == ["pants__tall", "pants__wide"]
+    assert failed_tasks(lines) == ["pants__tall", "pants__wide"]
     assert all("pants_crashes.usdc: the USD reader did not finish reading this file in 3 s" in line for line in lines)
     assert sorted(json.loads((p.out / "manifest.json").read_text())["tasks"]) == ["shirt__tall", "shirt__wide"]

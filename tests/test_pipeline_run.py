@@ -112,8 +112,11 @@ def test_filters_and_frames(config_file, assets):
 def test_target_with_other_connectivity_fails_alone(config_file, assets, capsys):
     write_baked_character(assets["root"] / "characters/tall.usda", break_topology=True)
     assert main(["run", str(config_file), "--dry-run"]) == 3  # found before anything runs
-    out = capsys.readouterr().out
-    assert "bad-input  upper__tall" in out and "connectivity differs from base" in out
+    captured = capsys.readouterr()
+    out = captured.out
+    assert "bad-input  upper__tall" in out and "characters.tall" in out
+    errors = [line for line in captured.err.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "does not share connectivity with the source 'base'" in errors[0]
     assert "run        upper__wide" in out and not (assets["root"] / "out").exists()
     assert _run(config_file) == 3
     err = capsys.readouterr().err

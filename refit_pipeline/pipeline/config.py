@@ -305,10 +305,20 @@ class LoadedConfig:
     path : Path of the YAML file (absolute)
     """
 
-    def __init__(self, model: Config, path: Path):
+    def __init__(self, model: Config, path: Path, marks: Marks | None = None, display: str | None = None):
         self.model = model
         self.path = path
         self.base_dir = path.parent
+        self.marks = marks or Marks()
+        self.display = display or str(path)
+
+    def where(self, loc: tuple) -> str:
+        """``file:line:col: key.path`` of a config key (its nearest written ancestor's position)."""
+        key = tuple(loc)
+        while key and key not in self.marks:
+            key = key[:-1]
+        line, col = self.marks.get(key, (1, 1))
+        return f"{self.display}:{line}:{col}: {dotted(tuple(loc))}"
 
     def resolve(self, rel: str) -> Path:
         """A path from the config, made absolute relative to the config file."""
@@ -393,12 +403,31 @@ def _error_lines(lines: list[str], filename: str) -> str:
     return "\n".join(lines[:MAX_ERROR_LINES] + [f"{filename}: {more} more problem{'s' * (more > 1)} not shown"])
 
 
+def _config_keys() -> list[str]:
+    """Every key a config may use (field names, as written in YAML), for "did you mean"."""
+    keys: set[str] = set()
+    for model in (Config, CharacterSpec, GarmentSpec, TightnessSpec, SeamSpec, QualitySpec, SolverSpec,
+                  OutputSpec, SkinTransferSpec, ValidateSpec):
+        keys.update(f.alias or name for name, f in model.model_fields.items())
+    return sorted(keys)
+
+
+def _did_you_mean(key: object) -> str:
+    """' (did you mean `targets`?)' for a near miss of a config key, else ''."""
+    import difflib  # noqa: PLC0415
+
+    if not isinstance(key, str):
+        return ""
+    close = difflib.get_close_matches(key, _config_keys(), n=1, cutoff=0.75)
+    return f" (did you mean `{close[0]}`?)" if close else ""
+
+
 def _format_pydantic(exc: ValidationError, marks: Marks, filename: str) -> list[str]:
     grouped: dict[Loc, tuple[tuple[int, int], list[str]]] = {}
     for path, pos, err in _located_errors(exc, marks):
         missing = err["type"] == "missing"
         if err["type"] == "extra_forbidden":
-            msg = "unknown key"
+            msg = "unknown key" + _did_you_mean(path[-1] if path else None)
         elif missing:
             msg = "required key is missing"
         else:
@@ -581,7 +610,7 @@ def load_config(path: str | Path) -> LoadedConfig:
         model = Config.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(_error_lines(_format_pydantic(exc, marks, display), display)) from None
-    loaded = LoadedConfig(model, path.resolve())
+    loaded = LoadedConfig(model, path.resolve(), marks, display)
     errs = _cross_errors(model, loaded)
     if errs:
         lines = []

@@ -147,6 +147,14 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     for tid in summary.skipped:
         log.info("up to date: %s", tid)
     prepare_output_dir(plan.out_dir, check=bool(pending))
+    if pending:  # a wrong prim, a body of other connectivity: said once per config key, before any work
+        from refit_pipeline.pipeline.inputs import check_inputs, task_problem
+
+        found, _ = check_inputs(plan)
+        for t in pending:
+            bad = task_problem(found, plan, t)
+            if bad is not None and t.error is None:
+                t.error = Failure.of(bad.exception())
     for t in [t for t in pending if t.error]:  # its inputs could not even be read for its key
         pending.remove(t)
         summary.failed[t.id] = t.error

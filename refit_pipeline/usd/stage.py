@@ -132,8 +132,33 @@ def get_prim(stage: Usd.Stage, prim_path: str) -> Usd.Prim:
         raise InputError(f"{stage_file(stage)}: invalid prim path {prim_path!r}")
     prim = stage.GetPrimAtPath(prim_path)
     if not prim or not prim.IsValid():
-        raise InputError(f"{stage_file(stage)}: no prim at {prim_path}")
+        raise InputError(f"{stage_file(stage)}: no prim at {prim_path}; {_prims_near(stage, Sdf.Path(prim_path))}")
     return prim
+
+
+def _prims_near(stage: Usd.Stage, path: Sdf.Path, most: int = 6) -> str:
+    """What the stage holds around a missing ``path``: its nearest existing ancestor's children
+    and the first Mesh prims (to pick the right path from)."""
+    from pxr import UsdGeom  # noqa: PLC0415
+
+    anc = path.GetParentPath()
+    while anc != Sdf.Path.absoluteRootPath and not stage.GetPrimAtPath(anc):
+        anc = anc.GetParentPath()
+    parent = stage.GetPrimAtPath(anc) if anc != Sdf.Path.absoluteRootPath else stage.GetPseudoRoot()
+    kids = [str(c.GetPath()) for c in parent.GetAllChildren()]
+    meshes = []
+    for p in stage.Traverse():
+        if p.IsA(UsdGeom.Mesh):
+            meshes.append(str(p.GetPath()))
+            if len(meshes) > most:
+                break
+
+    def listed(paths):
+        return ", ".join(paths[:most]) + (", ..." if len(paths) > most else "")
+
+    where = "the stage's root" if parent.IsPseudoRoot() else str(anc)
+    text = f"{where} holds {listed(kids)}" if kids else f"{where} holds no prims"
+    return text + (f"; Mesh prims: {listed(meshes)}" if meshes else "; no Mesh prims")
 
 
 def stage_file(stage: Usd.Stage) -> str:

@@ -585,9 +585,9 @@ CASES: list[Case] = [
     Case("config-control-character", "config", config_control_character, EXIT_USAGE,
          r"^config error: {cfg}:9:17: invalid YAML: unacceptable character #x001f$", "{cfg}"),
     Case("unknown-top-level-key", "config", unknown_top_level_key, EXIT_USAGE,
-         r"^config error: {cfg}:\d+:1: solvr: unknown key$", "solvr"),
+         r"^config error: {cfg}:\d+:1: solvr: unknown key \(did you mean `solver`\?\)$", "solvr"),
     Case("misspelled-garment-key", "config", misspelled_garment_key, EXIT_USAGE,
-         r"^config error: {cfg}:\d+:5: garments\.shirt\.tightnes: unknown key$", "garments.shirt.tightnes"),
+         r"^config error: {cfg}:\d+:5: garments\.shirt\.tightnes: unknown key \(did you mean `tightness`\?\)$", "garments.shirt.tightnes"),
     Case("mistyped-max-iterations", "config", mistyped_max_iterations, EXIT_USAGE,
          r"^config error: {cfg}:\d+:\d+: solver\.max_iterations: .*integer", "solver.max_iterations"),
     Case("tolerance-out-of-range", "config", tolerance_out_of_range, EXIT_USAGE,
@@ -616,26 +616,30 @@ CASES: list[Case] = [
          r"^config error: --target: unknown character 'giant'", "giant"),
     # bad input assets: exit 3, the task's line names the stage (and prim)
     Case("body-prim-missing", "missing", body_prim_missing, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc: no prim at /Character/Bod$", "/Character/Bod"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide\.prim: {root}/characters/wide\.usdc: no prim at "
+         r"/Character/Bod; /Character holds /Character/Body; Mesh prims: /Character/Body$", "/Character/Bod"),
     Case("garment-prim-missing", "missing", garment_prim_missing, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/garments/shirt\.usdc: no prim at /Garment/Shrit$", "/Garment/Shrit"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: garments\.shirt\.prim: {root}/garments/shirt\.usdc: no prim at "
+         r"/Garment/Shrit; /Garment holds /Garment/Shirt; Mesh prims: /Garment/Shirt$", "/Garment/Shrit"),
     Case("body-prim-is-a-cube", "prim type", body_prim_is_a_cube, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc:/Character/Box: no Mesh at or under this prim$",
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide\.prim: {root}/characters/wide\.usdc:/Character/Box: no Mesh at or under this prim$",
          "/Character/Box"),
     Case("garment-prim-is-a-scope", "prim type", garment_prim_is_a_scope, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/garments/shirt\.usdc:/Garment/Looks: no Mesh at or under this prim$",
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: garments\.shirt\.prim: {root}/garments/shirt\.usdc:/Garment/Looks: no Mesh at or under this prim$",
          "/Garment/Looks"),
     Case("body-prim-holds-several-meshes", "prim type", body_several_meshes, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc:/Character: 2 meshes under this prim", "/Character"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide\.prim: {root}/characters/wide\.usdc:/Character: 2 meshes under this prim", "/Character"),
     Case("body-file-not-usd", "unreadable", body_not_a_usd_file, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/characters/wide\.usdc: cannot open USD stage", "characters/wide.usdc"),
     Case("usda-syntax-error", "unreadable", usda_syntax_error, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/characters/wide\.usda: cannot open USD stage", "characters/wide.usda"),
     Case("stage-without-default-prim", "missing", stage_without_default_prim, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc: no defaultPrim", "characters/wide.usdc"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide\.stage: {root}/characters/wide\.usdc: no defaultPrim", "characters/wide.usdc"),
     Case("target-connectivity-mismatch", "connectivity", target_connectivity_mismatch, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc: body of 'wide' does not share connectivity "
-         r"with source 'base'", "characters/wide.usdc"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide: body {root}/characters/wide\.usdc:/Character/Body "
+         r"\(98 vertices, 96 faces\) does not share connectivity with the source 'base', {root}/characters/base\.usdc:"
+         r"/Character/Body \(98 vertices, 96 faces\): the counts match but the faces connect other vertices",
+         "characters/wide.usdc"),
     Case("garment-damaged-compressed-data", "parse", garment_damaged_compressed_data, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/garments/shirt\.usdc: cannot read USD data \(damaged file\?\): "
          r".*decompress", "garments/shirt.usdc"),
@@ -643,8 +647,9 @@ CASES: list[Case] = [
          r"^error: task shirt__wide: .*{root}/characters/base\.usdc:/Character/Body: \d+ edges join faces wound "
          r"in opposite directions .*consistently oriented$", "characters/base.usdc"),
     Case("target-point-count-differs", "connectivity", target_point_count_differs, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc: body of 'wide' does not share connectivity",
-         "characters/wide.usdc"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide: body {root}/characters/wide\.usdc:/Character/Body "
+         r"\(152 vertices, 150 faces\) does not share connectivity with the source 'base', .*\(98 vertices, 96 faces\); "
+         r"a target must be", "characters/wide.usdc"),
     Case("nan-points-on-target", "non-finite", nan_points_on_target, EXIT_INPUT,
          r"^error: task shirt__wide: .*{root}/characters/wide\.usdc:/Character/Body.* not finite", "characters/wide.usdc"),
     Case("inf-points-on-garment", "non-finite", inf_points_on_garment, EXIT_INPUT,
@@ -658,7 +663,8 @@ CASES: list[Case] = [
          r"^error: task shirt__wide: {root}/garments/shirt\.usdc:/Garment/Shirt: mesh has no faceVertexCounts",
          "garments/shirt.usdc:/Garment/Shirt"),
     Case("empty-body-mesh", "empty", empty_body_mesh, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc:/Character/Body: mesh has no points$",
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide\.prim: {root}/characters/wide\.usdc:/Character/Body: "
+         r"mesh has no points$",
          "characters/wide.usdc"),
     Case("garment-index-out-of-range", "topology", garment_index_out_of_range, EXIT_INPUT,
          r"^error: task shirt__wide: {root}/garments/shirt\.usdc:/Garment/Shirt: invalid topology", "/Garment/Shirt"),
@@ -690,8 +696,8 @@ CASES: list[Case] = [
          r"^error: task shirt__wide: {root}/garments/shirt\.usdc:/Garment/Shirt: seams are on but primvar 'uvmap' is "
          r"missing", "uvmap"),
     Case("spaces-and-non-ascii-in-paths", "paths", spaces_and_non_ascii_path, EXIT_INPUT,
-         r"^error: task shirt__wide: {root}/characters/wide\.usdc: no prim at /Character/Bod$",
-         "my assets/ñandú 衣服/characters/wide.usdc"),
+         r"^error: task shirt__wide: {cfg}:\d+:\d+: characters\.wide\.prim: {root}/characters/wide\.usdc: no prim at "
+         r"/Character/Bod; ", "my assets/ñandú 衣服/characters/wide.usdc"),
     # farm tasks, assemble and the one-off refit answer the same way
     Case("farm-task-unknown-unit", "farm", farm_task_unknown_unit, EXIT_USAGE,
          r"^config error: --task trousers@1-3: unknown garment or layer group 'trousers'", "trousers"),
