@@ -254,3 +254,21 @@ def test_first_pose_binding_gives_the_same_frames_for_any_chunking(config_file, 
     # and the binding is the first frame's: frame 3 differs from its per-pose refit
     first, own = _resolved(plain, "shirt", "wide")[2], _resolved(per_pose, "shirt", "wide")[2]
     assert np.abs(first - own).max() > 1e-4
+
+
+def test_export_job_without_openjd_model_warns_that_the_template_is_unvalidated(monkeypatch, caplog):
+    """Without the farm extra the template cannot be validated here: one warning says so and how
+    to install it (it used to be skipped silently)."""
+    import sys
+
+    from refit_pipeline.pipeline.jobs import validate_openjd
+
+    monkeypatch.setitem(sys.modules, "openjd.model", None)  # as on a machine without openjd-model
+    with caplog.at_level("WARNING"):
+        assert validate_openjd({"specificationVersion": "jobtemplate-2023-09"}) is False
+    assert 'openjd-model is not installed' in caplog.text and 'pip install ".[farm]"' in caplog.text
+    monkeypatch.undo()
+    from refit_pipeline.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="invalid Open Job Description template"):  # installed: it checks
+        validate_openjd({"specificationVersion": "jobtemplate-2023-09"})

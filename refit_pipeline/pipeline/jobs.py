@@ -15,6 +15,7 @@ defaults only when they lie under the template's directory (an OpenJD rule).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import shlex
@@ -116,8 +117,9 @@ def _path_param(name: str, kind: str, flow: str, path: Path, template_dir, descr
     return param
 
 
-def validate_openjd(template: dict[str, Any]) -> None:
-    """Check the template with ``openjd.model`` (skipped when it is not installed).
+def validate_openjd(template: dict[str, Any]) -> bool:
+    """Check the template with ``openjd.model``; when it is not installed, say so (one warning:
+    the farm extra, ``pip install ".[farm]"``, brings it and ``openjd check``) and return False.
 
     Raises
     ------
@@ -127,12 +129,17 @@ def validate_openjd(template: dict[str, Any]) -> None:
     try:
         from openjd.model import DecodeValidationError, decode_job_template
     except ImportError:
-        return
+        logging.getLogger(__name__).warning(
+            "export-job: openjd-model is not installed, so the template is written unvalidated; "
+            "pip install \".[farm]\" (or: pip install openjd-model openjd-cli) to validate it here and to "
+            "`openjd check` / `openjd run` it")
+        return False
     try:
         decode_job_template(template=template, supported_extensions=["TASK_CHUNKING"])
     except DecodeValidationError as exc:
         raise ConfigError("export-job: invalid Open Job Description template: "
                           + " ".join(str(exc).split())) from None
+    return True
 
 
 def write_template(template: dict[str, Any], path: str | os.PathLike) -> None:
