@@ -297,8 +297,8 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
                        scheduler=scheduler, threads=threads)
     _echo_failures(summary.failed)
     logging.getLogger("refit_pipeline").info(
-        "%d ran, %d up to date, %d failed; %d assembly layers in %s", len(summary.ran), len(summary.skipped),
-        len(summary.failed), len(summary.assemblies), plan.out_dir / "garments")
+        "%d ran, %d up to date, %d failed; %d assembly layer%s in %s", len(summary.ran), len(summary.skipped),
+        len(summary.failed), len(summary.assemblies), "s" * (len(summary.assemblies) != 1), plan.out_dir / "garments")
     if json_file:
         _write_json(json_file, run_report(plan, summary, time.perf_counter() - started, summary.exit_code))
     return summary.exit_code
@@ -429,9 +429,9 @@ def assemble_cmd(config, frames, out_dir) -> int:
     summary = farm.assemble(plan)
     for tid, what in summary.missing.items():
         click.echo(f"error: task {tid} not done: {what}", err=True)
-    logging.getLogger("refit_pipeline").info("%d assembly layers in %s (%d targets joined from frame chunks)",
-                                            len(summary.assemblies), plan.out_dir / "garments",
-                                            len(summary.chunked))
+    logging.getLogger("refit_pipeline").info("%d assembly layer%s in %s (%d targets joined from frame chunks)",
+                                            len(summary.assemblies), "s" * (len(summary.assemblies) != 1),
+                                            plan.out_dir / "garments", len(summary.chunked))
     return EXIT_INCOMPLETE if summary.missing else EXIT_OK
 
 
@@ -559,7 +559,7 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
     from refit_pipeline.pipeline.execute import parse_stage_prim, refit_one
     from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
     from refit_pipeline.pipeline.frame_ranges import parse_frames
-    from refit_pipeline.pipeline.progress import Progress
+    from refit_pipeline.pipeline.progress import Progress, frames_text
 
     ext = os.path.splitext(output)[1]
     if ext not in (".usd", ".usda", ".usdc"):
@@ -581,12 +581,13 @@ def refit(source, target, garment, output, frames, tightness, tightness_primvar,
                                     {"resolve_intersections": resolve_intersections}),
                                  **({"skinning": {"mode": "transfer"}} if skinning == "transfer" else {})},
                          units_policy=units_policy, progress=lambda delta: progress.advance("refit", delta))
+        progress.finish("refit", "")
     finally:
         progress.close()
     conv = info["convergence"]
     logging.getLogger("refit_pipeline").info(
-        "wrote %s (%d frames; converged %d/%d, worst residual %.3gx tolerance%s, %d refused rebindings)",
-        info["output"], info["frames"], conv["frames"] - len(conv["not_converged"]), conv["frames"],
+        "wrote %s (%s; converged %d/%d, worst residual %.3gx tolerance%s, %d refused rebindings)",
+        info["output"], frames_text(info["frames"]), conv["frames"] - len(conv["not_converged"]), conv["frames"],
         conv["worst_residual_ratio"], f" at frame {conv['worst_frame']}" if conv["worst_frame"] else "",
         conv["refused_rebindings"])
     if json_file:

@@ -15,12 +15,14 @@ class _Tty(io.StringIO):
 def test_openjd_lines_are_monotonic_percentages():
     out, err = io.StringIO(), io.StringIO()
     p = Progress(2, "openjd", stream=err, stdout=out)
-    for tid, f in [("a", 0.5), ("a", 1.0), ("b", 0.25), ("b", 0.2), ("b", 1.0)]:
+    for tid, f in [("a", 0.5), ("a", 1.0), ("b", 0.25), ("b", 0.2)]:
         p.update(tid, f)
-    p.status("done")
+    p.finish("a", "done: a")
+    p.finish("b", "done: b")
     lines = out.getvalue().splitlines()
-    assert lines == ["openjd_progress: 25", "openjd_progress: 50", "openjd_progress: 62",
-                     "openjd_progress: 100", "openjd_status: done"]
+    # a task's frames all refit is 99 % of it until its files are written (finish)
+    assert lines == ["openjd_progress: 25", "openjd_progress: 49", "openjd_progress: 62", "openjd_status: done: a",
+                     "openjd_status: done: b", "openjd_progress: 100"]
     assert err.getvalue() == ""
 
 
@@ -29,13 +31,27 @@ def test_auto_mode_picks_bar_on_a_terminal_and_lines_otherwise():
     assert Progress(1, "auto", stream=io.StringIO()).mode == "plain"
     tty = _Tty()
     p = Progress(1, "auto", stream=tty)
-    p.update("a", 1.0)
+    p.finish("a", "")
     p.close()
     assert "\r[" in tty.getvalue() and "100.0%" in tty.getvalue()
     plain = io.StringIO()
     p = Progress(1, "plain", stream=plain)
-    p.update("a", 1.0)
-    assert plain.getvalue() == "progress: 100% (1/1 tasks)\n"
+    p.finish("a", "")
+    assert plain.getvalue() == "progress: 100% (1/1 tasks done)\n"
+
+
+def test_plain_lines_agree_with_themselves():
+    """100 % comes after the last task's line, never before its files are written; failed tasks
+    are counted as failed, not done (issue #29)."""
+    plain = io.StringIO()
+    p = Progress(2, "plain", stream=plain)
+    p.advance("a", 1.0)  # every frame of a refit: not done until written
+    p.advance("b", 1.0)
+    assert p.percent < 100
+    p.finish("a", "done: a (1 frame)")
+    p.finish("b", "FAILED: b", failed=True)
+    assert plain.getvalue().splitlines() == ["progress: 49% (0/2 tasks done)", "done: a (1 frame)",
+                                             "FAILED: b", "progress: 100% (1/2 tasks done, 1 failed)"]
 
 
 def test_no_tasks_is_complete_and_none_is_silent():

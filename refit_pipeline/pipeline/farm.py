@@ -33,7 +33,7 @@ from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, writ
 from refit_pipeline.pipeline.executors import SerialExecutor, make_executor
 from refit_pipeline.pipeline.frame_ranges import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary, sha256_of
-from refit_pipeline.pipeline.progress import Progress
+from refit_pipeline.pipeline.progress import Progress, frames_text
 from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
 from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir, task_record
 
@@ -306,17 +306,14 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
                                                quality=quality_summary(stats),
                                                outputs=_chunk_rel_outputs(plan, ft, target))
             summary.ran.append(tid)
-            progress.update(tid, 1.0)
-            progress.status(f"done: {tid} ({result.frames} frames)")
+            progress.finish(tid, f"done: {tid} ({frames_text(result.frames)})")
         for target, failure in result.failed.items():
             msg = failure[1]
             _remove_record(plan, ft, target)
             tid = ids[(ft.unit, ft.label, target)]
             summary.failed[tid] = failure
             summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "failed", error=(failure[0], msg))
-            progress.update(tid, 1.0)
-            if progress.mode == "openjd":
-                progress.status(f"FAILED: {tid}: {msg}")
+            progress.finish(tid, f"FAILED: {tid}: {msg}" if progress.mode == "openjd" else "", failed=True)
 
     # nothing to run: no cluster to reach
     runner = (make_executor(executor, workers=workers, scheduler=scheduler, threads=threads, log_level=log_level,

@@ -11,6 +11,12 @@ import time
 from typing import TextIO
 
 MODES = ("auto", "bar", "plain", "openjd", "none")
+UNFINISHED = 0.99  # the largest share of a task not finished yet (its frames refit, its files not written)
+
+
+def frames_text(n: int) -> str:
+    """'1 frame', '3 frames'."""
+    return f"{n} frame{'s' * (n != 1)}"
 
 
 class Progress:
@@ -31,6 +37,7 @@ class Progress:
             mode = "bar" if getattr(self.stream, "isatty", lambda: False)() else "plain"
         self.mode = mode
         self._fractions: dict[str, float] = {}
+        self._finished: dict[str, bool] = {}  # task -> failed (True) or done (False)
         self._last_pct = -1
         self._last_plain = 0.0
         self._t0 = time.monotonic()
@@ -46,13 +53,28 @@ class Progress:
         return 100.0 * min(sum(self._fractions.values()), self.total) / self.total
 
     def update(self, task_id: str, fraction: float) -> None:
-        """Record that ``task_id`` is ``fraction`` (0..1) done."""
-        self._fractions[task_id] = max(self._fractions.get(task_id, 0.0), min(max(fraction, 0.0), 1.0))
+        """Record that ``task_id`` is ``fraction`` (0..1) done (1 only through :meth:`finish`: a
+        task whose frames are all refit is not done until its files are written)."""
+        cap = 1.0 if task_id in self._finished else UNFINISHED
+        self._fractions[task_id] = max(self._fractions.get(task_id, 0.0), min(max(fraction, 0.0), cap))
         self._emit()
 
     def advance(self, task_id: str, delta: float) -> None:
         """Add ``delta`` (a fraction of one task) to ``task_id``'s progress."""
         self.update(task_id, self._fractions.get(task_id, 0.0) + delta)
+
+    def finish(self, task_id: str, message: str, failed: bool = False) -> None:
+        """``task_id`` is over (written, or ``failed``): its status line, then its share of the
+        percentage, so 100 % comes after the last task's line."""
+        self._finished[task_id] = failed
+        if message:
+            self.status(message)
+        self.update(task_id, 1.0)
+
+    def _counts(self) -> str:
+        failed = sum(self._finished.values())
+        done = len(self._finished) - failed
+        return f"{done}/{self.total} tasks done" + (f", {failed} failed" if failed else "")
 
     def status(self, message: str) -> None:
         """A one-line status message (task started/finished/failed)."""
@@ -75,18 +97,16 @@ class Progress:
         elif self.mode == "plain":
             now = time.monotonic()
             if pct != self._last_pct and (pct == 100 or now - self._last_plain >= 2.0):
-                done = sum(1 for f in self._fractions.values() if f >= 1.0)
-                print(f"progress: {pct}% ({done}/{self.total} tasks)", file=self.stream, flush=True)
+                print(f"progress: {pct}% ({self._counts()})", file=self.stream, flush=True)
                 self._last_plain = now
         self._last_pct = pct
 
     def _draw(self) -> None:
         width = 30
         filled = int(width * self.percent / 100)
-        done = sum(1 for f in self._fractions.values() if f >= 1.0)
         elapsed = time.monotonic() - self._t0
         self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {self.percent:5.1f}% "
-                          f"{done}/{self.total} tasks {elapsed:6.1f}s")
+                          f"{self._counts()} {elapsed:6.1f}s")
         self.stream.flush()
 
     def _clear(self) -> None:

@@ -28,7 +28,7 @@ from refit_pipeline.pipeline.execute import (
 from refit_pipeline.pipeline.executors import Executor, make_executor
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary
 from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
-from refit_pipeline.pipeline.progress import Progress
+from refit_pipeline.pipeline.progress import Progress, frames_text
 
 log = logging.getLogger(__name__)
 
@@ -192,8 +192,7 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
                 task.id, unit, target, task.garments, "ran", frames=len(conv), seconds=refit_seconds(stats),
                 convergence=convergence_summary(conv), quality=quality_summary(stats), outputs=_outputs(plan, task))
             summary.ran.append(task.id)
-            progress.update(task.id, 1.0)
-            progress.status(f"done: {task.id} ({result.frames} frames)")
+            progress.finish(task.id, f"done: {task.id} ({frames_text(result.frames)})")
         for target, failure in result.failed.items():
             msg = failure[1]
             task = tasks_by_id[f"{unit}__{target}"]
@@ -201,9 +200,8 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             summary.failed[task.id] = failure
             summary.records[task.id] = task_record(task.id, unit, target, task.garments, "failed",
                                                    error=(failure[0], msg))
-            progress.update(task.id, 1.0)
-            if progress.mode == "openjd":  # elsewhere the CLI lists failures at the end
-                progress.status(f"FAILED: {task.id}: {msg}")
+            # elsewhere the CLI lists failures at the end
+            progress.finish(task.id, f"FAILED: {task.id}: {msg}" if progress.mode == "openjd" else "", failed=True)
         plan.manifest.save()
 
     try:
