@@ -7,6 +7,7 @@ take a few seconds per run.
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 from pathlib import Path
@@ -228,16 +229,23 @@ def test_validate_gates_posed_agreement_and_fails_a_broken_skin(sample_jeans, tm
     assert code == 0 and len(agreement) == 4 and all(r["status"] == "pass" for r in rows), rows
     assert [r["check"] for r in rows].count("refitPipeline:SkinWeights") == 1
     # a skin with every weight on the root joint does not follow the legs: the gate must fail
-    task = tmp / "out/tasks/jeans/child.usdc"
+    with _root_only_skin(tmp / "out/tasks/jeans/child.usdc"):
+        code, rows = _validate(cfg, tmp_path / "broken.json")
+        fails = [r for r in rows if r["status"] == "fail" and r["check"] == "refitPipeline:SkinPosedAgreement"]
+        assert code == 1 and len(fails) >= 2, rows
+
+
+@contextlib.contextmanager
+def _root_only_skin(task: Path):
+    """The jeans' task file with every joint index on the root (a skin that does not follow the
+    legs), put back afterwards."""
     saved = task.read_bytes()
     try:
         layer = Sdf.Layer.FindOrOpen(str(task))
         spec = layer.GetAttributeAtPath("/Garment/Jeans.primvars:skel:jointIndices")
         spec.default = Vt.IntArray([0] * len(spec.default))
         layer.Save()
-        code, rows = _validate(cfg, tmp_path / "broken.json")
-        fails = [r for r in rows if r["status"] == "fail" and r["check"] == "refitPipeline:SkinPosedAgreement"]
-        assert code == 1 and len(fails) >= 2, rows
+        yield
     finally:
         task.write_bytes(saved)
         Sdf.Layer.FindOrOpen(str(task)).Reload()
@@ -262,21 +270,12 @@ def test_range_of_motion_poses_the_skinned_garment_through_the_animation_and_gat
     assert code == 0 and sorted(rows) == ["RangeOfMotionDepth", "RangeOfMotionInside", "RangeOfMotionStretch"]
     assert all(r["status"] == "pass" and "worst of 4 animation frames" in r["message"] for r in rows.values())
     assert 0 < rows["RangeOfMotionStretch"]["value"] < rows["RangeOfMotionStretch"]["limit"]
-    task = tmp / "out/tasks/jeans/child.usdc"
-    saved = task.read_bytes()
-    try:
-        layer = Sdf.Layer.FindOrOpen(str(task))
-        spec = layer.GetAttributeAtPath("/Garment/Jeans.primvars:skel:jointIndices")
-        spec.default = Vt.IntArray([0] * len(spec.default))
-        layer.Save()
+    with _root_only_skin(tmp / "out/tasks/jeans/child.usdc"):
         code, broken = rom(tmp_path / "broken.json")
-        assert code == 1 and broken["RangeOfMotionDepth"]["status"] == "fail", broken
-        assert broken["RangeOfMotionDepth"]["value"] > 4 * rows["RangeOfMotionDepth"]["value"]
-        assert broken["RangeOfMotionInside"]["value"] > 3 * rows["RangeOfMotionInside"]["value"]
-        assert broken["RangeOfMotionStretch"]["value"] < 1e-3  # a rigid skin does not stretch
-    finally:
-        task.write_bytes(saved)
-        Sdf.Layer.FindOrOpen(str(task)).Reload()
+    assert code == 1 and broken["RangeOfMotionDepth"]["status"] == "fail", broken
+    assert broken["RangeOfMotionDepth"]["value"] > 4 * rows["RangeOfMotionDepth"]["value"]
+    assert broken["RangeOfMotionInside"]["value"] > 3 * rows["RangeOfMotionInside"]["value"]
+    assert broken["RangeOfMotionStretch"]["value"] < 1e-3  # a rigid skin does not stretch
 
 
 def test_rest_shape_unposed_from_a_walk_matches_the_bind_pose_refit(sample_jeans, sample_assets, tmp_path):
