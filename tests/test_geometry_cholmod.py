@@ -131,3 +131,24 @@ def test_solves_give_every_thread_its_own_answer():
         t.join()
     for g, e in zip(got, expect):
         np.testing.assert_array_equal(g, e)
+
+
+def test_a_pattern_seen_before_reuses_its_analysis_and_factors_alike():
+    """Frames of one garment bound once share their system's pattern: the second system reuses the
+    first one's symbolic analysis, and its solve equals a fresh analysis' bit for bit."""
+    from refit_pipeline.geometry import solver as solver_module
+
+    a = _system()
+    b = a.copy()
+    b.data = b.data * np.linspace(1.0, 2.0, b.nnz)  # another pose: same pattern, other values
+    b = ((b + b.T) * 0.5).tocsr() + sp.diags(np.full(b.shape[0], 1e-3))
+    solver_module._ANALYSES.clear()
+    first = SPDSolver(a, backend="cvxopt")
+    second = SPDSolver(b, backend="cvxopt")
+    assert second._symbolic is first._symbolic and len(solver_module._ANALYSES) == 1
+    rhs = np.random.default_rng(2).normal(size=(a.shape[0], 3))
+    solver_module._ANALYSES.clear()
+    fresh = SPDSolver(b, backend="cvxopt")
+    assert fresh._symbolic is not first._symbolic
+    assert np.array_equal(second.solve(rhs), fresh.solve(rhs))
+    np.testing.assert_allclose(b @ second.solve(rhs), rhs, atol=1e-8)

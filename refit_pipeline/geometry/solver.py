@@ -17,6 +17,10 @@ Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -26,6 +30,31 @@ from .concurrency import helper_threads, in_thread
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
 
 BACKENDS = ("cvxopt", "cholespy", "scipy")
+#: symbolic analyses (AMD ordering, supernodes) kept by sparsity pattern: the frames of one
+#: animated garment bound once share their system's pattern, and the ordering depends on the
+#: pattern alone, so a kept analysis gives the same factor as a new one
+ANALYSES_KEPT = 4
+_ANALYSES: OrderedDict = OrderedDict()
+_ANALYSES_LOCK = threading.Lock()
+
+
+def _analysis(lib, low):
+    """The symbolic analysis of the lower triangle ``low`` (CSC arrays), shared by pattern."""
+    indptr, indices, _ = low
+    h = hashlib.blake2b(digest_size=16)
+    h.update(indptr.tobytes())
+    h.update(indices.tobytes())
+    key = (len(indptr), len(indices), h.digest())
+    with _ANALYSES_LOCK:
+        if key in _ANALYSES:
+            _ANALYSES.move_to_end(key)
+            return _ANALYSES[key]
+    analysis = lib.analyze(low)
+    with _ANALYSES_LOCK:
+        _ANALYSES[key] = analysis
+        while len(_ANALYSES) > ANALYSES_KEPT:
+            _ANALYSES.popitem(last=False)
+    return analysis
 
 
 class SPDSolver:
@@ -131,7 +160,7 @@ class SPDSolver:
             self._diagonal = indptr[:-1]  # sorted lower columns start at their diagonal...
             if not np.array_equal(indices[np.minimum(self._diagonal, len(indices) - 1)], np.arange(self.n)):
                 raise np.linalg.LinAlgError("matrix is not positive definite: a zero diagonal entry")  # ...if it has one
-            self._symbolic = self._direct.analyze(self._low)
+            self._symbolic = _analysis(self._direct, self._low)  # never factored in place: _numeric copies it
             self._numeric(self._low, background)
             return
         self._lower = cholmod.cvxopt_lower(cvxopt, cholmod.lower_triangle(a))

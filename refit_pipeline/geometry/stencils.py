@@ -20,6 +20,8 @@ garment have the same sets over the same surface.
 
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,9 +151,18 @@ def sheet_labels(mesh: Mesh, binding_faces: np.ndarray) -> np.ndarray:
     return connected_components(g)[1]
 
 
+_RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # Topology -> its one-ring Stencils
+_RINGS_LOCK = threading.Lock()  # refits on threads (a dask worker) may share the cache
+
+
 def one_ring_stencils(mesh: Mesh) -> Stencils:
-    """One-ring stencils of every vertex: all vertices sharing a face with it."""
-    return Stencils.from_pattern(one_ring_pattern(mesh))
+    """One-ring stencils of every vertex: all vertices sharing a face with it (connectivity
+    alone: built once per :class:`.mesh.Topology`, shared by every pose; not to be modified)."""
+    with _RINGS_LOCK:
+        rings = _RINGS.get(mesh.topology)
+        if rings is None:
+            rings = _RINGS[mesh.topology] = Stencils.from_pattern(one_ring_pattern(mesh))
+    return rings
 
 
 def layer_clusters(mesh: Mesh, body_topology, binding_faces: np.ndarray) -> list[np.ndarray]:

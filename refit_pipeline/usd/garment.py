@@ -112,6 +112,7 @@ class GarmentPiece:
             weights = weights * mult
         self.tightness = weights
         self.times = points_time_samples(prim)
+        self._mesh = None  # the first engine Mesh: later poses share its Topology (and what it caches)
         # an animated mesh may also carry a default value (read at Usd.TimeCode.Default())
         attr = prim.GetAttribute("points")
         self.has_default = bool(self.times) and attr.Get(Usd.TimeCode.Default()) is not None
@@ -131,7 +132,11 @@ class GarmentPiece:
         return np.linalg.solve(m[:3, :3].T, (world - m[3, :3]).T).T
 
     def engine_mesh(self, points: np.ndarray):
+        """The engine Mesh of this piece with ``points`` (n, 3); every pose shares one Topology."""
         from refit_pipeline import Mesh
 
-        t = self.topology
-        return Mesh(points, t.counts, t.indices, uv=self.uv, uv_indices=self.uv_indices, name=self.name)
+        if self._mesh is None:
+            t = self.topology
+            self._mesh = Mesh(points, t.counts, t.indices, uv=self.uv, uv_indices=self.uv_indices, name=self.name)
+            return self._mesh
+        return self._mesh.with_points(points)
