@@ -342,6 +342,14 @@ def test_report_shows_the_skinned_refit_next_to_the_per_pose_refit(synthetic, tm
     for f in (1, 2, 3):
         assert (tmp_path / f"report/img/shirt/wide_f{f}_skinned.png").stat().st_size > 1000
         assert f'href="img/shirt/wide_f{f}_skinned.png"' in page
+    # the range of motion: the skinned refit at the worst frame of the character's own animation
+    import json
+
+    motion = json.loads((tmp_path / "report/report.json").read_text())["garments"][0]["motion"]
+    assert [m["target"] for m in motion] == ["wide"] and "over 3 animation frames, worst: " in motion[0]["text"]
+    assert (tmp_path / "report" / motion[0]["image"]).stat().st_size > 1000 and motion[0]["image"] in page
+    # the figures are validate's: a 1-joint walk moves the garment rigidly, nothing stretches
+    assert "edge stretch p95 0.000" in motion[0]["text"]
 
 
 def test_sample_tshirt_and_hoodie_share_one_transfer():

@@ -134,6 +134,7 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
         write_text_atomic(tmp / "report.json", json.dumps({
             "config": str(config), "refits_dir": str(plan.out_dir), "heat": heat,
             "garments": [{"name": s.name, "source": s.source, "unit": s.unit, "frames": s.frames,
+                          "motion": [{"target": m.target, "image": m.image, "text": m.text} for m in s.motion],
                           "playback": [{"target": p.target, "image": p.image, "pop_p99_percent": p.pop_p99,
                                         "pop_max_percent": p.pop_max, "worst_frames": list(p.worst)}
                                        for p in s.playback],
@@ -255,9 +256,46 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
             if pb is not None:
                 section.playback.append(pb)
                 images += 1
+            mv = _motion_view(data, g, target, color, tw, tile_h, tmp, contact_sheet)
+            if mv is not None:
+                section.motion.append(mv)
+                images += 1
         render_s += time.perf_counter() - tr
         sections.append(section)
     return sections, images, render_s
+
+
+def _motion_view(data, garment: str, target: str, color, width: int, height: int, tmp: Path, contact_sheet):
+    """The skinned refit at its character's worst animation frame (most vertices inside the posed
+    body), front and side, beside the refit of the nearest garment frame; or None."""
+    from refit_pipeline.render import save_png
+    from refit_pipeline.report.page import MotionView
+    from refit_pipeline.report.pictures import GarmentScene
+
+    motion = data.motion.get((garment, target))
+    refits = {r.frame: r for r in data.refits if r.garment == garment and r.target == target and not r.problem}
+    if motion is None or not motion.frames or not refits:
+        return None
+    worst = motion.worst("inside")
+    src = data.sources[(garment, next(iter(refits)))]
+    posed = GarmentScene(motion.body.mesh(worst.time).points, data.body_triangles, motion.posed[worst.time],
+                         src.triangles, color)
+    timed = [t for t in refits if t is not None]
+    nearest = min(timed, key=lambda t: abs(t - worst.time)) if timed else next(iter(refits))
+    r = refits[nearest]
+    refit = GarmentScene(r.body_points, data.body_triangles, r.points, src.triangles, color)
+    sheet = contact_sheet([[posed.shot("shaded", "front", width, height), posed.shot("shaded", "side", width, height),
+                            refit.shot("shaded", "front", width, height)]],
+                          labels=[[f"skinned, frame {_frame_label(worst.time)}", "side",
+                                   f"refit, frame {_frame_label(nearest)}"]])
+    image = f"img/{garment}/{target}_motion.png"
+    save_png(sheet, str(tmp / image), optimize=False)
+    figures = {m: motion.worst(m) for m in ("inside", "depth", "stretch")}
+    text = (f"over {len(motion.frames)} animation frames, worst: {figures['inside'].inside:.2f} % inside the body "
+            f"(frame {_frame_label(figures['inside'].time)}), {figures['depth'].depth:.2f} % of the height deep "
+            f"(frame {_frame_label(figures['depth'].time)}), edge stretch p95 {figures['stretch'].stretch:.3f} "
+            f"(frame {_frame_label(figures['stretch'].time)})")
+    return MotionView(target, image, text)
 
 
 PLAYBACK_MIN_FRAMES = 3  # a unit with this many frames or more is an animation: it gets a player
@@ -311,6 +349,7 @@ def _merge_sections(parts) -> list:
                     known.frames, known.vertices = s.frames, s.vertices
                 known.cells.extend(s.cells)
                 known.playback.extend(s.playback)
+                known.motion.extend(s.motion)
     return list(merged.values())
 
 

@@ -61,6 +61,7 @@ class UnitRefits:
     refits: list[RefitFrame] = field(default_factory=list)
     body_triangles: np.ndarray | None = None
     tcps: float = 24.0  # the garment stages' time codes per second
+    motion: dict = field(default_factory=dict)  # (garment, target) -> validate.motion.RangeOfMotion (skinned refits)
 
 
 def unit_tasks(plan: Plan) -> dict[str, list[Task]]:
@@ -102,6 +103,21 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
     posed = {t: np.concatenate([_posed_world(prim, Usd.TimeCode.Default() if t is None else Usd.TimeCode(t))
                                 for prim in found]) for t in times}
     return {t: (pts, skinned.get(t)) for t, pts in posed.items()}, ""
+
+
+def _motion(assembly: Path, data, garment: str, variant_set: str, variant: str, info, body):
+    """The skinned refit posed through the target's animation (:mod:`refit_pipeline.validate.motion`),
+    or None when UsdSkel cannot pose it (validate reports why)."""
+    from refit_pipeline.usd.layers import variant_selection_layer
+    from refit_pipeline.usd.stage import open_stage
+    from refit_pipeline.validate.motion import range_of_motion
+
+    stage = open_stage(assembly, variant_selection_layer(data.roots[garment], variant_set, variant))
+    try:
+        return range_of_motion(stage, info[0], body, 2 if data.units.up_axis == "Z" else 1, info[2])
+    except InputError as exc:
+        log.warning("report: %s on %s: %s", garment, variant, exc)
+        return None
 
 
 def _skinned(stage, prims: list[str], found: list, times: list) -> dict:
@@ -182,6 +198,11 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
             continue
         read = {g: _read_variant_points(plan.assembly_file(g), data.roots[g], variant_set, task.target,
                                         info[g][0], data.times) for g in names}
+        for g in names:
+            frames, problem = read[g]
+            if not problem and any(skinned is not None for _, skinned in frames.values()):
+                result.motion[(g, task.target)] = _motion(plan.assembly_file(g), data, g, variant_set, task.target,
+                                                          info[g], target)
         tprox = None
         for t in data.times:
             body = target.mesh(t)

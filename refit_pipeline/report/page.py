@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 from refit_pipeline.render import HEAT_STOPS
 
-__all__ = ["Cell", "GarmentSection", "METRICS", "Playback", "badge_state", "write_page"]
+__all__ = ["Cell", "GarmentSection", "METRICS", "MotionView", "Playback", "badge_state", "write_page"]
 
 #: gated metric -> (badge label, unit suffix, format)
 METRICS = {
@@ -72,6 +72,15 @@ class Playback:
 
 
 @dataclass
+class MotionView:
+    """A skinned refit at the worst frame of its character's own animation."""
+
+    target: str
+    image: str   # relative to the page
+    text: str    # the worst frames' figures
+
+
+@dataclass
 class GarmentSection:
     name: str
     source: str
@@ -80,6 +89,7 @@ class GarmentSection:
     cells: list[Cell]
     vertices: int = 0
     playback: list[Playback] = field(default_factory=list)  # animations (3 frames or more)
+    motion: list[MotionView] = field(default_factory=list)  # skinned refits: their range of motion
 
     @property
     def severity(self) -> float:
@@ -202,6 +212,15 @@ def write_page(path, *, title: str, config: str, refits_dir: str, sections: list
                 parts.append(f'<figure><img src="{e(pb.image)}" alt="{e(s.name)} on {e(pb.target)}, every frame">'
                              f'<figcaption><b>{e(pb.target)}</b>: popping p99 {pb.pop_p99:.3f} %, max '
                              f'{pb.pop_max:.2f} % (frames {e(pb.worst[0])} to {e(pb.worst[1])})</figcaption></figure>')
+            parts.append("</div>")
+        if s.motion:
+            parts.append('<p class="sub">Range of motion: the skinned refit posed by UsdSkel through every frame of the '
+                         'character\'s own animation, at its worst frame (vertices inside the posed body), beside the '
+                         'refit of the nearest garment frame.</p><div class="play">')
+            for mv in s.motion:
+                parts.append(f'<figure><img src="{e(mv.image)}" alt="{e(s.name)} on {e(mv.target)}: skinned at the '
+                             f'worst animation frame, and the refit"><figcaption><b>{e(mv.target)}</b>: {e(mv.text)}'
+                             '</figcaption></figure>')
             parts.append("</div>")
         rows: dict[str, list[Cell]] = {}
         for c in s.cells:

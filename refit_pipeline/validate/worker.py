@@ -604,58 +604,28 @@ def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: l
 
 
 def _range_of_motion(ctx: _Ctx, a_stage, root: str, skinned: list[str], body, up: int, gates, topo: dict) -> None:
-    """The skinned garment posed by UsdSkel through every time sample of the target's own
-    animation (whether or not the garment has a refit there), its worst frame gated: new
-    vertices inside the posed body (outside it in the bind pose) in % and their depth in %
-    of the body height, and the p95 stretch of its edges against the rest shape."""
-    from refit_pipeline.geometry.binding import BodyProximity
-    from refit_pipeline.geometry.rays import points_inside
-    from refit_pipeline.usd.mesh import apply_matrix, local_to_world
-    from refit_pipeline.usd.skinning import skinned_world_points
+    """The skinned garment posed through the target's own animation (:mod:`.motion`), the worst
+    frame of each figure gated: new inside vertices, their depth, the edge stretch."""
     from refit_pipeline.validate import checks
+    from refit_pipeline.validate.motion import range_of_motion
 
-    times = [t / body.time_scale for t in body.evaluator.time_samples()]
-    if not times:
+    edges, off = [], 0
+    for p in skinned:
+        edges.append(checks.unique_edges(topo[p].counts, topo[p].indices) + off)
+        off += topo[p].num_points
+    motion = range_of_motion(a_stage, skinned, body, up, np.concatenate(edges))
+    if not motion.frames:
         ctx.add(ROM_INSIDE, SKIP, prim=root, message="the target body has no animation to pose the garment through")
         return
-    rest, edges, off = [], [], 0
-    for p in skinned:
-        prim = a_stage.GetPrimAtPath(p)
-        pts = np.asarray(prim.GetAttribute("points").Get(), dtype=np.float64)
-        rest.append(apply_matrix(pts, local_to_world(prim, _tc(None))))
-        edges.append(checks.unique_edges(topo[p].counts, topo[p].indices) + off)
-        off += len(pts)
-    rest, edges = np.concatenate(rest), np.concatenate(edges)
-    inside_at_bind = points_inside(body.mesh(None), rest)  # tucked in as bound: not the rig's doing
-    posed = [skinned_world_points(a_stage, p, times) for p in skinned]
-    worst = {"inside": (-1.0, None), "depth": (-1.0, None), "stretch": (-1.0, None)}
-    prox = None
-    for t in times:
-        pts = np.concatenate([pp[t] for pp in posed])
-        bmesh = body.mesh(t)
-        height = float(np.ptp(bmesh.points[:, up]))
-        inside = points_inside(bmesh, pts) & ~inside_at_bind
-        depth = 0.0
-        if inside.any():
-            if prox is None:
-                prox = BodyProximity(bmesh)
-            else:
-                prox.update(bmesh)
-            depth = float(prox.query(pts[inside]).distance.max()) / height * 100
-        values = {"inside": float(inside.mean() * 100), "depth": depth,
-                  "stretch": float(np.percentile(checks.edge_stretch(rest, pts, edges), 95))}
-        for k, v in values.items():
-            if v > worst[k][0]:
-                worst[k] = (v, t)
-    n = f"worst of {len(times)} animation frames"
+    n = f"worst of {len(motion.frames)} animation frames"
     for check, key, gate, text in (
             (ROM_INSIDE, "inside", "rom_inside_percent", "{:.3f} % of garment vertices inside the posed body"),
             (ROM_DEPTH, "depth", "rom_inside_depth_percent", "deepest vertex inside the posed body {:.3f} % of its "
                                                              "height"),
             (ROM_STRETCH, "stretch", "rom_stretch_p95", "p95 edge stretch against the rest shape {:.3f}")):
-        value, t = worst[key]
-        lim = gates[gate]
-        ctx.add(check, FAIL if value > lim else PASS, prim=root, frame=_fmt_time(t),
+        worst = motion.worst(key)
+        value, lim = getattr(worst, key), gates[gate]
+        ctx.add(check, FAIL if value > lim else PASS, prim=root, frame=_fmt_time(worst.time),
                 message=f"{text.format(value)} ({n}; limit {lim:g})", value=value, limit=lim)
 
 
