@@ -158,6 +158,16 @@ def _legend(heat: str, heat_label: str) -> str:
             f'heat maps.</p>')
 
 
+def _figure_row(intro: str, figures: list[tuple[str, str, str, str]]) -> str:
+    """A row of pictures (image, alt text, target, caption) under one explaining line; '' for none."""
+    if not figures:
+        return ""
+    e = html.escape
+    items = "".join(f'<figure><img src="{e(image)}" alt="{e(alt)}"><figcaption><b>{e(target)}</b>: {e(caption)}'
+                    '</figcaption></figure>' for image, alt, target, caption in figures)
+    return f'<p class="sub">{e(intro)}</p><div class="play">{items}</div>'
+
+
 def write_page(path, *, title: str, config: str, refits_dir: str, sections: list[GarmentSection], worst: list[Cell],
                heat: str, heat_label: str, tile_size: tuple[int, int], strip_width: int, version: str) -> str:
     """Write the page to ``path`` (atomically) and return its text.
@@ -204,24 +214,17 @@ def write_page(path, *, title: str, config: str, refits_dir: str, sections: list
         parts.append(f'<h2 id="g-{e(s.name)}">{e(s.name)}</h2><div class="sub">modelled on {e(s.source)}'
                      f'{" (layer group " + e(s.unit) + ")" if s.unit != s.name else ""} &middot; {s.vertices:,} '
                      f'vertices</div>')
-        if s.playback:
-            parts.append('<p class="sub">Played over the frames (source | refit | heat). Popping: how far a refit '
-                         'vertex jumps between two frames more than the source garment moved against its body '
-                         '(carried to the target), % of the target\'s height.</p><div class="play">')
-            for pb in s.playback:
-                parts.append(f'<figure><img src="{e(pb.image)}" alt="{e(s.name)} on {e(pb.target)}, every frame">'
-                             f'<figcaption><b>{e(pb.target)}</b>: popping p99 {pb.pop_p99:.3f} %, max '
-                             f'{pb.pop_max:.2f} % (frames {e(pb.worst[0])} to {e(pb.worst[1])})</figcaption></figure>')
-            parts.append("</div>")
-        if s.motion:
-            parts.append('<p class="sub">Range of motion: the skinned refit posed by UsdSkel through every frame of the '
-                         'character\'s own animation, at its worst frame (vertices inside the posed body), beside the '
-                         'refit of the nearest garment frame.</p><div class="play">')
-            for mv in s.motion:
-                parts.append(f'<figure><img src="{e(mv.image)}" alt="{e(s.name)} on {e(mv.target)}: skinned at the '
-                             f'worst animation frame, and the refit"><figcaption><b>{e(mv.target)}</b>: {e(mv.text)}'
-                             '</figcaption></figure>')
-            parts.append("</div>")
+        parts.append(_figure_row(
+            "Played over the frames (source | refit | heat). Popping: how far a refit vertex jumps between two frames "
+            "more than the source garment moved against its body (carried to the target), % of the target's height.",
+            [(pb.image, f"{s.name} on {pb.target}, every frame", pb.target,
+              f"popping p99 {pb.pop_p99:.3f} %, max {pb.pop_max:.2f} % (frames {pb.worst[0]} to {pb.worst[1]})")
+             for pb in s.playback]))
+        parts.append(_figure_row(
+            "Range of motion: the skinned refit posed by UsdSkel through every frame of the character's own "
+            "animation, at its worst frame (vertices inside the posed body), beside the refit of the nearest garment "
+            "frame.", [(mv.image, f"{s.name} on {mv.target}: skinned at the worst animation frame, and the refit",
+                        mv.target, mv.text) for mv in s.motion]))
         rows: dict[str, list[Cell]] = {}
         for c in s.cells:
             rows.setdefault(c.target, []).append(c)
