@@ -120,15 +120,17 @@ def test_run_json_summarises_every_task(config_file, assets, capsys):
     assert _cli("validate", config_file, "--json", root / "validate.json") == 0
     gate = [r for r in json.loads((root / "validate.json").read_text())["results"]
             if r["check"] == "refitPipeline:EdgeDistortion" and r["subject"] == "outputs.shirt.wide"]
-    # the run's figures are of the float64 points it made, validate's of the float32 points
-    # written: the same to about 1e-6. The frames here repeat one pose, so which of them is
-    # the worst is that write's round-off; the run's worst frame must be one whose written
-    # figure is the largest, to that precision, and its figure the same
+    from refit_pipeline.pipeline.quality import TIE_RELATIVE
+
+    # both are figures of the float32 points written, read back the same way (equal to 1e-10).
+    # The frames here repeat one pose, so they tie to round-off: the run's worst frame is one
+    # whose figure is the largest (ties go to the earliest, quality.TIE_RELATIVE); the summary
+    # keeps 6 significant digits
     by_frame = {float(r["frame"]): r["value"] for r in gate}
     top = max(by_frame.values())
     q = tasks["upper__wide"]["quality"]["shirt"]
-    assert by_frame[float(q["worst_frame"])] == pytest.approx(top, rel=1e-5)
-    assert q["edge_distortion_p95"] == pytest.approx(top, rel=1e-5)
+    assert by_frame[float(q["worst_frame"])] == pytest.approx(top, rel=TIE_RELATIVE)
+    assert q["edge_distortion_p95"] == pytest.approx(by_frame[float(q["worst_frame"])], rel=1e-6)
     # a re-run reports the same figures from the manifest, without seconds
     capsys.readouterr()
     assert _cli("run", config_file, "--progress", "none", "--json", "-") == 0

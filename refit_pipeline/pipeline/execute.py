@@ -231,6 +231,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     ``skins[target][garment][prim path]`` with the garment's skin on that target.
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
+    from refit_pipeline.usd.mesh import apply_matrix, local_to_world
     from refit_pipeline.usd.stage import usd_read_errors
 
     extra = {}
@@ -332,9 +333,11 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 continue
             seconds = _time.perf_counter() - started
             parts = res.garment_points if len(pieces) > 1 else [res.points]  # finite: refit() refuses others
+            written = []  # the points as written (float32, local) read back into world space, as validate does
             for (g, p), world in zip(owner, parts):
                 local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
                 results[name][g][p.path][t] = local
+                written.append(apply_matrix(local.astype(np.float64), local_to_world(p.prim, tc)))
                 if p.has_default and t == data.all_times[0]:
                     # the asset's default value is unrefit; readers at the default time code
                     # get the refit of the first frame instead
@@ -342,7 +345,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
             record = convergence[name][t] = res.convergence()
             stats[name][t] = {"seconds": seconds, "edge_distortion_p95": {
                 g: edge_distortion_p95([m.points for m, (g2, _) in zip(meshes, owner) if g2 == g],
-                                       [w for w, (g2, _) in zip(parts, owner) if g2 == g],
+                                       [w for w, (g2, _) in zip(written, owner) if g2 == g],
                                        [m.topology.edges for m, (g2, _) in zip(meshes, owner) if g2 == g])
                 for g in data.pieces}}
             if not record["converged"] and solver["mode"] == "full":

@@ -42,9 +42,9 @@ def edge_distortion_p95(rests: list[np.ndarray], points: list[np.ndarray], edges
 
 
 #: Figures within this relative difference of the largest are tied; the earliest frame wins.
-#: The same pose repeated over frames gives figures 1e-13 apart whose order is round-off.
-#: (``run`` measures its float64 points, ``validate`` the float32 ones written: those differ
-#: by more than this, so the two can name different frames among near-equal ones.)
+#: The same pose repeated over frames gives figures 1e-10 apart whose order is the float32
+#: write's round-off (``run`` and ``validate`` both measure the points as written, read back
+#: in world space; their sums may still differ in the last bits).
 TIE_RELATIVE = 1e-6
 
 
