@@ -281,7 +281,7 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
         for t in selected:
             state = "up-to-date" if status[t.id] else "run"
             bad = task_problem(found, plan, t)
-            note = f"  {bad.where.split(': ', 1)[1]}" if bad else ""
+            note = f"  {bad.key}" if bad else ""
             if bad:
                 state = "bad-input"
             problems += state == "bad-input"

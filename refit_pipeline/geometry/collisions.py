@@ -131,7 +131,7 @@ class PinnedUpdate:
         pos = np.array([self.index[int(i)] for i in idx])
         c = self.s[np.ix_(pos, pos)] + np.diag(1.0 / np.asarray(d, dtype=np.float64))
         x0_2d = x0.reshape(self.n, -1)
-        y = np.linalg.solve(0.5 * (c + c.T), x0_2d[idx])  # k x k, SPD; numpy's, not scipy.linalg's (0.1 s to import)
+        y = np.linalg.solve(0.5 * (c + c.T), x0_2d[idx])  # k x k, SPD; numpy's: scipy.linalg is slow to import
         if self.columns is not None:
             return (x0_2d - self.columns[:, pos] @ y).reshape(x0.shape)
         uy = np.zeros_like(x0_2d)
@@ -169,7 +169,7 @@ def _layer_offenders(refitter, points, proximity, normals_tri, clearance):
     """
     if len(refitter.garment_sizes) < 2:
         return np.zeros(0, dtype=np.int64), np.zeros(0)
-    from scipy.spatial import cKDTree  # noqa: PLC0415 - 0.2 s to import; layer groups only
+    from scipy.spatial import cKDTree  # noqa: PLC0415 - slow to import; layer groups only
 
     parts = np.cumsum([0] + refitter.garment_sizes)
     cp = proximity.query(points)

@@ -18,14 +18,13 @@ Factor and solve times per garment size: docs/BENCHMARKS.md ("Engine speed").
 from __future__ import annotations
 
 import hashlib
-import threading
-from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
 
 from . import cholmod
 from .concurrency import helper_threads, in_thread
+from .pose_cache import PoseCache
 
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
 
@@ -34,8 +33,7 @@ BACKENDS = ("cvxopt", "cholespy", "scipy")
 #: animated garment bound once share their system's pattern, and the ordering depends on the
 #: pattern alone, so a kept analysis gives the same factor as a new one
 ANALYSES_KEPT = 4
-_ANALYSES: OrderedDict = OrderedDict()
-_ANALYSES_LOCK = threading.Lock()
+_ANALYSES = PoseCache(size=ANALYSES_KEPT)
 
 
 def _analysis(lib, low):
@@ -44,17 +42,7 @@ def _analysis(lib, low):
     h = hashlib.blake2b(digest_size=16)
     h.update(indptr.tobytes())
     h.update(indices.tobytes())
-    key = (len(indptr), len(indices), h.digest())
-    with _ANALYSES_LOCK:
-        if key in _ANALYSES:
-            _ANALYSES.move_to_end(key)
-            return _ANALYSES[key]
-    analysis = lib.analyze(low)
-    with _ANALYSES_LOCK:
-        _ANALYSES[key] = analysis
-        while len(_ANALYSES) > ANALYSES_KEPT:
-            _ANALYSES.popitem(last=False)
-    return analysis
+    return _ANALYSES.get((len(indptr), len(indices), h.digest()), lambda: lib.analyze(low))
 
 
 class SPDSolver:

@@ -231,7 +231,6 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     ``skins[target][garment][prim path]`` with the garment's skin on that target.
     """
     from refit_pipeline import GarmentRefitter, RefitOptions
-    from refit_pipeline.usd.mesh import apply_matrix, local_to_world
     from refit_pipeline.usd.stage import usd_read_errors
 
     extra = {}
@@ -335,9 +334,9 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
             parts = res.garment_points if len(pieces) > 1 else [res.points]  # finite: refit() refuses others
             written = []  # the points as written (float32, local) read back into world space, as validate does
             for (g, p), world in zip(owner, parts):
-                local = p.to_local(np.asarray(world, dtype=np.float64), tc).astype(np.float32)
+                local, read_back = p.written_points(np.asarray(world, dtype=np.float64), tc)
                 results[name][g][p.path][t] = local
-                written.append(apply_matrix(local.astype(np.float64), local_to_world(p.prim, tc)))
+                written.append(read_back)
                 if p.has_default and t == data.all_times[0]:
                     # the asset's default value is unrefit; readers at the default time code
                     # get the refit of the first frame instead
@@ -461,20 +460,6 @@ def _skinning_wanted(data: UnitData, solver: dict, skins: dict | None, unit: str
     from refit_pipeline.pipeline.skinning import skinning_target
 
     return lambda body: skinning_target(body, data.all_times)
-
-
-def body_fingerprint(ref: BodyRef) -> str:
-    """Connectivity fingerprint of a character's body mesh (opens the stage)."""
-    from refit_pipeline.usd.garment import default_prim
-    from refit_pipeline.usd.mesh import read_topology
-    from refit_pipeline.usd.skel import resolve_body_prim
-    from refit_pipeline.pipeline import preflight
-    from refit_pipeline.usd.stage import get_prim, open_stage
-
-    preflight.layer_files(ref.stage)  # a file that crashes the reader: InputError, not a crash here
-    stage = open_stage(ref.stage)
-    prim = resolve_body_prim(get_prim(stage, ref.prim) if ref.prim else default_prim(stage))
-    return read_topology(prim).fingerprint
 
 
 def unit_times(garments: list[GarmentJob], frames: tuple[int, ...] | None) -> list[float | None]:

@@ -31,6 +31,7 @@ class InputProblem:
     """One input problem at one config key."""
 
     where: str    # "file:line:col: key.path"
+    key: str      # "key.path", the config key at fault
     message: str
     error: type = InputError  # what a task stopped by it fails with
 
@@ -72,6 +73,12 @@ def _garment_prims(job) -> None:
     garment_mesh_prims(open_stage(job.stage), list(job.prims) if job.prims else None)
 
 
+def _problem(cfg, loc: tuple, message: str, error: type = InputError) -> InputProblem:
+    from refit_pipeline.pipeline.yaml_marks import dotted
+
+    return InputProblem(cfg.where(loc), dotted(loc), message, error)
+
+
 def check_inputs(plan) -> tuple[dict[tuple, InputProblem], dict[str, BodyFacts]]:
     """Every selected garment's stage and prims, every character its tasks use, and each
     target's connectivity against its source, once each.
@@ -90,20 +97,20 @@ def check_inputs(plan) -> tuple[dict[tuple, InputProblem], dict[str, BodyFacts]]
             _garment_prims(plan.garments[name])
         except InputError as exc:
             key = "prim" if cfg.model.garments[name].prim is not None else "stage"
-            problems[("garment", name)] = InputProblem(cfg.where(("garments", name, key)), str(exc))
+            problems[("garment", name)] = _problem(cfg, ("garments", name, key), str(exc))
     for name in sorted({t.target for t in tasks} | {plan.sources[t.unit] for t in tasks}):
         try:
             bodies[name] = body_facts(plan.bodies[name])
         except InputError as exc:
             key = "prim" if cfg.model.characters[name].prim is not None else "stage"
-            problems[("character", name)] = InputProblem(cfg.where(("characters", name, key)), str(exc))
+            problems[("character", name)] = _problem(cfg, ("characters", name, key), str(exc))
     for source, target in sorted({(plan.sources[t.unit], t.target) for t in tasks}):
         s, t = bodies.get(source), bodies.get(target)
         if s is None or t is None or s.fingerprint == t.fingerprint:
             continue
         same_counts = (s.vertices, s.faces) == (t.vertices, t.faces)
-        problems[("connectivity", source, target)] = InputProblem(
-            cfg.where(("characters", target)),
+        problems[("connectivity", source, target)] = _problem(
+            cfg, ("characters", target),
             f"body {t.describe()} does not share connectivity with the source {source!r}, {s.describe()}"
             + (": the counts match but the faces connect other vertices" if same_counts else "")
             + "; a target must be the source body's mesh in another shape (same vertices, same faces)",

@@ -98,9 +98,8 @@ def garment_skins(pieces, tc, parts_world: list[np.ndarray], body_mesh, body, sb
 
     meshes = [p.engine_mesh(w) for p, w in zip(pieces, parts_world)]
     result = transfer_weights(meshes, body_mesh, sb.skin, transfer_options(spec))
-    if rest_time is None:  # the bind pose: every skinning transform is the identity
-        skel_world = sb.skeleton_to_world(Usd.TimeCode.EarliestTime())
-        xforms = np.broadcast_to(np.eye(4), (len(sb.joints), 4, 4))
+    if rest_time is None:  # the bind pose: the refit is the rest shape, nothing to unpose
+        skel_world, xforms = sb.skeleton_to_world(Usd.TimeCode.EarliestTime()), None
     else:
         btc = Usd.TimeCode(rest_time * body.time_scale)
         xforms = sb.skinning_transforms(btc)
@@ -111,7 +110,7 @@ def garment_skins(pieces, tc, parts_world: list[np.ndarray], body_mesh, body, sb
     for i, (p, world) in enumerate(zip(pieces, parts_world)):
         skin = result.per_garment[i]
         posed_skel = world @ world_to_skel[:3, :3] + world_to_skel[3, :3]
-        rest_skel = unpose(posed_skel, skin, xforms)
+        rest_skel = posed_skel if xforms is None else unpose(posed_skel, skin, xforms)
         rest_world = rest_skel @ skel_world[:3, :3] + skel_world[3, :3]
         if not np.isfinite(rest_world).all():
             raise InputError(f"{p.name}: unposing the refit at frame {rest_time} gave non-finite points")

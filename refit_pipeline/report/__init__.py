@@ -317,15 +317,12 @@ def _playback(data, garment: str, target: str, pictures: dict, tmp: Path, contac
         return None
     src = [data.sources[(garment, t)] for t in times]
     height = float(np.ptp(refits[times[0]].body_points, axis=0).max())  # the bbox's largest extent
-    worst, pops = (times[0], times[1]), []
-    for k in range(len(times) - 1):
-        a, b = times[k], times[k + 1]
-        d = popping(np.stack([refits[a].points, refits[b].points]), np.stack([src[k].points, src[k + 1].points]),
+    pops = [popping(np.stack([refits[a].points, refits[b].points]), np.stack([src[k].points, src[k + 1].points]),
                     src[k].binding, np.stack([src[k].body_points, src[k + 1].body_points]),
                     np.stack([refits[a].body_points, refits[b].body_points]), data.body_triangles)
-        if pops and d.max() > max(p.max() for p in pops):
-            worst = (a, b)
-        pops.append(d)
+            for k, (a, b) in enumerate(zip(times, times[1:]))]
+    k = int(np.argmax([d.max() for d in pops]))  # the first pair with the largest jump
+    worst = (times[k], times[k + 1])
     pops = np.concatenate(pops) / height * 100
     frames = [contact_sheet([[pictures[t]]], labels=[[f"{target}, frame {_frame_label(t)}"]]) for t in times]
     tcps = data.tcps or 24.0

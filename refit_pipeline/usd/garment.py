@@ -126,9 +126,17 @@ class GarmentPiece:
         m = local_to_world(self.prim, time)
         return local @ m[:3, :3] + m[3, :3]
 
-    def to_local(self, world: np.ndarray, time: Usd.TimeCode) -> np.ndarray:
-        """World points (n, 3) back into the prim's local space at ``time``."""
+    def written_points(self, world: np.ndarray, time: Usd.TimeCode) -> tuple[np.ndarray, np.ndarray]:
+        """World points (n, 3) as a task file holds them, local float32, and those read back into
+        world space (float64, as ``validate`` reads them); the prim's transform is read once."""
         m = local_to_world(self.prim, time)
+        local = self.to_local(world, time, m).astype(np.float32)
+        return local, local.astype(np.float64) @ m[:3, :3] + m[3, :3]
+
+    def to_local(self, world: np.ndarray, time: Usd.TimeCode, matrix: np.ndarray | None = None) -> np.ndarray:
+        """World points (n, 3) back into the prim's local space at ``time`` (``matrix``: its
+        local-to-world there, if already read)."""
+        m = local_to_world(self.prim, time) if matrix is None else matrix
         return np.linalg.solve(m[:3, :3].T, (world - m[3, :3]).T).T
 
     def engine_mesh(self, points: np.ndarray):
