@@ -17,6 +17,7 @@ from refit_pipeline.geometry.skinning import (
     harmonic_fill,
     limit_influences,
     linear_blend_skinning,
+    screened_smoothing,
     transfer_weights,
     unpose,
 )
@@ -135,7 +136,7 @@ def test_matched_vertices_take_the_barycentric_blend_of_the_body_weights():
     body = body_sphere(48, 24)
     skin = _side_skin(body)
     garment = band_garment(gap=0.02, n_around=64, n_down=8)
-    res = transfer_weights(garment, body, skin)
+    res = transfer_weights(garment, body, skin, TransferOptions(smoothing_ratio=0))  # the match alone
     assert res.matched.all()
     from refit_pipeline.geometry.binding import BodyProximity
 
@@ -144,6 +145,82 @@ def test_matched_vertices_take_the_barycentric_blend_of_the_body_weights():
     got = res.skin.matrix(2).toarray()
     assert np.abs(got - expect).max() < 1e-9
     assert np.allclose(got.sum(1), 1)
+
+
+def _strip(n_along: int, n_across: int = 3, length: float = 1.0, width: float = 0.1) -> Mesh:
+    """A planar quad strip along x in [0, length]."""
+    x, y = np.meshgrid(np.linspace(0, length, n_along + 1), np.linspace(0, width, n_across + 1), indexing="ij")
+    pts = np.stack([x.ravel(), y.ravel(), 0 * x.ravel()], 1)
+    idx = np.arange(pts.shape[0]).reshape(n_along + 1, n_across + 1)
+    quads = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 4)
+    return Mesh(pts, np.full(len(quads), 4), quads.reshape(-1), name="strip")
+
+
+def test_screened_smoothing_keeps_constants_and_vanishes_with_its_length():
+    strip = _strip(40)
+    k, a = cotan_laplacian(strip), strip.vertex_areas()
+    const = np.tile([0.3, 0.7], (strip.n_vertices, 1))
+    assert np.abs(screened_smoothing(k, a, const, np.full(strip.n_vertices, 0.2)) - const).max() < 1e-12
+    step = (strip.points[:, :1] > 0.5).astype(float)
+    short = screened_smoothing(k, a, step, np.full(strip.n_vertices, 1e-6))
+    assert np.abs(short - step).max() < 1e-6
+
+
+def test_screened_smoothing_length_does_not_depend_on_mesh_density():
+    # a step smoothed over length 0.05 on a strip: the profile along x is exp(-|x - 0.5| / 0.05) / 2
+    # from the step either side, whatever the number of vertices along it
+    profiles = []
+    for n in (200, 800):
+        strip = _strip(n)
+        x = strip.points[:, 0]
+        step = (x > 0.5).astype(float)[:, None]
+        out = screened_smoothing(cotan_laplacian(strip), strip.vertex_areas(), step, np.full(strip.n_vertices, 0.05))
+        probe = np.array([0.4, 0.45, 0.55, 0.6])
+        profiles.append(np.interp(probe, x[strip.points[:, 1] == 0], out[strip.points[:, 1] == 0, 0]))
+    exact = np.array([0.5 * np.exp(-0.1 / 0.05), 0.5 * np.exp(-0.05 / 0.05),
+                      1 - 0.5 * np.exp(-0.05 / 0.05), 1 - 0.5 * np.exp(-0.1 / 0.05)])
+    assert np.abs(profiles[0] - profiles[1]).max() < 0.01
+    assert np.abs(profiles[1] - exact).max() < 0.01
+
+
+def _blend_width(garment: Mesh, weights: np.ndarray) -> float:
+    """Span in x, on the band's front, of the vertices whose joint-1 weight is between 0.1 and 0.9."""
+    front = garment.points[:, 2] > 0
+    mixed = (weights[front] > 0.1) & (weights[front] < 0.9)
+    return float(np.ptp(garment.points[front, 0][mixed])) if mixed.any() else 0.0
+
+
+def test_weights_blend_over_a_width_that_grows_with_the_distance_to_the_body():
+    # a sharp -x / +x split on the body: a band on the skin keeps it sharp; the same band
+    # standing further off blends the two sides over a wider span around x = 0
+    body = body_sphere(96, 48)
+    skin = _side_skin(body, blend=0.02)
+
+    def blend_width(gap, smoothing=TransferOptions.smoothing_ratio):
+        g = band_garment(gap=gap, n_around=256, n_down=4)
+        opts = TransferOptions(max_distance=1.0, smoothing_ratio=smoothing)
+        return _blend_width(g, transfer_weights(g, body, skin, opts).skin.matrix(2).toarray()[:, 1])
+
+    tight, loose = blend_width(0.005), blend_width(0.2)
+    assert tight < 0.1  # the body's own blend across one of its triangles
+    assert loose > 3 * tight
+    assert loose > 2 * blend_width(0.2, smoothing=0.0)  # the smoothing, not the closest points, widens it
+
+
+def test_an_outer_layer_is_smoothed_no_more_than_the_layer_carrying_it():
+    # a jacket 12 cm-equivalent off the body over a tight shirt: alone it would blend the sides
+    # widely; in the group it is carried by the shirt, which follows the skin
+    body = body_sphere(96, 48)
+    skin = _side_skin(body, blend=0.02)
+    inner = band_garment(gap=0.005, n_around=256, n_down=4, name="shirt")
+    outer = band_garment(gap=0.12, n_around=200, n_down=4, name="jacket")
+    opts = TransferOptions(max_distance=1.0)
+    alone = _blend_width(outer, transfer_weights(outer, body, skin, opts).skin.matrix(2).toarray()[:, 1])
+    group = transfer_weights([inner, outer], body, skin, opts)
+    shirt = _blend_width(inner, group.per_garment[0].matrix(2).toarray()[:, 1])
+    jacket = _blend_width(outer, group.per_garment[1].matrix(2).toarray()[:, 1])
+    assert alone > 2 * shirt
+    assert jacket < 1.5 * shirt
 
 
 def test_flipped_garment_normals_still_match():

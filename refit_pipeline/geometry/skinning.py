@@ -20,7 +20,15 @@ Inpainting" (SIGGRAPH Asia 2023 Technical Communications):
    from the head) takes, as a constant, the weights of the nearest matched vertex of
    another piece; it is reported in :attr:`WeightTransfer.filled_pieces`. A garment with
    no matched vertex at all is an :class:`~refit_pipeline.errors.InputError`.
-4. *Clean.* Clamp to >= 0, keep the ``max_influences`` largest (default: the body's own
+4. *Smooth by distance.* Cloth hanging away from the body is carried by every body part
+   near it, not by the closest one alone: a skirt between the legs blends both. The weights
+   W̃ of steps 1-3 are smoothed along the garment over a length that grows with each
+   vertex's distance d to the body, ℓ = ``smoothing_ratio`` × (d − o), o the offset
+   ``smoothing_offset_ratio`` × the body's bounding-box diagonal (2 cm on an adult), below
+   which cloth keeps its weights. It is a screened Poisson problem, (K + M/ℓ²) W = (M/ℓ²) W̃
+   with M the vertex areas (:func:`screened_smoothing`), so the length does not depend on
+   mesh density. An outer layer of a group is smoothed no more than the layer it is tied to.
+5. *Clean.* Clamp to >= 0, keep the ``max_influences`` largest (default: the body's own
    number of influences per vertex, so the garment bends with the same freedom as the
    skin under it and needs no more storage), normalise to sum 1.
 
@@ -53,6 +61,7 @@ __all__ = [
     "linear_blend_skinning",
     "unpose",
     "posed_agreement",
+    "screened_smoothing",
     "opposite_side_weight",
     "transfer_weights",
 ]
@@ -155,6 +164,12 @@ class TransferOptions:
         Default radius relative to the body size (0.05, Abdrashitov et al.'s default).
     max_angle_deg : float
         Largest angle between the garment normal's line and the body normal (30°).
+    smoothing_ratio : float
+        Weights are smoothed along the garment over this × each vertex's distance to the
+        body beyond ``smoothing_offset_ratio`` (1); 0 turns the smoothing off.
+    smoothing_offset_ratio : float
+        Garment within this × the body's bounding-box diagonal of the body (0.01, 2 cm on
+        the sample adults) keeps its matched weights unsmoothed: tight cloth follows the skin.
     max_influences : int, optional
         Influences kept per vertex; None = the body's own element size.
     layer_link_ratio : float
@@ -165,6 +180,8 @@ class TransferOptions:
     max_distance: float | None = None
     distance_ratio: float = 0.05
     max_angle_deg: float = 30.0
+    smoothing_ratio: float = 1.0
+    smoothing_offset_ratio: float = 0.01
     max_influences: int | None = None
     layer_link_ratio: float = 0.05
 
@@ -257,6 +274,36 @@ def harmonic_fill(stiffness: sp.spmatrix, values: np.ndarray, known: np.ndarray)
     rhs = -(k_mat[unknown][:, fixed] @ values[fixed])
     out[unknown] = SPDSolver(k_uu).solve(np.ascontiguousarray(rhs)).reshape(unknown.size, -1)
     return out
+
+
+def screened_smoothing(stiffness: sp.spmatrix, areas: np.ndarray, values: np.ndarray,
+                       length: np.ndarray) -> np.ndarray:
+    """Smooth ``values`` along a mesh over a length that varies per vertex.
+
+    Minimises Σ_v a_v |X_v − values_v|² / ℓ_v² + tr(Xᵀ K X), i.e. solves
+    (K + diag(a/ℓ²)) X = diag(a/ℓ²) values for all columns with one factorisation: a
+    discretised screened Poisson equation, so the smoothing length is ℓ whatever the
+    mesh density. Constants are kept exactly (K annihilates them).
+
+    Parameters
+    ----------
+    stiffness : (n, n) sparse
+        Positive semi-definite, e.g. :func:`cotan_laplacian`.
+    areas : (n,) float, >= 0
+        Vertex areas (the lumped mass matrix); a vertex in no face (area 0) is kept as it is.
+    values : (n, c) float
+    length : (n,) float, > 0
+        Smoothing length per vertex (scene units).
+
+    Returns
+    -------
+    (n, c) float
+    """
+    a = np.asarray(areas, dtype=np.float64)
+    a = np.where(a > 0, a, max(float(a.max(initial=0.0)), 1.0))  # faceless vertices: held, not singular
+    screen = sp.diags(a / np.asarray(length, dtype=np.float64) ** 2)
+    rhs = np.ascontiguousarray(screen @ np.asarray(values, dtype=np.float64))
+    return SPDSolver((sp.csr_matrix(stiffness) + screen).tocsc()).solve(rhs).reshape(rhs.shape)
 
 
 def limit_influences(weights: np.ndarray | sp.spmatrix, k: int, joints: np.ndarray | None = None) -> SkinWeights:
@@ -399,6 +446,17 @@ def _barycentric_matrix(tri_vertices: np.ndarray, bary: np.ndarray, n_body: int)
                          shape=(n, n_body))
 
 
+def _carrier_distance(distance: np.ndarray, ties: sp.csr_matrix) -> np.ndarray:
+    """(n,) per vertex of a layer group, the smaller of its own distance to the body and that of
+    the closest point it is tied to on another layer: a jacket over a shirt is carried by the
+    shirt, so it is smoothed no more than the shirt under it."""
+    out = np.asarray(distance, dtype=np.float64).copy()
+    if ties.shape[0]:
+        owner = np.asarray(ties.argmax(axis=1)).ravel()  # each row: +1 at its vertex, -bary at the other layer
+        np.minimum.at(out, owner, out[owner] - ties @ out)
+    return out
+
+
 def _layer_links(meshes: list[Mesh], offsets: np.ndarray, radius: float) -> sp.csr_matrix:
     """(m, n) sparse rows c = e_v − Σ_i b_i e_i tying each vertex v to its closest point on
     every other layer of the group (barycentric b in that layer's triangle), when closer than
@@ -424,6 +482,10 @@ def _layer_links(meshes: list[Mesh], offsets: np.ndarray, radius: float) -> sp.c
         return sp.csr_matrix((0, n))
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, n))
 
+
+#: smallest distance the smoothing length is taken from, × the body's bounding-box diagonal
+#: (0.2 cm on the sample adults): a vertex on the skin keeps its weights without a division by 0
+SMOOTHING_MIN_DISTANCE_RATIO = 1e-3
 
 #: weight of a layer tie against the cotan stiffness (whose entries are O(1)): strong
 #: enough that tied layers agree to a few % where their own meshes would differ
@@ -488,7 +550,8 @@ def transfer_weights(garments: Mesh | list[Mesh], body: Mesh, body_skin: BodySki
     values = blended[:, used].toarray()
 
     joined = Mesh.concatenate(meshes) if len(meshes) > 1 else meshes[0]
-    stiffness = cotan_laplacian(joined)
+    surface_stiffness = cotan_laplacian(joined)
+    stiffness = surface_stiffness
     graph = joined.topology.vertex_adjacency
     if len(meshes) > 1:
         ties = _layer_links(meshes, offsets, opts.layer_link_ratio * size)
@@ -515,6 +578,13 @@ def transfer_weights(garments: Mesh | list[Mesh], body: Mesh, body_skin: BodySki
             filled.append({"garment": g, "vertices": int(members.size), "from_vertex": int(src),
                            "distance": float(d.min())})
     values = harmonic_fill(stiffness, values, known)
+    if opts.smoothing_ratio > 0:
+        carried = hit.distance if len(meshes) == 1 else _carrier_distance(hit.distance, ties)
+        length = opts.smoothing_ratio * np.maximum(carried - opts.smoothing_offset_ratio * size,
+                                                   SMOOTHING_MIN_DISTANCE_RATIO * size)
+        # along each layer's own surface: a tie to the closest point of another layer (a shirt's
+        # side to the sleeve of the jacket over it) must not carry weights across
+        values = screened_smoothing(surface_stiffness, joined.vertex_areas(), values, length)
     skin = limit_influences(values, k, joints=used)
     per = [skin.take(slice(offsets[i], offsets[i + 1])) for i in range(len(meshes))]
     return WeightTransfer(skin, per, matched, hit.distance, filled, float(radius))

@@ -229,10 +229,20 @@ class SolverSpec(_Strict):
 class SkinTransferSpec(_Strict):
     """Weight transfer options of skinned output (geometry.skinning.TransferOptions)."""
 
-    distance_ratio: float = Field(0.05, gt=0, description="Match radius as a fraction of the target body's "
-                                  "bounding-box diagonal: closer garment vertices take the body's weights.")
-    max_angle_deg: float = Field(30.0, gt=0, le=90, description="Largest angle between a garment vertex's "
-                                 "normal line and the body normal for a match (flipped normals accepted).")
+    distance_ratio: Optional[float] = Field(None, gt=0, description="Match radius as a fraction of the target "
+                                            "body's bounding-box diagonal: closer garment vertices take the body's "
+                                            "weights (default: the engine's, TransferOptions.distance_ratio).")
+    max_angle_deg: Optional[float] = Field(None, gt=0, le=90, description="Largest angle between a garment "
+                                           "vertex's normal line and the body normal for a match (flipped normals "
+                                           "accepted; default: the engine's, TransferOptions.max_angle_deg).")
+    smoothing_ratio: Optional[float] = Field(None, ge=0, description="Weights are smoothed along the garment over "
+                                             "this times each vertex's distance to the body beyond "
+                                             "smoothing_offset_ratio; 0: off (default: the engine's, "
+                                             "TransferOptions.smoothing_ratio).")
+    smoothing_offset_ratio: Optional[float] = Field(None, ge=0, description="Garment closer to the body than this "
+                                                    "fraction of its bounding-box diagonal keeps its matched weights "
+                                                    "unsmoothed (default: the engine's, "
+                                                    "TransferOptions.smoothing_offset_ratio).")
     max_influences: Optional[int] = Field(None, ge=1, le=64, description="Joint influences kept per garment "
                                           "vertex (default: the body's own elementSize).")
 

@@ -33,11 +33,13 @@ def _once(reason: str, body, message: str) -> None:
 
 
 def transfer_options(spec: dict):
+    """TransferOptions from the ``skinning`` options (unset keys: the engine's defaults)."""
+    from dataclasses import fields
+
     from refit_pipeline.geometry.skinning import TransferOptions
 
-    return TransferOptions(distance_ratio=spec.get("distance_ratio", 0.05),
-                           max_angle_deg=spec.get("max_angle_deg", 30.0),
-                           max_influences=spec.get("max_influences"))
+    names = {f.name for f in fields(TransferOptions)}
+    return TransferOptions(**{key: value for key, value in spec.items() if key in names and value is not None})
 
 
 def skinning_target(body, times: list[float | None]):

@@ -46,6 +46,7 @@ class Character:
         floor = body[:, 1].min()
         shift = np.array([0.0, -floor, 0.0])
         self.rest = body + shift
+        self.base_rest = full + shift  # every base-mesh vertex, the helper garments included
         self.height = float(np.ptp(self.rest[:, 1]))
         heads = data.joint_heads(full)
         H = np.array([heads[b] for b in joint_order]) + shift

@@ -180,20 +180,26 @@ class MakeHumanData:
 
     def skin_weights(self, joint_names, max_influences=8):
         """(Nbody, K) joint indices and weights for the body vertices, normalised, sorted by weight."""
-        nb = len(self.body_vertex_ids)
-        base_to_body = -np.ones(len(self.base_verts_dm), dtype=np.int64)
-        base_to_body[self.body_vertex_ids] = np.arange(nb)
-        jidx = {n: i for i, n in enumerate(joint_names)}
-        rows = [[] for _ in range(nb)]
+        return self.vertex_weights(self.body_vertex_ids, joint_names, max_influences)
+
+    def vertex_weights(self, vertex_ids, joint_names, max_influences=8):
+        """(N, K) joint indices and weights of base-mesh vertices ``vertex_ids`` (the body, or a
+        helper garment, which MakeHuman's rig weights too), normalised, sorted by weight."""
+        vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
+        n = len(vertex_ids)
+        base_to_row = -np.ones(len(self.base_verts_dm), dtype=np.int64)
+        base_to_row[vertex_ids] = np.arange(n)
+        jidx = {name: i for i, name in enumerate(joint_names)}
+        rows = [[] for _ in range(n)]
         for bone in sorted(self.weights):
             j = jidx[bone]
             for v, wt in self.weights[bone]:
-                b = base_to_body[v]
+                b = base_to_row[v]
                 if b >= 0 and wt > 0:
                     rows[b].append((wt, j))
         K = max_influences
-        idx = np.zeros((nb, K), dtype=np.int32)
-        W = np.zeros((nb, K), dtype=np.float64)
+        idx = np.zeros((n, K), dtype=np.int32)
+        W = np.zeros((n, K), dtype=np.float64)
         for b, r in enumerate(rows):
             r.sort(key=lambda t: (-t[0], t[1]))
             r = r[:K]
@@ -201,8 +207,23 @@ class MakeHumanData:
                 idx[b, k] = j
                 W[b, k] = wt
         s = W.sum(1, keepdims=True)
-        assert np.all(s > 0), "every body vertex needs a weight"
+        assert np.all(s > 0), "every vertex needs a weight"
         return idx, W / s
+
+    def helper(self, group):
+        """A helper garment of the base mesh (``helper-skirt``, ``helper-tights``): its base-mesh
+        vertex ids (N,) and its faces as lists of indices into those vertices."""
+        faces, current = [], None
+        for line in io.TextIOWrapper(io.BytesIO(self.read("3dobjs/base.obj")), encoding="utf-8"):
+            if line.startswith("g "):
+                current = line.split()[1]
+            elif line.startswith("f ") and current == group:
+                faces.append([int(tok.split("/")[0]) - 1 for tok in line.split()[1:]])
+        if not faces:
+            raise KeyError(f"base.obj has no group {group!r}")
+        ids = np.unique(np.concatenate([np.asarray(f) for f in faces]))
+        remap = {int(v): i for i, v in enumerate(ids)}
+        return ids, [[remap[v] for v in f] for f in faces]
 
 
 def to_cm_yup(V_dm):

@@ -84,9 +84,17 @@ def rigged_sequence(meshes: list, source: Character, times: list[float]) -> list
     -------
     list of list of Mesh: one list (one mesh per garment) per time
     """
-    from refit_pipeline.geometry.skinning import linear_blend_skinning, transfer_weights, unpose  # noqa: PLC0415
+    from refit_pipeline.geometry.skinning import (  # noqa: PLC0415
+        TransferOptions,
+        linear_blend_skinning,
+        transfer_weights,
+        unpose,
+    )
 
-    skin = transfer_weights(meshes, source.body(times[0]), source.skinned.skin).skin
+    # the rig of the committed sample animation: the transfer without the distance smoothing,
+    # so that rebuilding reproduces sequences/ and bench_sequence's figures stay comparable
+    rig = TransferOptions(smoothing_ratio=0.0)
+    skin = transfer_weights(meshes, source.body(times[0]), source.skinned.skin, rig).skin
     rest = unpose(np.concatenate([m.points for m in meshes]), skin, source.world_transforms(times[0]))
     cuts = np.cumsum([0] + [m.n_vertices for m in meshes])
     poses = []
