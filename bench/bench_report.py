@@ -47,6 +47,7 @@ def render_costs() -> dict[str, float]:
 
     from bench_sample_refits import body, garment
     from refit_pipeline.render import RayScene, save_png
+    from refit_pipeline.report.gltf import Shape, glb, payload_script
 
     b = body("child", 1)
     g, _ = garment("tshirt", 1)
@@ -63,6 +64,9 @@ def render_costs() -> dict[str, float]:
         "png encode 424x280 tile": _time(lambda: save_png(np.concatenate([small] * 3, axis=1), str(out), optimize=False)),
         "png encode 624x1702 sheet": _time(lambda: save_png(np.concatenate([np.concatenate([large] * 3, 1)] * 4, 0),
                                                             str(out), optimize=False)),
+        "3D view payload, garment (glb + gzip + base64, 1 frame with colours)": _time(
+            lambda: payload_script("k", glb(g.triangles, [Shape("1", g.points, colors)]))),
+        "3D view payload, body (1 frame)": _time(lambda: payload_script("k", glb(b.triangles, [Shape("1", b.points)]))),
         "_sizes": (len(b.triangles), len(g.triangles), large.shape),
     }
 
@@ -104,6 +108,8 @@ def main(argv=None) -> int:
     total2 = time.perf_counter() - t
     out = Path(args.report_dir)
     size_mb = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 1e6
+    size_3d_mb = sum(p.stat().st_size for p in (out / "3d").rglob("*") if p.is_file()) / 1e6
+    largest_3d = max(((p.stat().st_size, p) for p in (out / "3d").rglob("*.js")), default=(0, None))
     data = json.loads((out / "report.json").read_text())
     cells = [(g["name"], c) for g in data["garments"] for c in g["cells"] if not c["problem"]]
 
@@ -125,13 +131,16 @@ def main(argv=None) -> int:
         "| | |",
         "| --- | ---: |",
         f"| refits pictured (garment x target x frame) | {summary.refits} |",
-        f"| images written (tile, sheet, strip per refit) | {summary.images} |",
+        f"| images written (tile and sheet per refit, strips of the worst, players, skinned sheets) | {summary.images} |",
         f"| report wall time, 1 worker | {total:.1f} s |",
         f"| report wall time, `--workers 2` (same bytes) | {total2:.1f} s |",
         f"| of which rendering + PNG encoding | {summary.render_seconds:.1f} s "
         f"({summary.render_seconds / max(summary.refits, 1):.2f} s per refit) |",
         f"| of which reading USD + quality metrics | {total - summary.render_seconds:.1f} s |",
         f"| report size on disk | {size_mb:.1f} MB |",
+        f"| of which the 3D views' meshes (`3d/`, loaded on demand) | {size_3d_mb:.1f} MB |",
+        f"| largest mesh file (one garment on one target, every frame) | {largest_3d[0] / 1e6:.2f} MB "
+        f"(`{largest_3d[1].relative_to(out) if largest_3d[1] else ''}`) |",
         "",
         f"Per picture (best of 5; body {sizes[0]:,} triangles, tshirt {sizes[1]:,}):",
         "",
@@ -142,7 +151,9 @@ def main(argv=None) -> int:
         "Each refit renders 11 views from one BVH (tile: refit + heat map; sheet: 3 views x shaded, gap and "
         "distortion maps); the source views are rendered once per garment and frame and shared by all "
         "targets. One primary ray per pixel, no anti-aliasing. PNGs are written without `optimize` "
-        "(4x faster to encode, ~3 % larger).",
+        "(4x faster to encode, ~3 % larger). The 3D views' meshes: one file per body and frame, per garment "
+        "its source (every frame) and one per target (every frame, with the heat map), each a binary glTF "
+        "(16-bit positions) gzipped into a script (docs/REPORT.md, \"3D views\").",
         "",
         f"Worst refit of this run (first in the report): **{worst_g}** on **{worst['target']}**, frame "
         f"{worst['frame']} ({', '.join(f'{k} {v:.3g}' for k, v in worst['values'].items())}); its sheet is "

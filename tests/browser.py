@@ -7,6 +7,8 @@ package (`.ci/run` installs it; locally ``apt-get install chromium``).
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import fcntl
 import json
 import os
@@ -93,15 +95,18 @@ _IMAGES_JS = """JSON.stringify(Array.from(document.images).map(i => ({
   src: i.getAttribute('src'), complete: i.complete, width: i.naturalWidth, height: i.naturalHeight})))"""
 
 
-def load_page(path: Path, browser: str, timeout: float = 90) -> PageLoad:
-    """Open ``path`` (a local HTML file) in headless Chromium and collect errors and images."""
+@contextlib.contextmanager
+def _browser_page(path: Path, browser: str, timeout: float):
+    """Headless Chromium with ``path`` loaded: yields (pipe, session); closes the browser after."""
     r1, w1 = os.pipe()  # we write commands -> browser reads fd 3
     r2, w2 = os.pipe()  # browser writes fd 4 -> we read
     profile = tempfile.mkdtemp(prefix="refit-browser-")
-    args = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--no-default-browser-check",
+    # software WebGL (SwiftShader through ANGLE) for the 3D views: a test page is trusted content; with
+    # --disable-gpu the canvas is read back for software compositing and Chromium logs a "GPU stall"
+    args = [browser, "--headless", "--no-sandbox", "--no-first-run", "--no-default-browser-check",
             "--disable-extensions", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--disable-quic", f"--user-data-dir={profile}",
-            "--remote-debugging-pipe", "about:blank"]
+            "--disable-quic", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--window-size=1000,800",
+            f"--user-data-dir={profile}", "--remote-debugging-pipe", "about:blank"]
 
     def child_fds():  # the protocol's fixed descriptors; copy high first so 3/4 cannot clobber them
         a, b = fcntl.fcntl(r1, fcntl.F_DUPFD, 10), fcntl.fcntl(w2, fcntl.F_DUPFD, 10)
@@ -114,7 +119,6 @@ def load_page(path: Path, browser: str, timeout: float = 90) -> PageLoad:
     os.close(r1)
     os.close(w2)
     pipe = _Pipe(proc, w1, r2)
-    out = PageLoad()
     try:
         target = pipe.send("Target.createTarget", {"url": "about:blank"}, timeout=timeout)["targetId"]
         session = pipe.send("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
@@ -122,23 +126,7 @@ def load_page(path: Path, browser: str, timeout: float = 90) -> PageLoad:
             pipe.send(f"{domain}.enable", session=session)
         pipe.send("Page.navigate", {"url": path.resolve().as_uri()}, session=session)
         pipe.wait_event("Page.loadEventFired", timeout)
-        res = pipe.send("Runtime.evaluate", {"expression": _IMAGES_JS, "returnByValue": True}, session=session)
-        out.images = json.loads(res["result"]["value"])
-        out.title = pipe.send("Runtime.evaluate", {"expression": "document.title", "returnByValue": True},
-                              session=session)["result"]["value"]
-        out.text = pipe.send("Runtime.evaluate", {"expression": "document.body.innerText", "returnByValue": True},
-                             session=session)["result"]["value"]
-        for m in pipe.events:
-            method, p = m.get("method"), m.get("params", {})
-            if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "warning", "assert"):
-                out.console_errors.append(" ".join(str(a.get("value", a.get("description", ""))) for a in p["args"]))
-            elif method == "Runtime.exceptionThrown":
-                d = p["exceptionDetails"]
-                out.console_errors.append(f"{d.get('text', 'exception')} {d.get('exception', {}).get('description', '')}")
-            elif method == "Log.entryAdded" and p["entry"].get("level") in ("error", "warning"):
-                out.console_errors.append(f"{p['entry'].get('source')}: {p['entry'].get('text')} {p['entry'].get('url', '')}")
-            elif method == "Network.loadingFailed":
-                out.failed_requests.append(f"{p.get('errorText')} ({p.get('requestId')})")
+        yield pipe, session
         try:
             pipe.send("Browser.close", timeout=10)
         except (RuntimeError, TimeoutError):
@@ -152,4 +140,79 @@ def load_page(path: Path, browser: str, timeout: float = 90) -> PageLoad:
         os.close(w1)
         os.close(r2)
         shutil.rmtree(profile, ignore_errors=True)
+
+
+def _evaluate(pipe: _Pipe, session: str, expression: str):
+    res = pipe.send("Runtime.evaluate", {"expression": expression, "returnByValue": True}, session=session)
+    if "exceptionDetails" in res:
+        raise RuntimeError(f"{expression}: {res['exceptionDetails'].get('text')}")
+    return res["result"].get("value")
+
+
+def _problems(pipe: _Pipe, out: PageLoad) -> None:
+    """Move the console errors, exceptions, log errors and failed requests seen so far into ``out``."""
+    for m in pipe.events:
+        method, p = m.get("method"), m.get("params", {})
+        if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "warning", "assert"):
+            out.console_errors.append(" ".join(str(a.get("value", a.get("description", ""))) for a in p["args"]))
+        elif method == "Runtime.exceptionThrown":
+            d = p["exceptionDetails"]
+            out.console_errors.append(f"{d.get('text', 'exception')} {d.get('exception', {}).get('description', '')}")
+        elif method == "Log.entryAdded" and p["entry"].get("level") in ("error", "warning"):
+            out.console_errors.append(f"{p['entry'].get('source')}: {p['entry'].get('text')} {p['entry'].get('url', '')}")
+        elif method == "Network.loadingFailed":
+            out.failed_requests.append(f"{p.get('errorText')} ({p.get('requestId')})")
+    pipe.events.clear()
+
+
+def load_page(path: Path, browser: str, timeout: float = 90) -> PageLoad:
+    """Open ``path`` (a local HTML file) in headless Chromium and collect errors and images."""
+    out = PageLoad()
+    with _browser_page(path, browser, timeout) as (pipe, session):
+        out.images = json.loads(_evaluate(pipe, session, _IMAGES_JS))
+        out.title = _evaluate(pipe, session, "document.title")
+        out.text = _evaluate(pipe, session, "document.body.innerText")
+        _problems(pipe, out)
+    return out
+
+
+@dataclass
+class View3D:
+    """A report page's 3D view, opened from one of its "3D" buttons."""
+
+    page: PageLoad
+    buttons: int = 0                  # visible "3D" buttons
+    scripts_before: list[str] = field(default_factory=list)  # script srcs of the page before the click
+    scripts_after: list[str] = field(default_factory=list)   # scripts the view added (its mesh payloads)
+    states: list[str] = field(default_factory=list)          # the overlay's state after each step
+    screenshots: list[bytes] = field(default_factory=list)   # PNG after each step
+
+
+_SCRIPTS_JS = "JSON.stringify(Array.from(document.scripts).map(s => s.getAttribute('src')).filter(s => s))"
+_STATE_JS = "(document.getElementById('v3d') || {dataset: {}}).dataset.state || ''"
+
+
+def open_view3d(path: Path, browser: str, button: int = 0, keys: tuple[str, ...] = (), timeout: float = 90) -> View3D:
+    """Load ``path``, click its ``button``-th "3D" button, wait until the view is drawn and take
+    a screenshot; then press each of ``keys`` (e.g. "s": source / refit) and screenshot again."""
+    out = View3D(PageLoad())
+    with _browser_page(path, browser, timeout) as (pipe, session):
+        out.buttons = _evaluate(pipe, session, "document.querySelectorAll('button.v3d-open:not([hidden])').length")
+        out.scripts_before = json.loads(_evaluate(pipe, session, _SCRIPTS_JS))
+        _evaluate(pipe, session, f"document.querySelectorAll('button.v3d-open')[{button}].click()")
+        for key in ("", *keys):
+            if key:
+                _evaluate(pipe, session, f"document.dispatchEvent(new KeyboardEvent('keydown', {{key: '{key}'}}))")
+            deadline = time.monotonic() + timeout
+            state = ""
+            while time.monotonic() < deadline:
+                state = _evaluate(pipe, session, _STATE_JS)
+                if state == "drawn" or state.startswith("error"):
+                    break
+                time.sleep(0.1)
+            out.states.append(state)
+            shot = pipe.send("Page.captureScreenshot", {"format": "png"}, session=session, timeout=timeout)
+            out.screenshots.append(base64.b64decode(shot["data"]))
+        out.scripts_after = [r for r in json.loads(_evaluate(pipe, session, _SCRIPTS_JS)) if r not in out.scripts_before]
+        _problems(pipe, out.page)
     return out

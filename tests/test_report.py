@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from browser import find_browser, load_page
+from browser import find_browser, load_page, open_view3d
 from conftest import SYNTHETIC_CONFIG, tree_hashes
 from refit_pipeline.cli import main
 from refit_pipeline.errors import ConfigError
@@ -274,15 +274,18 @@ def test_a_file_at_the_report_path_is_refused(refit_run, tmp_path):
 
 def _unsign(refit_run, tmp_path) -> Path:
     """A report as an older version wrote it: index.html, report.json, img/, no signature and
-    no players (those came with signatures)."""
+    no players or 3D views (those came with signatures)."""
     _, config = refit_run
     out = tmp_path / "old"
     assert main(["-q", "report", str(config), "-o", str(out), "--target", "wide"]) == 0
     (out / SIGNATURE).unlink()
+    shutil.rmtree(out / "3d")
     data = json.loads((out / "report.json").read_text())
     for section in data["garments"]:
         for p in section.pop("playback"):
             (out / p["image"]).unlink()
+        for c in section["cells"]:
+            c.pop("view3d")
     (out / "report.json").write_text(json.dumps(data))
     return out
 
@@ -398,6 +401,48 @@ def test_page_loads_in_chromium_without_errors_and_every_image_shows(report, bro
     assert page.title.startswith("Refit report") and "over a quality gate" in page.text
 
 
+def _pixels(png: bytes) -> np.ndarray:
+    """(h, w, 3) int pixels of a screenshot below the view's button bar."""
+    import io
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)[60:]
+
+
+def _drawn_fraction(png: bytes) -> float:
+    """Share of the view's pixels that differ from its background."""
+    return float((np.abs(_pixels(png) - np.array([246, 246, 244])).sum(axis=2) > 24).mean())
+
+
+def test_3d_view_loads_its_meshes_on_demand_and_draws_the_refit_and_the_source(report, browser):
+    html = (report / "index.html").read_text()
+    cells = json.loads((report / "report.json").read_text())["garments"]
+    n_cells = sum(len(g["cells"]) for g in cells)
+    view = open_view3d(report / "index.html", browser, keys=("h", "s", "b"))
+    assert view.page.console_errors == [] and view.page.failed_requests == []
+    assert view.buttons == n_cells == html.count('class="v3d-open"')
+    assert view.scripts_before == ["3d/viewer.js"]  # no mesh is loaded with the page
+    first = re.search(r'<button type="button" class="v3d-open"[^>]*>', html).group(0)
+    wanted = sorted(re.findall(r'data-(?:body|refit|source|source-body)="([^"]+)"', first))
+    assert sorted(view.scripts_after) == wanted  # the clicked cell's four meshes, nothing more
+    assert view.states == ["drawn"] * 4
+    heat, plain, source, bare = view.screenshots  # refit with its heat map, without, the source, without body
+    assert _drawn_fraction(heat) > 0.05 and _drawn_fraction(source) > 0.05  # body and garment fill the view
+    assert _pixels(heat).shape == _pixels(plain).shape and np.any(_pixels(heat) != _pixels(plain))  # recoloured
+    assert abs(_drawn_fraction(heat) - _drawn_fraction(plain)) < 0.01  # ... the same shapes
+    assert np.any(_pixels(plain) != _pixels(source))
+    assert _drawn_fraction(bare) < _drawn_fraction(source) - 0.02  # without the body less is covered
+
+
+def test_3d_view_says_what_is_wrong_when_a_mesh_is_missing(report, tmp_path, browser):
+    broken = tmp_path / "broken"
+    shutil.copytree(report, broken)
+    html = (broken / "index.html").read_text()
+    refit = re.search(r'data-refit="([^"]+)"', html).group(1)
+    (broken / refit).unlink()
+    view = open_view3d(broken / "index.html", browser)
+    assert view.states == [f"error: cannot load {refit}"]
+
+
 def test_browser_check_catches_a_broken_page(tmp_path, browser):
     """The harness can fail: a missing image and a script error are reported."""
     Image.fromarray(np.zeros((4, 4, 3), dtype=np.uint8)).save(tmp_path / "ok.png")
@@ -415,7 +460,7 @@ def test_browser_check_catches_a_broken_page(tmp_path, browser):
 def test_report_offline_page_has_no_external_references(report):
     html = (report / "index.html").read_text()
     assert not re.search(r'(src|href)="(https?:)?//', html)
-    assert "<script" not in html
+    assert re.findall(r"<script[^>]*>", html) == ['<script src="3d/viewer.js">']  # the 3D view, beside it
     shutil.copytree(report, report.parent / "moved_report")  # relative image paths survive a move
     moved = (report.parent / "moved_report" / "index.html").read_text()
     assert all((report.parent / "moved_report" / s).is_file() for s in _srcs(moved))

@@ -83,7 +83,7 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
     from refit_pipeline.report.collect import unit_tasks
-    from refit_pipeline.report.page import write_page
+    from refit_pipeline.report.page import VIEWER_SCRIPT, write_page
     from refit_pipeline.report.pictures import HEAT_METRICS
 
     if heat not in HEAT_METRICS:
@@ -127,7 +127,14 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
         sections.sort(key=lambda s: -s.severity)
         cells = [c for s in sections for c in s.cells]
         worst_cells = sorted((c for c in cells if c.severity > 0), key=lambda c: -c.severity)[:worst]
+        for c in cells:  # a strip is the worst cases' picture: only theirs are kept (the views are cached)
+            if c.strip and not any(c is w for w in worst_cells):
+                (tmp / c.strip).unlink()
+                c.strip = ""
+                images -= 1
         title = f"Refit report: {Path(config).stem}"
+        if any(c.view3d for c in cells):
+            shutil.copyfile(Path(__file__).with_name("viewer.js"), tmp / VIEWER_SCRIPT)
         write_page(tmp / "index.html", title=title, config=str(config), refits_dir=os.path.relpath(plan.out_dir, out),
                    sections=sections, worst=worst_cells, heat=heat, heat_label=HEAT_METRICS[heat][0],
                    tile_size=(3 * tile_width + 4, 2 * tile_width), strip_width=900, version=__version__)
@@ -140,7 +147,8 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
                                        for p in s.playback],
                           "cells": [{"target": c.target, "frame": c.frame, "values": c.values, "limits": c.limits,
                                      "failed": c.failed, "severity": None if c.problem else c.severity, "problem": c.problem, "state": c.state, "tile": c.tile,
-                                     "detail": c.detail, "strip": c.strip, "links": c.links} for c in s.cells]}
+                                     "detail": c.detail, "strip": c.strip, "links": c.links, "view3d": c.view3d}
+                                    for c in s.cells]}
                          for s in sections]}, indent=2, default=_json_default) + "\n")
         write_signature(tmp, __version__)
         replace_dir(tmp, out)
@@ -179,9 +187,10 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     from refit_pipeline.pipeline.plan import make_plan
     from refit_pipeline.render import contact_sheet, save_png
     from refit_pipeline.report.collect import collect_unit, unit_tasks
+    from refit_pipeline.report.gltf import Shape
     from refit_pipeline.report.page import METRICS, Cell, GarmentSection
     from refit_pipeline.report.pictures import (GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet,
-                                                skinned_sheet, strip, tile)
+                                                heat_rgb, skinned_sheet, strip, tile)
 
     if plan is None:  # in a worker process
         plan = make_plan(load_config(job.config), garments=job.garments, targets=job.targets, frames=job.frames,
@@ -212,6 +221,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                                  vertices=len(data.sources[(g, data.times[0])].points))
         source_shots: dict = {}  # frame -> (tile view, {view: sheet view}), shared by every target
         tiles: dict = {}  # target -> {frame: tile picture}, for the animations
+        refit_shapes: dict = {}  # target -> [Shape per frame] of the 3D views
         for r in (r for r in data.refits if r.garment == g):
             label = _frame_label(r.frame)
             links = {"assembly": os.path.relpath(plan.assembly_file(g), out),
@@ -248,9 +258,29 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 render_s += time.perf_counter() - tr
                 images += 3
                 cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"
+                tr = time.perf_counter()
+                refit_shapes.setdefault(r.target, []).append(
+                    Shape(label, r.points, heat_rgb(r.quality, job.heat, heat_max[job.heat])))
+                cell.view3d = {
+                    "refit": f"{VIEWS_3D}/{g}/{r.target}.js",
+                    "body": _write_mesh(tmp, f"{VIEWS_3D}/bodies/{r.target}_f{label}.js", data.body_triangles,
+                                        [Shape(label, r.body_points)]),
+                    "source": f"{VIEWS_3D}/{g}/source.js",
+                    "source-body": _write_mesh(tmp, f"{VIEWS_3D}/bodies/{data.source}_f{label}.js",
+                                               data.body_triangles, [Shape(label, src.body_points)]),
+                    "shape": label, "title": f"{g} on {r.target}, frame {label}",
+                    "color": " ".join(f"{c:.3f}" for c in color)}
+                render_s += time.perf_counter() - tr
             section.cells.append(cell)
             log.info("report: %s on %s frame %s%s", g, r.target, label, f": {r.problem}" if r.problem else "")
         tr = time.perf_counter()
+        # the 3D views' garment meshes: every frame of a target in one file, and the source's
+        triangles = data.sources[(g, data.times[0])].triangles
+        for target, shapes in refit_shapes.items():
+            _write_mesh(tmp, f"{VIEWS_3D}/{g}/{target}.js", triangles, shapes, replace=True)
+        if refit_shapes:
+            _write_mesh(tmp, f"{VIEWS_3D}/{g}/source.js", triangles,
+                        [Shape(_frame_label(t), data.sources[(g, t)].points) for t in data.times])
         for target, pictures in tiles.items():
             pb = _playback(data, g, target, pictures, tmp, contact_sheet)
             if pb is not None:
@@ -263,6 +293,24 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
         render_s += time.perf_counter() - tr
         sections.append(section)
     return sections, images, render_s
+
+
+VIEWS_3D = "3d"  # the 3D views' folder in the report: viewer.js, bodies/, one folder per garment
+
+
+def _write_mesh(tmp: Path, rel: str, triangles, shapes: list, *, replace: bool = False) -> str:
+    """Write the payload script ``rel`` (glb of ``shapes``) under ``tmp``; return ``rel``.
+
+    Bodies and source garments are shared by several cells (and work items, in several
+    processes): an existing file is kept, as its bytes would be the same.
+    """
+    from refit_pipeline.files import write_text_atomic
+    from refit_pipeline.report.gltf import glb, payload_script
+
+    path = tmp / rel
+    if replace or not path.is_file():
+        write_text_atomic(path, payload_script(rel, glb(triangles, shapes)))
+    return rel
 
 
 def _motion_view(data, garment: str, target: str, color, width: int, height: int, tmp: Path, contact_sheet):

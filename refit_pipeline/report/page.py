@@ -1,4 +1,7 @@
-"""The report's HTML page: one self-contained file (inline CSS, no script, no network).
+"""The report's HTML page: one self-contained file (inline CSS, no network).
+
+Its one script, ``3d/viewer.js`` beside it, adds the 3D views; without it (or without
+JavaScript) the page is whole, its "3D" buttons stay hidden.
 
 Takes plain records (:class:`Cell`) so it can be tested without rendering anything.
 """
@@ -19,6 +22,7 @@ METRICS = {
     "tightness_deviation_p95": ("gap change p95", "", "{:.3f}"),
 }
 NEAR = 0.8  # a value above NEAR x its limit is flagged amber
+VIEWER_SCRIPT = "3d/viewer.js"  # relative to the page
 
 
 @dataclass
@@ -36,6 +40,7 @@ class Cell:
     links: dict[str, str] = field(default_factory=dict)      # label -> relative href (USD files)
     problem: str = ""               # set when there is no refit to show
     state: str = ""                 # manifest state of the task: "up to date" / "stale"
+    view3d: dict[str, str] = field(default_factory=dict)     # the 3D view's data attributes (viewer.js)
 
     @property
     def severity(self) -> float:
@@ -119,6 +124,12 @@ background:#fff4f4;border:1px dashed #d99;padding:6px;text-align:center}
 .summary td{border-bottom:1px solid #e3e3e3} .worst{display:flex;flex-direction:column;gap:12px}
 .worst figure{margin:0;background:#fff;border:1px solid #e3e3e3;padding:8px}
 .play{display:flex;flex-wrap:wrap;gap:12px} .play figure{margin:0;background:#fff;border:1px solid #e3e3e3;padding:8px}
+.v3d-open{font:inherit;font-size:11px;margin:2px 0;padding:1px 8px;border:1px solid #999;border-radius:8px;background:#fff;
+cursor:pointer}
+#v3d{position:fixed;inset:0;background:#f6f6f4;z-index:10;display:flex;flex-direction:column}
+#v3d[hidden]{display:none} #v3d canvas{flex:1;width:100%;min-height:0;touch-action:none;cursor:grab}
+.v3d-bar{display:flex;gap:8px;align-items:center;padding:6px 10px;border-bottom:1px solid #ddd;background:#fff}
+.v3d-bar button{font:inherit;padding:2px 10px} .v3d-status{color:#a33}
 """
 
 
@@ -140,13 +151,21 @@ def _links(c: Cell) -> str:
     return f'<div class="links">{a}{state}</div>'
 
 
+def _view3d_button(c: Cell) -> str:
+    """A hidden "3D" button carrying the view's meshes; viewer.js shows it and opens the view."""
+    if not c.view3d:
+        return ""
+    attrs = "".join(f' data-{k}="{html.escape(v)}"' for k, v in sorted(c.view3d.items()))
+    return f'<button type="button" class="v3d-open" hidden{attrs}>3D</button>'
+
+
 def _cell(c: Cell, tile_size: tuple[int, int]) -> str:
     if c.problem:
         return f'<div class="missing">{html.escape(c.problem)}</div>{_links(c)}'
     w, h = tile_size
     alt = f"{c.garment} on {c.target}, frame {c.frame}: source, refit, heat map"
     return (f'<div class="cell"><a href="{html.escape(c.detail)}"><img src="{html.escape(c.tile)}" width="{w}" '
-            f'height="{h}" alt="{html.escape(alt)}"></a>{_badges(c)}{_links(c)}</div>')
+            f'height="{h}" alt="{html.escape(alt)}"></a>{_badges(c)}{_view3d_button(c)}{_links(c)}</div>')
 
 
 def _legend(heat: str, heat_label: str) -> str:
@@ -155,7 +174,7 @@ def _legend(heat: str, heat_label: str) -> str:
     return (f'<p>Tiles: source fit | refit | {html.escape(heat_label)} '
             f'<span class="legend" style="background:linear-gradient(to right,{stops})"></span> '
             f'0 to the garment\'s gate{inside}. Click a tile for front, side and back views with both '
-            f'heat maps.</p>')
+            f'heat maps; <i>3D</i> turns the refit around on its body (drag, wheel; keys s, h, b).</p>')
 
 
 def _figure_row(intro: str, figures: list[tuple[str, str, str, str]]) -> str:
@@ -236,6 +255,8 @@ def write_page(path, *, title: str, config: str, refits_dir: str, sections: list
             parts.append(f"<tr><th>{e(t)}</th>" + "".join(
                 f"<td>{_cell(by_frame[f], tile_size) if f in by_frame else ''}</td>" for f in s.frames) + "</tr>")
         parts.append("</table>")
+    if any(c.view3d for c in cells):
+        parts.append(f'<script src="{VIEWER_SCRIPT}"></script>')
     parts.append("</body></html>\n")
     text = "".join(parts)
     write_text_atomic(path, text)

@@ -9,7 +9,7 @@ import numpy as np
 
 from refit_pipeline.render import RayScene, contact_sheet, heat_colors
 
-__all__ = ["HEAT_METRICS", "GARMENT_COLORS", "SKIN", "INSIDE", "garment_bounds", "heat_values", "GarmentScene",
+__all__ = ["HEAT_METRICS", "GARMENT_COLORS", "SKIN", "INSIDE", "garment_bounds", "heat_rgb", "heat_values", "GarmentScene",
            "tile", "strip", "detail_sheet", "DETAIL_ROWS"]
 
 SKIN = (0.87, 0.72, 0.60)
@@ -46,7 +46,8 @@ def heat_values(quality, metric: str) -> np.ndarray:
     raise ValueError(f"unknown heat metric {metric!r}; expected one of {', '.join(HEAT_METRICS)}")
 
 
-def _heat_rgb(quality, metric: str, vmax: float) -> np.ndarray:
+def heat_rgb(quality, metric: str, vmax: float) -> np.ndarray:
+    """(n, 3) float colours of ``metric`` from 0 (blue) to ``vmax`` (red); magenta inside the body (gap)."""
     rgb = heat_colors(heat_values(quality, metric), 0.0, vmax)
     if metric == "gap":
         rgb[quality.inside] = INSIDE
@@ -87,7 +88,7 @@ class GarmentScene:
         if kind not in self._colors:
             if self.quality is None:
                 raise ValueError(f"a {kind!r} heat map needs the refit's quality")
-            self._colors[kind] = [BODY_UNDER_HEAT, _heat_rgb(self.quality, kind, self.heat_max[kind])]
+            self._colors[kind] = [BODY_UNDER_HEAT, heat_rgb(self.quality, kind, self.heat_max[kind])]
         return self.scene.render(view, width=width, height=height, bounds=self.bounds, margin=0.0,
                                  colors=self._colors[kind])
 
