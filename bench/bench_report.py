@@ -151,7 +151,7 @@ def main(argv=None) -> int:
         "Each refit renders 11 views from one BVH (tile: refit + heat map; sheet: 3 views x shaded, gap and "
         "distortion maps); the source views are rendered once per garment and frame and shared by all "
         "targets. One primary ray per pixel, no anti-aliasing. PNGs are written without `optimize` "
-        "(4x faster to encode, ~3 % larger). The 3D views' meshes: one file per body and frame, per garment "
+        "(4x faster to encode, ~3 % larger). The 3D views' meshes: one file per body (every frame), per garment "
         "its source (every frame) and one per target (every frame, with the heat map), each a binary glTF "
         "(16-bit positions) gzipped into a script (docs/REPORT.md, \"3D views\").",
         "",

@@ -26,15 +26,17 @@ import traceback
 
 import click
 
-from refit_pipeline.errors import ConfigError, InputError, RefitError
-
-EXIT_OK = 0
-EXIT_VALIDATION = 1
-EXIT_USAGE = 2
-EXIT_INPUT = 3
-EXIT_INTERNAL = 4
-EXIT_INCOMPLETE = 5
-EXIT_INTERRUPTED = 130
+from refit_pipeline.errors import (
+    EXIT_INCOMPLETE,
+    EXIT_INPUT,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    ConfigError,
+    InputError,
+    RefitError,
+)
 
 PROGRESS_CHOICES = ["auto", "bar", "plain", "openjd", "none"]
 EXECUTORS = ["local", "dask"]

@@ -9,9 +9,14 @@ pickled with the failure) and is never guessed from a class name.
 
 from __future__ import annotations
 
-EXIT_USAGE = 2
-EXIT_INPUT = 3
-EXIT_INTERNAL = 4
+# the exit codes of every command (README "Exit codes"); declared here only
+EXIT_OK = 0
+EXIT_VALIDATION = 1  # validate: a check failed
+EXIT_USAGE = 2  # a bad config, option or argument
+EXIT_INPUT = 3  # a bad input asset
+EXIT_INTERNAL = 4  # a bug, a crash below Python
+EXIT_INCOMPLETE = 5  # assemble / report: some tasks have not run
+EXIT_INTERRUPTED = 130  # Ctrl-C
 
 
 class RefitError(Exception):

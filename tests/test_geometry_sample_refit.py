@@ -33,16 +33,11 @@ def _garment(name: str, frame: int):
 
 
 def _assert_settled(r, what: str) -> None:
-    """The convergence record is honest: ``converged`` iff the fixed-point residual is small.
-
-    The residual is one more round without damping or annealing. Not every sample refit
-    reaches it (loose hems and hood edges cycle between bindings; figures in
-    docs/BENCHMARKS.md and issue #14's note), so convergence itself is measured by
-    bench/bench_sample_refits.py, not asserted here; the quality checks below hold for
-    every refit.
-    """
-    assert r.converged == (r.residual < r.tolerance), what
-    assert np.isfinite(r.residual) and r.residual >= 0, what
+    """The refit ends at a fixed point: one more round without damping or annealing would move
+    no point by more than 1.5 tolerances (the refits of this file measure 0.36-0.94; a margin so that
+    round-off on another CPU cannot flip it). Refits that do not get there (loose hems and
+    hood edges cycling between bindings) are measured by bench/bench_sample_refits.py."""
+    assert np.isfinite(r.residual) and 0 <= r.residual < 1.5 * r.tolerance, f"{what}: {r.residual / r.tolerance:.2f} tol"
 
 
 @pytest.mark.parametrize("garment, source, frame, targets", [

@@ -131,17 +131,6 @@ def code_version() -> str:
     return h.hexdigest()[:16]
 
 
-def layer_files(stage_path: str) -> list[str]:
-    """Real paths of every layer a stage uses (root, sublayers, references, payloads).
-
-    Found by the isolated pre-flight reader (:mod:`.preflight`): a file that crashes the
-    USD parser fails its tasks here instead of taking the process down.
-    """
-    from refit_pipeline.pipeline import preflight
-
-    return preflight.layer_files(stage_path)
-
-
 def inputs_digest(stage_paths: list[str]) -> str:
     """Hash of the bytes of every layer used by the given stages."""
     # content only, not paths: moving a project does not invalidate its outputs
@@ -151,7 +140,12 @@ def inputs_digest(stage_paths: list[str]) -> str:
 
 @lru_cache(maxsize=None)
 def _cached_layer_files(stage_path: str) -> tuple[str, ...]:
-    return tuple(layer_files(stage_path))
+    """Real paths of every layer a stage uses (root, sublayers, references, payloads), read by
+    the isolated pre-flight (:mod:`.preflight`): a file that crashes the USD parser fails its
+    tasks there instead of taking the process down."""
+    from refit_pipeline.pipeline import preflight
+
+    return tuple(preflight.layer_files(stage_path))
 
 
 # -- convergence -------------------------------------------------------------------------------
@@ -287,7 +281,6 @@ class Manifest:
             write_text_atomic(self.path, text)
 
 
-_dir_lock = directory_lock  # the name this module used before files.directory_lock
 
 
 # -- planning ----------------------------------------------------------------------------------
@@ -387,7 +380,7 @@ OUTPUT_SUBDIRS = ("tasks", "records")
 def input_files(plan: Plan) -> set[str]:
     """Real paths of every stage the config names (used by the plan or not) and of their layers.
 
-    The layers are the pre-flight's (:func:`layer_files`, cached): no stage is read again.
+    The layers are the pre-flight's (:func:`_cached_layer_files`): no stage is read again.
     An unreadable stage contributes its own path only.
     """
     cfg = plan.config

@@ -135,6 +135,7 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
         title = f"Refit report: {Path(config).stem}"
         if any(c.view3d for c in cells):
             shutil.copyfile(Path(__file__).with_name("viewer.js"), tmp / VIEWER_SCRIPT)
+            _write_bodies(tmp, [p[3] for p in parts])
         write_page(tmp / "index.html", title=title, config=str(config), refits_dir=os.path.relpath(plan.out_dir, out),
                    sections=sections, worst=worst_cells, heat=heat, heat_label=HEAT_METRICS[heat][0],
                    tile_size=(3 * tile_width + 4, 2 * tile_width), strip_width=900, version=__version__)
@@ -207,10 +208,11 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
         log.warning("report: %s: %s", unit, exc)
         return [GarmentSection(g, plan.sources[unit], unit, ["?"], [
             Cell(g, t.target, "?", problem=f"cannot read the inputs: {exc}") for t in tasks])
-            for g in tasks[0].garments], 0, 0.0
+            for g in tasks[0].garments], 0, 0.0, {}
     up_to_date = {t.target: plan.manifest.is_up_to_date(t) for t in tasks}
     garment_order = list(cfg.model.garments)
     sections, images, render_s = [], 0, 0.0
+    bodies: dict = {}  # character -> (triangles, {frame label: points}) for the 3D views' body files
     for g in data.garments:
         spec = cfg.model.garments[g]
         limits = {k: getattr(spec.quality, k) for k in METRICS}
@@ -261,13 +263,11 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 tr = time.perf_counter()
                 refit_shapes.setdefault(r.target, []).append(
                     Shape(label, r.points, heat_rgb(r.quality, job.heat, heat_max[job.heat])))
+                for character, points in ((r.target, r.body_points), (data.source, src.body_points)):
+                    bodies.setdefault(character, (data.body_triangles, {}))[1][label] = points
                 cell.view3d = {
-                    "refit": f"{VIEWS_3D}/{g}/{r.target}.js",
-                    "body": _write_mesh(tmp, f"{VIEWS_3D}/bodies/{r.target}_f{label}.js", data.body_triangles,
-                                        [Shape(label, r.body_points)]),
-                    "source": f"{VIEWS_3D}/{g}/source.js",
-                    "source-body": _write_mesh(tmp, f"{VIEWS_3D}/bodies/{data.source}_f{label}.js",
-                                               data.body_triangles, [Shape(label, src.body_points)]),
+                    "refit": f"{VIEWS_3D}/{g}/{r.target}.js", "body": f"{VIEWS_3D}/bodies/{r.target}.js",
+                    "source": f"{VIEWS_3D}/{g}/source.js", "source-body": f"{VIEWS_3D}/bodies/{data.source}.js",
                     "shape": label, "title": f"{g} on {r.target}, frame {label}",
                     "color": " ".join(f"{c:.3f}" for c in color)}
                 render_s += time.perf_counter() - tr
@@ -292,7 +292,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 images += 1
         render_s += time.perf_counter() - tr
         sections.append(section)
-    return sections, images, render_s
+    return sections, images, render_s, bodies
 
 
 VIEWS_3D = "3d"  # the 3D views' folder in the report: viewer.js, bodies/, one folder per garment
@@ -301,8 +301,8 @@ VIEWS_3D = "3d"  # the 3D views' folder in the report: viewer.js, bodies/, one f
 def _write_mesh(tmp: Path, rel: str, triangles, shapes: list, *, replace: bool = False) -> str:
     """Write the payload script ``rel`` (glb of ``shapes``) under ``tmp``; return ``rel``.
 
-    Bodies and source garments are shared by several cells (and work items, in several
-    processes): an existing file is kept, as its bytes would be the same.
+    A source garment is shared by the work items of its unit (in several processes): an
+    existing file is kept, as its bytes would be the same.
     """
     from refit_pipeline.files import write_text_atomic
     from refit_pipeline.report.gltf import glb, payload_script
@@ -311,6 +311,27 @@ def _write_mesh(tmp: Path, rel: str, triangles, shapes: list, *, replace: bool =
     if replace or not path.is_file():
         write_text_atomic(path, payload_script(rel, glb(triangles, shapes)))
     return rel
+
+
+def _write_bodies(tmp: Path, parts: list[dict]) -> None:
+    """One body file per character, every frame any work item showed it in (one index buffer
+    for all of them), from the items' ``{character: (triangles, {label: points})}``."""
+    from refit_pipeline.report.gltf import Shape
+
+    merged: dict = {}
+    for bodies in parts:
+        for character, (triangles, frames) in bodies.items():
+            merged.setdefault(character, (triangles, {}))[1].update(frames)
+
+    def order(label: str):
+        try:
+            return (0, float(label), label)
+        except ValueError:  # "static"
+            return (1, 0.0, label)
+
+    for character, (triangles, frames) in sorted(merged.items()):
+        _write_mesh(tmp, f"{VIEWS_3D}/bodies/{character}.js", triangles,
+                    [Shape(label, frames[label]) for label in sorted(frames, key=order)], replace=True)
 
 
 def _motion_view(data, garment: str, target: str, color, width: int, height: int, tmp: Path, contact_sheet):
@@ -384,7 +405,7 @@ def _playback(data, garment: str, target: str, pictures: dict, tmp: Path, contac
 def _merge_sections(parts) -> list:
     """One section per garment, cells of every target in plan order."""
     merged: dict = {}
-    for sections, _, _ in parts:
+    for sections, *_ in parts:
         for s in sections:
             if s.name not in merged:
                 merged[s.name] = s

@@ -42,7 +42,6 @@ class LayerMetadata:
     end_time_code: float | None = None
 
 
-OutputWriteError = OutputError  # the name this module used before errors.OutputError
 
 
 # {prim path: {time code or None (default value): (n, 3) local-space points}}

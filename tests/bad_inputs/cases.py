@@ -26,7 +26,13 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from synthetic_stages import cube_sphere, write_baked_character, write_garment, write_skel_character
 
-EXIT_VALIDATION, EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL, EXIT_INCOMPLETE = 1, 2, 3, 4, 5
+from refit_pipeline.errors import (
+    EXIT_INCOMPLETE,
+    EXIT_INPUT,
+    EXIT_INTERNAL,
+    EXIT_USAGE,
+    EXIT_VALIDATION,
+)
 
 CONFIG = """\
 version: 1
