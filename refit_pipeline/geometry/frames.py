@@ -103,7 +103,8 @@ def _polar_rotation(h: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(out.T).reshape(g, 3, 3)
 
 
-def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS) -> np.ndarray:
+def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS,
+                     normals: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Per-vertex best rotation from the source body's one-ring to the target's.
 
     Each vertex's fit is summed with its neighbours' ``rings`` times, so a one-ring that
@@ -117,6 +118,8 @@ def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS) ->
         Bodies with the same connectivity.
     rings : int
         0: each vertex's own one-ring only.
+    normals : ((n,3), (n,3)) float, optional
+        The source's and the target's vertex normals, when already known.
 
     Returns
     -------
@@ -133,7 +136,7 @@ def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS) ->
     n = source.n_vertices
     outer = (et[:, :, None] * es[:, None, :]).reshape(-1, 9)
     h = sum_into_i @ outer
-    ns, nt = source.vertex_normals(), target.vertex_normals()
+    ns, nt = normals if normals is not None else (source.vertex_normals(), target.vertex_normals())
     valence = np.bincount(i, minlength=n).astype(float)
     # the normal weighs as much as all ring edges together: align normals first
     h += (nt[:, :, None] * ns[:, None, :] * valence[:, None, None]).reshape(-1, 9)
@@ -327,19 +330,21 @@ def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np
     return np.stack([tan, bit, nrm], axis=2), ok
 
 
-def smooth_normals(body: Mesh, rounds: int = 4) -> np.ndarray:
+def smooth_normals(body: Mesh, rounds: int = 4, normals: np.ndarray | None = None,
+                   areas: np.ndarray | None = None) -> np.ndarray:
     """(n,3) unit vertex normals averaged over ``rounds`` one-ring neighbourhoods.
 
     Displacements follow these normals during rebinding. A body crease (under a breast,
     at an armpit) turns the raw normal by tens of degrees within a centimetre, and a
     garment vertex above it would swing from side to side between rounds; normals smoothed
-    over a few rings turn gently and the loop settles.
+    over a few rings turn gently and the loop settles. ``normals`` and ``areas`` (the
+    body's vertex normals and areas) are used when already known.
     """
-    n = body.vertex_normals()
+    n = body.vertex_normals() if normals is None else normals
     if rounds <= 0:
         return n
     adj = body.topology.vertex_adjacency
-    w = body.vertex_areas()
+    w = body.vertex_areas() if areas is None else areas
     for _ in range(rounds):
         n = n * w[:, None] + adj @ (n * w[:, None])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)

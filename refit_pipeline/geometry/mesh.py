@@ -307,14 +307,25 @@ class Mesh:
 
     def vertex_areas(self) -> np.ndarray:
         """(n,) float: each face's area shared equally by its corners (barycentric areas)."""
-        t = self.topology
-        share = (self.face_areas() / t.face_vertex_counts)[t.corner_face]
-        return np.bincount(t.face_vertex_indices, weights=share, minlength=self.n_vertices)
+        return self._vertex_areas(self.face_areas())
 
     def vertex_normals(self) -> np.ndarray:
         """(n,3) float unit normals: area-weighted average of incident face normals."""
+        return self._vertex_normals(self.face_vector_areas())
+
+    def vertex_normals_and_areas(self) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`vertex_normals`, :meth:`vertex_areas`) from one pass over the faces."""
+        vector_areas = self.face_vector_areas()
+        return self._vertex_normals(vector_areas), self._vertex_areas(np.linalg.norm(vector_areas, axis=1))
+
+    def _vertex_areas(self, face_areas: np.ndarray) -> np.ndarray:
         t = self.topology
-        return _normalize(t.vertex_corners @ self.face_vector_areas()[t.corner_face])
+        share = (face_areas / t.face_vertex_counts)[t.corner_face]
+        return np.bincount(t.face_vertex_indices, weights=share, minlength=self.n_vertices)
+
+    def _vertex_normals(self, face_vector_areas: np.ndarray) -> np.ndarray:
+        t = self.topology
+        return _normalize(t.vertex_corners @ face_vector_areas[t.corner_face])
 
     def triangle_normals(self) -> np.ndarray:
         """(t,3) float unit normals of the fan triangles."""

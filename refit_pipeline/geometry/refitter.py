@@ -449,6 +449,25 @@ RESIDUAL_AFTER_STEP = 4.0
 REVERSAL_FLOOR = 1e-6
 
 
+def _body_surface(body: Mesh, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """((n,3) vertex normals, (n,) vertex areas) of a body pose (``key``: its :func:`.pose_key`),
+    from one pass over its faces, shared by every refit to the pose; read-only."""
+    def build():
+        normals, areas = body.vertex_normals_and_areas()
+        for a in (normals, areas):
+            a.setflags(write=False)
+        return normals, areas
+
+    return _BODY_POSES.get(("surface", key), build)
+
+
+def _require_body_area(body: Mesh, key: str, role: str) -> None:
+    """:func:`_require_area` for a body pose, from its cached vertex areas."""
+    if not (_body_surface(body, key)[1] > 0).any():
+        raise InputError(f"{body.name or 'mesh'}: every face of the {role} has zero area "
+                         "(collapsed to a point or a line)")
+
+
 def _proximity(body: Mesh, key: str | None = None) -> BodyProximity:
     """The closest-point index of a body pose (``key``: its :func:`.pose_key`, if known),
     shared by every refit from or to that pose."""
@@ -508,13 +527,13 @@ class GarmentRefitter:
             raise InputError("no garment given")
         for g in garments:
             _require_area(g, "garment")
-        _require_area(source_body, "source body")
+        self.source_key = pose_key(source_body)
+        _require_body_area(source_body, self.source_key, "source body")
         check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         check_garment_reach(self.garment, source_body)
         self.source = source_body
-        self.source_key = pose_key(source_body)
         self.timings: dict[str, float] = {}
 
         # 1. binding to the source body
@@ -674,11 +693,14 @@ class GarmentRefitter:
         opts = self.options
         t0 = time.perf_counter()
         check_same_connectivity(self.source, target_body)
-        _require_area(target_body, "target body")
-        check_target_scale(self.source, target_body)
         target_key = pose_key(target_body)
-        rotations = _BODY_POSES.get(("rotations", self.source_key, target_key, opts.rotation_rings),
-                                    lambda: vertex_rotations(self.source, target_body, opts.rotation_rings))
+        _require_body_area(target_body, target_key, "target body")
+        check_target_scale(self.source, target_body)
+        rotations = _BODY_POSES.get(
+            ("rotations", self.source_key, target_key, opts.rotation_rings),
+            lambda: vertex_rotations(self.source, target_body, opts.rotation_rings,
+                                     normals=(_body_surface(self.source, self.source_key)[0],
+                                              _body_surface(target_body, target_key)[0])))
         z, d = self.warp(target_body, rotations)
         timings = {"warp": time.perf_counter() - t0}
         tol = opts.tolerance * self.bbox_diagonal
@@ -923,7 +945,8 @@ class _Rebinder:
         key = target_key or pose_key(target_body)
         self.proximity = _proximity(target_body, key)
         self.normals = _BODY_POSES.get(("normals", key, opts.normal_smoothing),
-                                       lambda: smooth_normals(target_body, opts.normal_smoothing))
+                                       lambda: smooth_normals(target_body, opts.normal_smoothing,
+                                                              *_body_surface(target_body, key)))
         if opts.frame_field == "normals":
             field = None  # transport by the smallest rotation between normals alone
         elif opts.frame_field == "target":
