@@ -474,7 +474,7 @@ def export_job(config, fmt, output, chunk_size, threads, command) -> int:
 @cli.command("report", short_help="Render every refit of a config into an offline HTML page.")
 @click.argument("config", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False), metavar="DIR",
-              help="Report folder to write (index.html, report.json, img/, .refit-report): new, empty, or a "
+              help="Report folder to write (index.html, report.json, img/, 3d/, .refit-report): new, empty, or a "
                    "report this tool wrote (replaced). Any other folder, or one holding the config, an input "
                    "stage or the refit outputs, is refused (exit 2).")
 @_garment_filter()
@@ -494,8 +494,8 @@ def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, 
     """Render every refit of CONFIG's outputs and write an offline HTML report.
 
     Per garment: a grid of targets x frames (source fit, refit and heat map side by side,
-    metric badges against the garment's quality gates, links to the USD files), worst
-    targets first, and the worst refits overall at the top.
+    metric badges against the garment's quality gates, a 3D view, links to the USD files),
+    worst targets first, and the worst refits overall at the top.
 
     \b
     Example:
