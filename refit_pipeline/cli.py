@@ -129,13 +129,13 @@ def _frames_option(help_text: str = "Frames, e.g. '1-10,20,30-40:2' (overrides t
 
 
 def _output_dir_option(help_text: str = "The refit output folder (overrides the config's output.directory)."):
-    # --output is its old spelling: on these commands it named a folder, elsewhere -o/--output is a file
+    # --output is accepted too: on these commands it names a folder (elsewhere -o/--output is a file)
     return click.option("--output-dir", "out_dir", cls=_Option, aliases=("--output",), metavar="DIR",
                         type=click.Path(file_okay=False), help=help_text)
 
 
 def _json_option(help_text: str):
-    # a bare --json (the old flag of plan and inspect) means stdout
+    # a bare --json writes to stdout
     return click.option("--json", "json_file", metavar="FILE", is_flag=False, flag_value="-", default=None,
                         type=click.Path(dir_okay=False, allow_dash=True), help=help_text)
 

@@ -436,16 +436,15 @@ _BODY_POSES = PoseCache(size=160)
 
 
 # The fixed-point residual is solved for only once the last step is below this many
-# tolerances: over 324 rounds of the sample refits at tolerances 1e-4 and 5e-4
-# (bench/bench_rounds.py) it was never below tolerance while the step was above 4, and
-# skipping it saves about 40 % of the residual solves.
+# tolerances: with a larger step it has not come out below tolerance on the sample refits,
+# so those solves would be wasted (bench/bench_rounds.py; docs/BENCHMARKS.md, "Tolerance
+# and rounds").
 RESIDUAL_AFTER_STEP = 4.0
 
 # A target "reverses" only if it moved by more than this many tolerances in both rounds:
 # the sign of a dot product of round-off-sized moves (1e-15 of the garment) is noise, and
-# counting it locked vertices at random, so that any change at round-off level (another
-# solver, factor ordering or BLAS) could change which vertices lock: the seated hoodie came
-# out 6.7e-4 of its size apart with CHOLMOD and SuperLU
+# counting it would lock vertices at random, so that any change at round-off level (another
+# solver, factor ordering or BLAS) could change which vertices lock, and the refit with them
 REVERSAL_FLOOR = 1e-6
 
 
@@ -883,7 +882,7 @@ class _RelaxRebindLoop:
         self.t_rebind += time.perf_counter() - t0
         z_free = self.rebinder.target(proposal)
         # a locked vertex keeps the target it had when it locked: closing in on its kept
-        # binding's target at its damped gain took the hoodie 1.5 more rounds for the same fit
+        # binding's target at its damped gain costs rounds and no fit changes for it
         locked = self.rebinder.locked
         z_free[locked] = z[locked]
         dz = z_free - z
