@@ -249,6 +249,7 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
     """
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
+    from refit_pipeline.pipeline.progress import plural
     from refit_pipeline.pipeline.runner import run_plan, run_report, task_status
 
     if executor == "dask" and not scheduler:
@@ -299,8 +300,8 @@ def run(ctx, config, garments, targets, frames, workers, force, dry_run, out_dir
                        scheduler=scheduler, threads=threads)
     _echo_failures(summary.failed)
     logging.getLogger("refit_pipeline").info(
-        "%d ran, %d up to date, %d failed; %d assembly layer%s in %s", len(summary.ran), len(summary.skipped),
-        len(summary.failed), len(summary.assemblies), "s" * (len(summary.assemblies) != 1), plan.out_dir / "garments")
+        "%d ran, %d up to date, %d failed; %s in %s", len(summary.ran), len(summary.skipped),
+        len(summary.failed), plural(len(summary.assemblies), "assembly layer"), plan.out_dir / "garments")
     if json_file:
         _write_json(json_file, run_report(plan, summary, time.perf_counter() - started, summary.exit_code))
     return summary.exit_code
@@ -426,13 +427,14 @@ def assemble_cmd(config, frames, out_dir) -> int:
     from refit_pipeline.pipeline import farm
     from refit_pipeline.pipeline.config import load_config
     from refit_pipeline.pipeline.plan import make_plan
+    from refit_pipeline.pipeline.progress import plural
 
     plan = make_plan(load_config(config), frames=frames, out_dir=out_dir)
     summary = farm.assemble(plan)
     for tid, what in summary.missing.items():
         click.echo(f"error: task {tid} not done: {what}", err=True)
-    logging.getLogger("refit_pipeline").info("%d assembly layer%s in %s (%d targets joined from frame chunks)",
-                                            len(summary.assemblies), "s" * (len(summary.assemblies) != 1),
+    logging.getLogger("refit_pipeline").info("%s in %s (%d targets joined from frame chunks)",
+                                            plural(len(summary.assemblies), "assembly layer"),
                                             plan.out_dir / "garments", len(summary.chunked))
     return EXIT_INCOMPLETE if summary.missing else EXIT_OK
 

@@ -13,6 +13,7 @@ from .binding import closest_points
 from .mesh import Mesh
 
 __all__ = [
+    "edge_length_ratios",
     "edge_length_distortion",
     "area_distortion",
     "dihedral_change",
@@ -26,13 +27,21 @@ __all__ = [
 ]
 
 
-def edge_length_distortion(garment: Mesh, points: np.ndarray) -> np.ndarray:
-    """(e,) float: |l / l0 - 1| for every mesh edge (0 = edge spans kept)."""
-    e = garment.topology.edges
-    l0 = np.linalg.norm(garment.points[e[:, 1]] - garment.points[e[:, 0]], axis=1)
+def edge_length_ratios(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(e,) float64: each edge's length in ``points`` over its length in ``rest`` ((n, 3) each;
+    ``edges`` (e, 2) int); edges of zero rest length are left out."""
+    rest = np.asarray(rest, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    l0 = np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1)
     l1 = np.linalg.norm(points[e[:, 1]] - points[e[:, 0]], axis=1)
     ok = l0 > 0
-    return np.abs(l1[ok] / l0[ok] - 1.0)
+    return l1[ok] / l0[ok]
+
+
+def edge_length_distortion(garment: Mesh, points: np.ndarray) -> np.ndarray:
+    """(e,) float: |l / l0 - 1| for every mesh edge (0 = edge spans kept)."""
+    return np.abs(edge_length_ratios(garment.points, points, garment.topology.edges) - 1.0)
 
 
 def area_distortion(garment: Mesh, points: np.ndarray) -> np.ndarray:

@@ -417,13 +417,15 @@ def _require_finite(points: np.ndarray, target_body: Mesh) -> None:
                          f"({bad} vertices; degenerate input geometry)")
 
 
-def _require_area(mesh: Mesh, role: str) -> None:
+def _require_area(mesh: Mesh, role: str, vertex_areas: np.ndarray | None = None) -> None:
     """Refuse a mesh whose faces all have zero area: it has collapsed to a point or a line.
 
     Single zero-area faces are fine (posed garments have a few); with none of positive
-    area there is no surface to bind to or to keep the shape of.
+    area there is no surface to bind to or to keep the shape of. ``vertex_areas``: the
+    mesh's, when already known (a body pose's, :func:`_body_surface`).
     """
-    if not (mesh.face_areas() > 0).any():
+    areas = mesh.face_areas() if vertex_areas is None else vertex_areas
+    if not (areas > 0).any():
         raise InputError(f"{mesh.name or 'mesh'}: every face of the {role} has zero area "
                          "(collapsed to a point or a line)")
 
@@ -458,13 +460,6 @@ def _body_surface(body: Mesh, key: str) -> tuple[np.ndarray, np.ndarray]:
         return normals, areas
 
     return _BODY_POSES.get(("surface", key), build)
-
-
-def _require_body_area(body: Mesh, key: str, role: str) -> None:
-    """:func:`_require_area` for a body pose, from its cached vertex areas."""
-    if not (_body_surface(body, key)[1] > 0).any():
-        raise InputError(f"{body.name or 'mesh'}: every face of the {role} has zero area "
-                         "(collapsed to a point or a line)")
 
 
 def _proximity(body: Mesh, key: str | None = None) -> BodyProximity:
@@ -527,7 +522,7 @@ class GarmentRefitter:
         for g in garments:
             _require_area(g, "garment")
         self.source_key = pose_key(source_body)
-        _require_body_area(source_body, self.source_key, "source body")
+        _require_area(source_body, "source body", _body_surface(source_body, self.source_key)[1])
         check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
@@ -693,7 +688,7 @@ class GarmentRefitter:
         t0 = time.perf_counter()
         check_same_connectivity(self.source, target_body)
         target_key = pose_key(target_body)
-        _require_body_area(target_body, target_key, "target body")
+        _require_area(target_body, "target body", _body_surface(target_body, target_key)[1])
         check_target_scale(self.source, target_body)
         rotations = _BODY_POSES.get(
             ("rotations", self.source_key, target_key, opts.rotation_rings),

@@ -14,9 +14,14 @@ MODES = ("auto", "bar", "plain", "openjd", "none")
 UNFINISHED = 0.99  # the largest share of a task not finished yet (its frames refit, its files not written)
 
 
+def plural(n: int, noun: str) -> str:
+    """'1 frame', '3 frames'."""
+    return f"{n} {noun}{'s' * (n != 1)}"
+
+
 def frames_text(n: int) -> str:
     """'1 frame', '3 frames'."""
-    return f"{n} frame{'s' * (n != 1)}"
+    return plural(n, "frame")
 
 
 class Progress:

@@ -27,13 +27,9 @@ def edge_distortion_p95(rests: list[np.ndarray], points: list[np.ndarray], edges
         median leaves out the overall change of size (a child's shirt is smaller, not
         distorted). 0 for a garment without edges.
     """
-    ratios = []
-    for rest, pts, e in zip(rests, points, edges):
-        rest, pts = np.asarray(rest, dtype=np.float64), np.asarray(pts, dtype=np.float64)
-        e = np.asarray(e, dtype=np.int64).reshape(-1, 2)
-        l0 = np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1)
-        l1 = np.linalg.norm(pts[e[:, 1]] - pts[e[:, 0]], axis=1)
-        ratios.append(l1[l0 > 0] / l0[l0 > 0])
+    from refit_pipeline.geometry.metrics import edge_length_ratios
+
+    ratios = [edge_length_ratios(rest, pts, e) for rest, pts, e in zip(rests, points, edges)]
     r = np.concatenate(ratios) if ratios else np.zeros(0)
     if not r.size:
         return 0.0

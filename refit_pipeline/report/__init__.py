@@ -191,7 +191,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     from refit_pipeline.report.gltf import Shape
     from refit_pipeline.report.page import METRICS, Cell, GarmentSection
     from refit_pipeline.report.pictures import (GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet,
-                                                heat_rgb, skinned_sheet, strip, tile)
+                                                skinned_sheet, strip, tile)
 
     if plan is None:  # in a worker process
         plan = make_plan(load_config(job.config), garments=job.garments, targets=job.targets, frames=job.frames,
@@ -212,7 +212,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     up_to_date = {t.target: plan.manifest.is_up_to_date(t) for t in tasks}
     garment_order = list(cfg.model.garments)
     sections, images, render_s = [], 0, 0.0
-    bodies: dict = {}  # character -> (triangles, {frame label: points}) for the 3D views' body files
+    bodies: dict = {}  # character -> (triangles, {frame: points}) for the 3D views' body files
     for g in data.garments:
         spec = cfg.model.garments[g]
         limits = {k: getattr(spec.quality, k) for k in METRICS}
@@ -261,10 +261,9 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 images += 3
                 cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"
                 tr = time.perf_counter()
-                refit_shapes.setdefault(r.target, []).append(
-                    Shape(label, r.points, heat_rgb(r.quality, job.heat, heat_max[job.heat])))
+                refit_shapes.setdefault(r.target, []).append(Shape(label, r.points, scene.heat_colors(job.heat)))
                 for character, points in ((r.target, r.body_points), (data.source, src.body_points)):
-                    bodies.setdefault(character, (data.body_triangles, {}))[1][label] = points
+                    bodies.setdefault(character, (data.body_triangles, {}))[1][r.frame] = points
                 cell.view3d = {
                     "refit": f"{VIEWS_3D}/{g}/{r.target}.js", "body": f"{VIEWS_3D}/bodies/{r.target}.js",
                     "source": f"{VIEWS_3D}/{g}/source.js", "source-body": f"{VIEWS_3D}/bodies/{data.source}.js",
@@ -314,24 +313,19 @@ def _write_mesh(tmp: Path, rel: str, triangles, shapes: list, *, replace: bool =
 
 
 def _write_bodies(tmp: Path, parts: list[dict]) -> None:
-    """One body file per character, every frame any work item showed it in (one index buffer
-    for all of them), from the items' ``{character: (triangles, {label: points})}``."""
+    """One body file per character, every frame any work item showed it in, in time order (one
+    index buffer for all of them), from the items' ``{character: (triangles, {frame: points})}``
+    (frame None: a static garment's bind pose, last)."""
     from refit_pipeline.report.gltf import Shape
 
     merged: dict = {}
     for bodies in parts:
         for character, (triangles, frames) in bodies.items():
             merged.setdefault(character, (triangles, {}))[1].update(frames)
-
-    def order(label: str):
-        try:
-            return (0, float(label), label)
-        except ValueError:  # "static"
-            return (1, 0.0, label)
-
     for character, (triangles, frames) in sorted(merged.items()):
+        times = sorted(frames, key=lambda t: (t is None, t or 0.0))
         _write_mesh(tmp, f"{VIEWS_3D}/bodies/{character}.js", triangles,
-                    [Shape(label, frames[label]) for label in sorted(frames, key=order)], replace=True)
+                    [Shape(_frame_label(t), frames[t]) for t in times], replace=True)
 
 
 def _motion_view(data, garment: str, target: str, color, width: int, height: int, tmp: Path, contact_sheet):

@@ -105,16 +105,17 @@ def _read_variant_points(assembly: Path, root: str, variant_set: str, variant: s
     return {t: (pts, skinned.get(t)) for t, pts in posed.items()}, ""
 
 
-def _motion(assembly: Path, data, garment: str, variant_set: str, variant: str, info, body):
-    """The skinned refit posed through the target's animation (:mod:`refit_pipeline.validate.motion`),
-    or None when UsdSkel cannot pose it (validate reports why)."""
+def _motion(assembly: Path, data, garment: str, variant_set: str, variant: str, info, body, posed: dict):
+    """The skinned refit posed through the target's animation (:mod:`refit_pipeline.validate.motion`;
+    ``posed``: {time: points} UsdSkel gave at the refit frames), or None when UsdSkel cannot pose
+    it (validate reports why)."""
     from refit_pipeline.usd.layers import variant_selection_layer
     from refit_pipeline.usd.stage import open_stage
     from refit_pipeline.validate.motion import range_of_motion
 
     stage = open_stage(assembly, variant_selection_layer(data.roots[garment], variant_set, variant))
     try:
-        return range_of_motion(stage, info[0], body, 2 if data.units.up_axis == "Z" else 1, info[2])
+        return range_of_motion(stage, info[0], body, 2 if data.units.up_axis == "Z" else 1, info[2], posed)
     except InputError as exc:
         log.warning("report: %s on %s: %s", garment, variant, exc)
         return None
@@ -200,9 +201,10 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
                                         info[g][0], data.times) for g in names}
         for g in names:
             frames, problem = read[g]
-            if not problem and any(skinned is not None for _, skinned in frames.values()):
+            posed = {t: skinned for t, (_, skinned) in frames.items() if skinned is not None}
+            if not problem and posed:
                 result.motion[(g, task.target)] = _motion(plan.assembly_file(g), data, g, variant_set, task.target,
-                                                          info[g], target)
+                                                          info[g], target, posed)
         tprox = None
         for t in data.times:
             body = target.mesh(t)

@@ -84,11 +84,17 @@ class GarmentScene:
             self._shots[key] = self._render(kind, view, width, height)
         return self._shots[key]
 
-    def _render(self, kind: str, view: str, width: int, height: int) -> np.ndarray:
+    def heat_colors(self, kind: str) -> np.ndarray:
+        """(n, 3) float per-vertex colours of the garment's ``kind`` heat map (computed once)."""
         if kind not in self._colors:
             if self.quality is None:
                 raise ValueError(f"a {kind!r} heat map needs the refit's quality")
             self._colors[kind] = [BODY_UNDER_HEAT, heat_rgb(self.quality, kind, self.heat_max[kind])]
+        return self._colors[kind][1]
+
+    def _render(self, kind: str, view: str, width: int, height: int) -> np.ndarray:
+        if kind != "shaded":
+            self.heat_colors(kind)
         return self.scene.render(view, width=width, height=height, bounds=self.bounds, margin=0.0,
                                  colors=self._colors[kind])
 

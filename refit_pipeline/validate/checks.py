@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from refit_pipeline.geometry.mesh import Topology, polygon_vector_areas
+from refit_pipeline.geometry.metrics import edge_length_ratios
 
 __all__ = [
     "topology_problems",
@@ -198,12 +199,7 @@ def edge_distortion(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> 
     -------
     (e,) float64; zero-length rest edges are left out.
     """
-    rest = np.asarray(rest, dtype=np.float64)
-    points = np.asarray(points, dtype=np.float64)
-    l0 = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
-    l1 = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
-    keep = l0 > 0
-    r = l1[keep] / l0[keep]
+    r = edge_length_ratios(rest, points, edges)
     if r.size == 0:
         return r
     med = float(np.median(r))
@@ -213,12 +209,8 @@ def edge_distortion(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> 
 def edge_stretch(rest: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """(e,) float64 ``|l / l_rest - 1|`` per edge (zero-length rest edges left out): how much
     posing a skinned garment stretches or squashes it against its rest shape."""
-    rest = np.asarray(rest, dtype=np.float64)
-    points = np.asarray(points, dtype=np.float64)
-    l0 = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
-    l1 = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
-    keep = l0 > 0
-    return np.abs(l1[keep] / l0[keep] - 1.0)
+    return np.abs(edge_length_ratios(rest, points, edges) - 1.0)
+
 
 
 @dataclass

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MotionFrame", "RangeOfMotion", "range_of_motion"]
+__all__ = ["MotionFrame", "RangeOfMotion", "animation_times", "range_of_motion"]
 
 METRICS = ("inside", "depth", "stretch")
 
@@ -41,7 +41,13 @@ class RangeOfMotion:
         return max(self.frames, key=lambda f: getattr(f, metric), default=None)
 
 
-def range_of_motion(stage, prims: list[str], body, up: int, edges: np.ndarray) -> RangeOfMotion:
+def animation_times(body) -> list[float]:
+    """The garment time codes of every time sample of ``body``'s animation (execute._Body)."""
+    return [t / body.time_scale for t in body.evaluator.time_samples()]
+
+
+def range_of_motion(stage, prims: list[str], body, up: int, edges: np.ndarray,
+                    posed: dict | None = None) -> RangeOfMotion:
     """Pose the skinned ``prims`` of ``stage`` (their ``points`` are the rest shape) through every
     time sample of ``body``'s animation.
 
@@ -52,6 +58,9 @@ def range_of_motion(stage, prims: list[str], body, up: int, edges: np.ndarray) -
     body : the target's opened body (:func:`refit_pipeline.pipeline.execute.open_body`)
     up : the up axis index (1 for Y, 2 for Z), for the body's height
     edges : (e, 2) int edges of the concatenated garment
+    posed : {time: (n, 3) world points}, optional
+        The garment already posed by UsdSkel at some of the :func:`animation_times` (the
+        caller's own checks); the others are posed here.
 
     Returns
     -------
@@ -65,7 +74,7 @@ def range_of_motion(stage, prims: list[str], body, up: int, edges: np.ndarray) -
     from pxr import Usd
 
     out = RangeOfMotion(body=body)
-    times = [t / body.time_scale for t in body.evaluator.time_samples()]
+    times = animation_times(body)
     if not times:
         return out
     rest = []
@@ -75,10 +84,14 @@ def range_of_motion(stage, prims: list[str], body, up: int, edges: np.ndarray) -
         rest.append(apply_matrix(pts, local_to_world(prim, Usd.TimeCode.Default())))
     rest = np.concatenate(rest)
     inside_at_bind = points_inside(body.mesh(None), rest)  # tucked in as bound: not the rig's doing
-    per_prim = [skinned_world_points(stage, p, times) for p in prims]
+    posed = dict(posed or {})
+    missing = [t for t in times if t not in posed]
+    if missing:
+        per_prim = [skinned_world_points(stage, p, missing) for p in prims]
+        posed.update({t: np.concatenate([pp[t] for pp in per_prim]) for t in missing})
     prox = None
     for t in times:
-        pts = np.concatenate([pp[t] for pp in per_prim])
+        pts = posed[t]
         bmesh = body.mesh(t)
         height = float(np.ptp(bmesh.points[:, up]))
         inside = points_inside(bmesh, pts) & ~inside_at_bind

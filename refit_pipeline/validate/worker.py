@@ -465,8 +465,8 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
         src_ctx.add(PRIMS, FAIL, message=f"cannot read the modelled garment on its source body: {_one_line(exc)}")
         return src_ctx.results, {}
     offsets = np.cumsum([0] + [topo[str(m.GetPath())].num_points for m in meshes])
-    edges = np.concatenate([checks.unique_edges(topo[str(m.GetPath())].counts, topo[str(m.GetPath())].indices) + off
-                            for m, off in zip(meshes, offsets[:-1])])
+    mesh_edges = {p: checks.unique_edges(t.counts, t.indices) for p, t in topo.items()}
+    edges = _joined_edges([str(m.GetPath()) for m in meshes], topo, mesh_edges)
     results = list(src_ctx.results)
     if Path(assembly).is_file():
         results.extend(output_layer_checks(assembly, job["subject"]))
@@ -490,7 +490,8 @@ def output_job(job: dict) -> tuple[list[CheckResult], dict]:
         _convergence_check(ctx, _recorded_convergence(a_stage, root, [str(m.GetPath()) for m in meshes]), root,
                            frames)
         body = _body(target, units, tcps, ctx)
-        _skin_checks(ctx, a_stage, root, [str(m.GetPath()) for m in meshes], frames, body, units, gates, topo)
+        _skin_checks(ctx, a_stage, root, [str(m.GetPath()) for m in meshes], frames, body, units, gates, topo,
+                     mesh_edges)
         for t in frames:
             frame = _fmt_time(t)
             parts, ok = [], True
@@ -559,8 +560,14 @@ def _world_of(prim, attr, t):
     return apply_matrix(pts, local_to_world(prim, _tc(t)))
 
 
+def _joined_edges(paths: list[str], topo: dict, mesh_edges: dict) -> np.ndarray:
+    """(e, 2) int edges of the meshes ``paths`` concatenated in that order."""
+    offsets = np.cumsum([0] + [topo[p].num_points for p in paths])
+    return np.concatenate([mesh_edges[p] + off for p, off in zip(paths, offsets[:-1])])
+
+
 def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: list, body, units, gates,
-                 topo: dict) -> None:
+                 topo: dict, mesh_edges: dict) -> None:
     """Skinned refits only (meshes with refit:posedPoints): UsdSkel reads the skin back
     (skinning query valid, joint indices in range, weights finite, >= 0, summing to 1), the
     skinned garment in each pose lands near that pose's refit (% of the body height), and
@@ -568,17 +575,20 @@ def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: l
     from refit_pipeline.errors import InputError
     from refit_pipeline.geometry.skinning import posed_agreement
     from refit_pipeline.usd.skinning import POSED_POINTS, skinned_world_points, validate_joint_influences
+    from refit_pipeline.validate.motion import animation_times
 
     skinned = [p for p in mesh_paths if a_stage.GetPrimAtPath(p) and a_stage.GetPrimAtPath(p).GetAttribute(POSED_POINTS)]
     if not skinned:
         return
     timed = [t for t in frames if t is not None]
-    skin_pts, refit_pts = {t: [] for t in timed}, {t: [] for t in timed}
+    # UsdSkel poses each prim once, at the refit frames and at the animation's (range of motion)
+    posing = sorted(set(timed) | set(animation_times(body))) if body is not None else timed
+    skin_pts, refit_pts = {t: [] for t in posing}, {t: [] for t in timed}
     for p in skinned:
         prim = a_stage.GetPrimAtPath(p)
         problems = validate_joint_influences(prim)
         try:
-            evaluated = skinned_world_points(a_stage, p, timed) if not problems else {}
+            evaluated = skinned_world_points(a_stage, p, posing) if not problems else {}
         except InputError as exc:
             problems.append(_one_line(exc))
         if problems:
@@ -587,33 +597,33 @@ def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: l
         k = prim.GetAttribute("primvars:skel:jointWeights").GetMetadata("elementSize")
         ctx.add(SKIN_WEIGHTS, PASS, prim=p, message=f"UsdSkel skinning query valid, {k} influences per vertex")
         attr = prim.GetAttribute(POSED_POINTS)
-        for t in timed:
+        for t in posing:
             skin_pts[t].append(evaluated[t])
+        for t in timed:
             refit_pts[t].append(_world_of(prim, attr, t))
     if body is None:
         return
+    skin_pts = {t: np.concatenate(parts) for t, parts in skin_pts.items()}
     up = 2 if units.up_axis == "Z" else 1
     lim = gates["skin_agreement_p95_percent"]
     for t in timed:
         height = float(np.ptp(body.mesh(t).points[:, up]))
-        a = posed_agreement(np.concatenate(skin_pts[t]), np.concatenate(refit_pts[t]), height)
+        a = posed_agreement(skin_pts[t], np.concatenate(refit_pts[t]), height)
         ctx.add(SKIN_AGREEMENT, FAIL if a["p95_percent"] > lim else PASS, prim=root, frame=_fmt_time(t),
                 message=f"skinned vs per-pose refit: mean {a['mean_percent']:.3f} %, p95 {a['p95_percent']:.3f} % "
                         f"of the body height (limit {lim:g} %)", value=a["p95_percent"], limit=lim)
-    _range_of_motion(ctx, a_stage, root, skinned, body, up, gates, topo)
+    _range_of_motion(ctx, a_stage, root, skinned, body, up, gates, _joined_edges(skinned, topo, mesh_edges),
+                     skin_pts)
 
 
-def _range_of_motion(ctx: _Ctx, a_stage, root: str, skinned: list[str], body, up: int, gates, topo: dict) -> None:
-    """The skinned garment posed through the target's own animation (:mod:`.motion`), the worst
-    frame of each figure gated: new inside vertices, their depth, the edge stretch."""
-    from refit_pipeline.validate import checks
+def _range_of_motion(ctx: _Ctx, a_stage, root: str, skinned: list[str], body, up: int, gates, edges: np.ndarray,
+                     posed: dict) -> None:
+    """The skinned garment posed through the target's own animation (:mod:`.motion`; ``posed``:
+    {time: points} UsdSkel already gave), the worst frame of each figure gated: new inside
+    vertices, their depth, the edge stretch."""
     from refit_pipeline.validate.motion import range_of_motion
 
-    edges, off = [], 0
-    for p in skinned:
-        edges.append(checks.unique_edges(topo[p].counts, topo[p].indices) + off)
-        off += topo[p].num_points
-    motion = range_of_motion(a_stage, skinned, body, up, np.concatenate(edges))
+    motion = range_of_motion(a_stage, skinned, body, up, edges, posed)
     if not motion.frames:
         ctx.add(ROM_INSIDE, SKIP, prim=root, message="the target body has no animation to pose the garment through")
         return
