@@ -17,7 +17,7 @@ gap error |distance to the target body - distance to the source body| and new in
 
 Usage::
 
-    python bench/bench_vs_blender.py [--garments tshirt,hoodie,jeans,skirt] [--frames 1,4]
+    python bench/bench_vs_blender.py [--garments tshirt,hoodie,jeans,skirt,tshirt_lowpoly,skirt_lowpoly] [--frames 1,4]
         [--targets child,heavy_adult,elder] [--json out.json] [--benchmarks docs/BENCHMARKS.md --plot docs/x.png]
 """
 
@@ -42,7 +42,8 @@ from refit_pipeline.geometry.stencils import one_ring_stencils
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = ROOT / "sample_assets"
-SOURCE = {"tshirt": "adult_male", "hoodie": "adult_male", "jeans": "adult_male", "skirt": "adult_female"}
+SOURCE = {"tshirt": "adult_male", "hoodie": "adult_male", "jeans": "adult_male", "skirt": "adult_female",
+          "tshirt_lowpoly": "adult_male", "skirt_lowpoly": "adult_female"}
 
 
 def load(path: Path, prim: str, frame: int):
@@ -195,7 +196,7 @@ def plot(info, path) -> None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--garments", default="tshirt,hoodie,jeans,skirt")
+    ap.add_argument("--garments", default=",".join(SOURCE))
     ap.add_argument("--frames", default="1,4")
     ap.add_argument("--targets", default="child,heavy_adult,elder")
     ap.add_argument("--json", default=None)
