@@ -71,11 +71,11 @@ from sequence import Character, rigged_sequence  # noqa: E402  (the sample anima
 
 
 def _forget_body_poses() -> None:
-    """Empty the engine's per-pose caches (rotations, closest-point indices, frame fields, ray scenes)."""
-    from refit_pipeline.geometry import frames, rays, refitter  # noqa: PLC0415
+    """Empty the engine's per-pose caches (rotations, closest-point indices, frame fields, ray
+    scenes; also the solver's symbolic analyses, redone once per method)."""
+    from refit_pipeline.geometry import clear_caches  # noqa: PLC0415
 
-    for cache in (refitter._BODY_POSES, frames._FIELDS, rays._RAYS):
-        cache.clear()
+    clear_caches()
 
 
 def near_binding(kept, closest, body: Mesh, points: np.ndarray, slack: float):

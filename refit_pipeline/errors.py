@@ -9,6 +9,8 @@ pickled with the failure) and is never guessed from a class name.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 # the exit codes of every command (README "Exit codes"); declared here only
 EXIT_OK = 0
 EXIT_VALIDATION = 1  # validate: a check failed
@@ -45,6 +47,11 @@ class ConfigError(RefitError):
     exit_code = EXIT_USAGE
 
 
+class OptionsError(ConfigError, ValueError):
+    """An engine option out of range (:class:`~refit_pipeline.RefitOptions`): a usage error
+    (exit code 2), and a ``ValueError`` for callers that catch one."""
+
+
 class OutputError(RefitError, OSError):
     """An output file or folder cannot be written: full disk, read-only folder, a file in
     the way (exit code 4). The message names the path; nothing partial is left there."""
@@ -57,39 +64,23 @@ def exit_code_of(exc: BaseException) -> int:
     return int(getattr(exc, "exit_code", EXIT_INTERNAL)) if isinstance(exc, RefitError) else EXIT_INTERNAL
 
 
-class Failure(tuple):
-    """Why a task failed: a ``(kind, message)`` pair that also carries ``exit_code``.
+@dataclass(frozen=True)
+class Failure:
+    """Why a task failed: the error's class name (``kind``, for people and logs), its one-line
+    ``message``, and the ``exit_code`` taken from the error itself (:func:`exit_code_of`)
+    when the failure is made. Plain data, so it travels through pickling (process pools,
+    Dask) with its exit code."""
 
-    ``kind`` is the error's class name (for people and logs); ``exit_code`` is taken from
-    the error itself (:func:`exit_code_of`) when the failure is made, and travels with it
-    through pickling (process pools, Dask).
-    """
-
-    def __new__(cls, kind: str, message: str, exit_code: int = EXIT_INTERNAL):
-        self = tuple.__new__(cls, (kind, message))
-        self.exit_code = int(exit_code)
-        return self
-
-    def __getnewargs__(self):
-        return (self[0], self[1], self.exit_code)
+    kind: str
+    message: str
+    exit_code: int = EXIT_INTERNAL
 
     @classmethod
     def of(cls, exc: BaseException, message: str | None = None) -> "Failure":
         """The failure ``exc`` causes (message: ``str(exc)`` unless given)."""
         return cls(type(exc).__name__, str(exc) if message is None else message, exit_code_of(exc))
 
-    @property
-    def kind(self) -> str:
-        return self[0]
-
-    @property
-    def message(self) -> str:
-        return self[1]
-
     def error(self) -> RefitError:
         """An exception of the failure's exit code, to raise where one task is the command."""
         cls = {EXIT_INPUT: InputError, EXIT_USAGE: ConfigError}.get(self.exit_code, RefitError)
         return cls(self.message)
-
-    def __repr__(self) -> str:
-        return f"Failure({self[0]!r}, {self[1]!r}, exit_code={self.exit_code})"

@@ -8,6 +8,8 @@ from refit_pipeline.geometry.rays import points_inside
 from geometry_fixtures import band_garment, body_sphere
 
 BODY = body_sphere(32, 16)
+# the loop alone: these tests run the post-pass on its output themselves
+LOOP = RefitOptions(resolve_intersections=False)
 
 
 def _dented(points, centre, radius, depth):
@@ -20,7 +22,7 @@ def _dented(points, centre, radius, depth):
 def test_post_pass_moves_vertices_out_and_leaves_the_rest():
     g = band_garment(gap=0.03, n_around=60, n_down=14)
     target = BODY.with_points(BODY.points * [1.1, 1.0, 0.95])
-    refitter = GarmentRefitter(g, BODY)
+    refitter = GarmentRefitter(g, BODY, LOOP)
     r = refitter.refit(target)
     bad, touched = _dented(r.points, r.points[0], 0.4, 0.12)
     assert points_inside(target, bad).sum() > 10
@@ -49,7 +51,7 @@ def test_tucked_vertices_stay_tucked():
 def test_outer_layer_pushed_back_above_the_inner_one():
     inner = band_garment(gap=0.03, n_around=44, n_down=12, name="shirt")
     outer = band_garment(gap=0.07, n_around=37, n_down=9, y_range=(-0.4, 0.4), name="jacket")
-    refitter = GarmentRefitter([inner, outer], BODY)
+    refitter = GarmentRefitter([inner, outer], BODY, LOOP)
     r = refitter.refit(BODY)
     pts = r.points.copy()
     n_in = inner.n_vertices
@@ -62,7 +64,7 @@ def test_outer_layer_pushed_back_above_the_inner_one():
 def _dented_case(n_around=60, n_down=14):
     g = band_garment(gap=0.03, n_around=n_around, n_down=n_down)
     target = BODY.with_points(BODY.points * [1.1, 1.0, 0.95])
-    refitter = GarmentRefitter(g, BODY)
+    refitter = GarmentRefitter(g, BODY, LOOP)
     r = refitter.refit(target)
     bad, _ = _dented(r.points, r.points[0], 0.4, 0.12)
     return refitter, target, bad
@@ -114,7 +116,7 @@ def test_refactoring_past_the_low_rank_limit_gives_the_same_result(monkeypatch):
 
 def test_happy_path_does_no_work_beyond_one_inside_test():
     g = band_garment(gap=0.03, n_around=40, n_down=10)
-    refitter = GarmentRefitter(g, BODY)
+    refitter = GarmentRefitter(g, BODY, LOOP)
     r = refitter.refit(BODY)
     assert not points_inside(BODY, r.points).any()
     out, report = resolve_intersections(refitter, r.points, BODY)

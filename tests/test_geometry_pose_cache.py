@@ -43,3 +43,17 @@ def test_refits_are_the_same_with_a_cold_or_warm_cache():
     rotations = refitter_module._BODY_POSES.get(
         ("rotations", pose_key(body), pose_key(target), RefitOptions().rotation_rings), lambda: None)
     assert rotations is not None and not rotations.flags.writeable
+
+
+def test_clear_caches_empties_every_pose_cache_and_the_sizes_follow_one_rule():
+    from refit_pipeline.geometry import clear_caches, frames, pose_cache, rays
+
+    garment, body = band_garment(), body_sphere(24, 12)
+    GarmentRefitter(garment, body, RefitOptions()).refit(body.with_points(body.points * [1.1, 1.0, 0.9]))
+    mine = PoseCache(size=2)
+    mine.get(("a",), lambda: 1)
+    assert len(refitter_module._BODY_POSES) > 0
+    clear_caches()
+    assert len(mine) == 0 and len(refitter_module._BODY_POSES) == len(frames._FIELDS) == len(rays._RAYS) == 0
+    kept = pose_cache.POSES_KEPT
+    assert (refitter_module._BODY_POSES.size, frames._FIELDS.size, rays._RAYS.size) == (5 * kept, 2 * kept, kept)

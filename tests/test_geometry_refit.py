@@ -11,6 +11,8 @@ from refit_pipeline.geometry.metrics import signed_gaps
 from geometry_fixtures import band_garment, body_sphere, flat_patch, fold_over_garment, random_rotation
 
 BODY = body_sphere(32, 16)
+# the loop alone, for properties of the relaxation that the intersection post-pass would mask
+LOOP = RefitOptions(resolve_intersections=False)
 
 
 def _tol(mesh: Mesh) -> float:
@@ -42,7 +44,7 @@ def test_affine_body_change_gives_the_affine_garment_change():
     g = g.with_points(on_body)
     a = np.eye(3) + 0.25 * rng.normal(size=(3, 3))
     target = BODY.with_points(BODY.points @ a.T + [0.5, -1, 2])
-    r = refit(g, BODY, target)
+    r = refit(g, BODY, target, LOOP)  # the post-pass's clearance is not affine
     expected = g.points @ a.T + [0.5, -1, 2]
     assert np.abs(r.points - expected).max() < 1e-6 * np.linalg.norm(np.ptp(expected, 0))
 
@@ -80,7 +82,7 @@ def test_outer_layer_stays_outside_inner_layer():
     inner = band_garment(gap=0.03, n_around=44, n_down=12, name="shirt")
     outer = band_garment(gap=0.06, n_around=37, n_down=9, y_range=(-0.4, 0.4), name="jacket")
     target = BODY.with_points(BODY.points * [1.25, 0.85, 0.9])
-    refitter = GarmentRefitter([inner, outer], BODY)
+    refitter = GarmentRefitter([inner, outer], BODY, LOOP)  # the clusters keep the layers apart
     r = refitter.refit(target)
     shirt, jacket = r.garment_points
     assert shirt.shape == inner.points.shape and jacket.shape == outer.points.shape
@@ -94,7 +96,7 @@ def test_outer_layer_stays_outside_inner_layer():
 def test_fold_over_stays_folded():
     cuff = fold_over_garment()
     target = BODY.with_points(BODY.points * [0.8, 1.2, 0.8])
-    r = refit(cuff, BODY, target)
+    r = refit(cuff, BODY, target, LOOP)  # the clusters keep the fold
     n_around, n_down, n_fold = 36, 8, 4
     gaps = _signed_gap(target, r.points).reshape(n_down + n_fold, n_around)
     # the folded-back rows (outer sheet) stay above the bottom rows of the leg (inner sheet)
@@ -170,6 +172,22 @@ def test_bad_inputs_are_clear_errors():
         RefitOptions(mode="magic")
 
 
+def test_bad_options_are_a_usage_error_that_is_also_a_value_error():
+    from refit_pipeline.errors import EXIT_USAGE, ConfigError, exit_code_of
+    from refit_pipeline.errors import OptionsError
+
+    for bad in ({"mode": "magic"}, {"tolerance": 0.0}, {"frame_field": "up"}, {"normal_tightness": 0.5}):
+        with pytest.raises(OptionsError) as caught:
+            RefitOptions(**bad)
+        assert isinstance(caught.value, ConfigError) and isinstance(caught.value, ValueError)
+        assert exit_code_of(caught.value) == EXIT_USAGE
+
+
+def test_the_intersection_post_pass_is_on_by_default():
+    assert RefitOptions().resolve_intersections
+    assert refit(band_garment(), BODY, BODY.with_points(BODY.points * 1.1)).intersections is not None
+
+
 def test_output_finite_under_extreme_targets():
     g = band_garment()
     rng = np.random.default_rng(9)
@@ -183,8 +201,8 @@ def test_tightness_weights_low_lets_the_garment_smooth_more():
     rng = np.random.default_rng(4)
     g = band_garment(gap=0.05)
     bumpy = BODY.with_points(BODY.points + rng.normal(scale=0.02, size=BODY.points.shape))
-    tight = refit(g, BODY, bumpy, tightness=np.full(g.n_vertices, 10.0))
-    loose = refit(g, BODY, bumpy, tightness=np.full(g.n_vertices, 0.05))
+    tight = refit(g, BODY, bumpy, LOOP, tightness=np.full(g.n_vertices, 10.0))
+    loose = refit(g, BODY, bumpy, LOOP, tightness=np.full(g.n_vertices, 0.05))
     dist_tight = np.linalg.norm(tight.points - tight.warp_points, axis=1).mean()
     dist_loose = np.linalg.norm(loose.points - loose.warp_points, axis=1).mean()
     assert dist_loose > dist_tight
@@ -256,7 +274,7 @@ def test_normal_tightness_keeps_the_gap_where_the_body_changes_within_the_relax_
     gap_src = closest_points(BODY, g.points).distance
     errors, distortion = {}, {}
     for kappa in (1.0, 16.0):
-        opts = RefitOptions(relax_length=0.15, normal_tightness=kappa)
+        opts = RefitOptions(relax_length=0.15, normal_tightness=kappa, resolve_intersections=False)
         r = refit(g, BODY, target, opts)
         assert r.converged and np.all(np.isfinite(r.points))
         errors[kappa] = np.abs(closest_points(target, r.points).distance - gap_src).mean()

@@ -69,7 +69,9 @@ def test_hoodie_stays_outside_the_tshirt_on_other_bodies():
     shirt, w_shirt = _garment("tshirt", frame)
     hoodie, w_hoodie = _garment("hoodie", frame)
     src = _body("adult_male", frame)
-    refitter = GarmentRefitter([shirt, hoodie], src, RefitOptions(), tightness=[w_shirt, w_hoodie])
+    # the loop alone: its clusters keep the layers apart (the post-pass would mend crossings)
+    refitter = GarmentRefitter([shirt, hoodie], src, RefitOptions(resolve_intersections=False),
+                               tightness=[w_shirt, w_hoodie])
     from scipy.spatial import cKDTree
 
     for name in ("child", "heavy_adult"):
@@ -104,7 +106,8 @@ def test_jeans_cuffs_stay_folded_with_any_transport():
     inner, outer = pairs.T
     tgt = _body("heavy_adult", frame)
     for field in ("normals", "source", "target"):
-        r = GarmentRefitter(jeans, src, RefitOptions(frame_field=field), tightness=w).refit(tgt)
+        r = GarmentRefitter(jeans, src, RefitOptions(frame_field=field, resolve_intersections=False),
+                            tightness=w).refit(tgt)  # the loop's clusters keep the fold
         _assert_settled(r, 'refit')
         g1, _ = signed_gaps(tgt, r.points[cuff])
         assert np.all(g1[outer] > g1[inner]), f"{field}: the cuff unfolded"

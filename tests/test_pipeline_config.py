@@ -180,3 +180,21 @@ def test_committed_schema_is_current():
     committed = REPO / "configs" / "schema.json"
     assert committed.read_text() == json_schema_text(), "run: refit-pipeline schema -o configs/schema.json"
     json.loads(committed.read_text())
+
+
+def test_solver_defaults_are_the_engines_defaults():
+    # a config without a solver section, `refit-pipeline refit` and the Python API refit alike
+    from dataclasses import fields
+
+    from refit_pipeline import RefitOptions
+    from refit_pipeline.pipeline.execute import engine_options
+    from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
+
+    engine = RefitOptions()
+    shared = {f.name for f in fields(RefitOptions)} & set(SOLVER_DEFAULTS)
+    assert shared == {"mode", "clusters", "max_iterations", "tolerance", "resolve_intersections"}
+    assert {k: SOLVER_DEFAULTS[k] for k in shared} == {k: getattr(engine, k) for k in shared}
+    assert engine_options(dict(SOLVER_DEFAULTS), seams=True) == engine
+    # a config's unset (None) engine keys keep the engine's default; set ones pass through
+    assert engine_options({"relax_length": None, "tolerance": 1e-3, "binding": "first_pose"}, seams=False) \
+        == RefitOptions(seams=False, tolerance=1e-3)

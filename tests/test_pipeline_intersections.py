@@ -43,15 +43,15 @@ def test_post_pass_removes_new_intersections_in_the_seated_pose(tmp_path):
 def test_post_pass_stops_once_only_vertices_left_for_a_simulator_remain():
     """Seated jeans on the child: thigh vertices squeezed between the legs cannot be pushed out
     within the longest push; once they are all that is left, no further round can move anything."""
-    from refit_pipeline import GarmentRefitter
+    from refit_pipeline import GarmentRefitter, RefitOptions
     from refit_pipeline.geometry.collisions import resolve_intersections
     from refit_pipeline.usd.mesh import load_mesh
 
     jeans, tightness = load_mesh(ASSETS / "garments/jeans.usdc", "/Garment/Jeans", 4)
     src = load_mesh(ASSETS / "characters/adult_male_baked.usdc", "/Character/Body", 4)[0]
     child = load_mesh(ASSETS / "characters/child_baked.usdc", "/Character/Body", 4)[0]
-    refitter = GarmentRefitter(jeans, src, tightness=tightness)
-    points = refitter.refit(child).points
+    refitter = GarmentRefitter(jeans, src, RefitOptions(resolve_intersections=False), tightness=tightness)
+    points = refitter.refit(child).points  # the loop's output: the post-pass runs by hand below
     fixed, report = resolve_intersections(refitter, points, child, rounds=6)
     assert report.inside_after > 0 and report.rounds < 6
     more, report_more = resolve_intersections(refitter, points, child, rounds=12)

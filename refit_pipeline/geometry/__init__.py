@@ -13,10 +13,13 @@ Where things happen:
 - :mod:`.frames`    body rotations, frame field, parallel transport
 - :mod:`.refitter`  the loop: warp, relax, rebind (GarmentRefitter, refit)
 - :mod:`.skinning`  skin weight transfer and inpainting, LBS and its inverse
+- :mod:`.pose_cache` the per-pose caches, their sizes, :func:`clear_caches`
+- :mod:`.util`      small array helpers (unitize, row_dots)
 """
 
 from .binding import BodyProximity, SurfacePoints, closest_points
 from .mesh import Mesh, Topology, check_same_connectivity
+from .pose_cache import clear_caches
 from .refitter import GarmentRefitter, RefitOptions, RefitResult, refit, tightness_weights
 
 __all__ = [
@@ -28,6 +31,7 @@ __all__ = [
     "SurfacePoints",
     "Topology",
     "check_same_connectivity",
+    "clear_caches",
     "closest_points",
     "refit",
     "tightness_weights",

@@ -84,8 +84,8 @@ def affine_laplacian(rest_points: np.ndarray, stencils: Stencils,
 
     With W_v = I − Q_v Q_vᵀ (Q_v an orthonormal basis of range(Ē_v), at most 3 columns),
     L = Σ α_v S_vᵀ S_v − Bᵀ B: a weighted graph Laplacian minus the Gram matrix of a sparse
-    B with 3 rows per stencil (√α_v Q_vᵀ S_v). Both are assembled by sparse kernels, 3x
-    faster than scattering every stencil's dense (n_v+1)² block.
+    B with 3 rows per stencil (√α_v Q_vᵀ S_v). Both are assembled by sparse kernels, which
+    is faster than scattering every stencil's dense (n_v+1)² block.
 
     Parameters
     ----------

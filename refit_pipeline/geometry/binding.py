@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .mesh import Mesh, Topology
+from .util import row_dots
 
 __all__ = [
     "SurfacePoints",
@@ -78,14 +79,14 @@ def closest_point_on_triangles(p, a, b, c):
     """
     p, a, b, c = (np.asarray(x, dtype=np.float64) for x in (p, a, b, c))
     ab, ac, ap = b - a, c - a, p - a
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
+    d1 = row_dots(ab, ap)
+    d2 = row_dots(ac, ap)
     bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
+    d3 = row_dots(ab, bp)
+    d4 = row_dots(ac, bp)
     cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
+    d5 = row_dots(ab, cp)
+    d6 = row_dots(ac, cp)
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
@@ -173,6 +174,16 @@ class BodyProximity:
             self._caster.update_vertices(self._mesh_index, mesh)
         self._caster.commit_updates()
 
+    @classmethod
+    def follow(cls, previous: "BodyProximity | None", body: Mesh) -> "BodyProximity":
+        """An index of ``body`` in its current pose: ``previous`` (an index of a body of the
+        same connectivity, e.g. its last pose) moved to ``body``'s points, or a new index
+        when there is none. For a loop over a body's poses."""
+        if previous is None:
+            return cls(body)
+        previous.update(body)
+        return previous
+
     def update(self, body: Mesh) -> None:
         """Move the indexed surface to ``body``'s points (same connectivity required)."""
         if not body.topology.same_as(self.topology):
@@ -240,3 +251,19 @@ def closest_points_brute_force(points: np.ndarray, triangles: np.ndarray, querie
     tri = triangles[best_tri]
     point, bary = closest_point_on_triangles(queries, points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]])
     return SurfacePoints(best_tri, bary, point, best_d, np.full(best_tri.shape, -1))
+
+
+def body_proximity(body: Mesh, proximity: BodyProximity | None = None) -> BodyProximity:
+    """``proximity``, the closest-point index the caller already built on ``body`` in its
+    current pose (the caller vouches for it), or a new one.
+
+    Parameters
+    ----------
+    body : Mesh
+    proximity : BodyProximity, optional
+
+    Returns
+    -------
+    BodyProximity
+    """
+    return proximity if proximity is not None else BodyProximity(body)

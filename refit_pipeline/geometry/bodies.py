@@ -34,8 +34,8 @@ def check_body(body: Mesh, role: str = "body") -> None:
 
     Two faces that share an edge and run along it the same way face opposite sides: their
     normals cancel in the vertex normals the binding, the warp and the transport rest on,
-    and the refit drifts (measured on the sample tshirt with half the faces flipped: 1.6x
-    the clean refit's gap error, the round cap instead of 5 rounds). Non-manifold edges
+    and the refit drifts: the gap error grows and the loop runs to the round cap instead of
+    converging (docs/BENCHMARKS.md, "Bodies as studios ship them"). Non-manifold edges
     (three or more faces) are allowed and not counted.
 
     Parameters

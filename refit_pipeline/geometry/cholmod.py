@@ -239,7 +239,7 @@ def lower_triangle(matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     import scipy.sparse as sp  # noqa: PLC0415
 
     coo = sp.coo_matrix(matrix)
-    keep = coo.row >= coo.col  # a mask: sp.tril is 5x slower on large systems
+    keep = coo.row >= coo.col  # a mask: much faster than sp.tril on large systems
     low = sp.csc_matrix((coo.data[keep], (coo.row[keep], coo.col[keep])), shape=coo.shape)
     low.sum_duplicates()
     low.sort_indices()

@@ -22,8 +22,9 @@ pinned vertex, kept whole while the n × k columns fit in ``_COLUMNS_BYTES``, pa
 their k × k block on the pinned vertices, so memory stops growing with the garment). When
 the back-substitutions a round needs would cost more than a factorisation (more than
 ``MAX_LOW_RANK`` new pins), the system is factored anew with every pin so far (sparse,
-linear memory) and later pins update that factor. Conjugate gradients preconditioned with
-the refit's factor needed too many iterations at the boost that pins vertices.
+linear memory) and later pins update that factor. Conjugate gradients are not used: even
+preconditioned with the refit's factor they need too many iterations at the boost that pins
+vertices.
 
 On the happy path (no vertex inside the target, no layer below another) the pass costs one
 inside test: the target's ray scene is shared by every refit to the same pose
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .binding import BodyProximity
+from .binding import BodyProximity, body_proximity
 from .mesh import Mesh
 from .rays import body_rays
 
@@ -179,7 +180,7 @@ def _layer_offenders(refitter, points, proximity, normals_tri, clearance):
     for k in range(1, len(refitter.garment_sizes)):
         inner = np.arange(parts[0], parts[k])
         outer = np.arange(parts[k], parts[k + 1])
-        # only neighbours within the reach matter: a bounded query is 6x faster on the tops
+        # only neighbours within the reach matter, and a bounded query is much faster on the layered tops
         # (misses come back as dist = inf, nn = len(inner))
         dist, nn = cKDTree(cp.point[inner]).query(cp.point[outer], distance_upper_bound=4 * clearance)
         over = dist < 4 * clearance
@@ -241,14 +242,12 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
     single = len(refitter.garment_sizes) < 2
     if single and not inside.any():  # the happy path: nothing to detect against the source
         return x, IntersectionReport(0, 0, 0, 0, 0, 0)
-    proximity = proximity or BodyProximity(target_body)
+    proximity = body_proximity(target_body, proximity)
     tri_normals = target_body.triangle_normals()
     m = refitter.mass
     pinned = np.zeros(len(x), dtype=bool)
     push = np.zeros_like(x)
-    base_w = m  # the diagonal the current factor was built with
-    base_pinned = np.zeros(len(x), dtype=bool)  # pins inside that factor
-    update = PinnedUpdate(refitter.solver, len(x))
+    solves = _PushSolves(refitter, len(x))
     before = after = layer_before = layer_after = None
     done = 0
     for k in range(rounds + 1):
@@ -262,30 +261,7 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         after, layer_after = int(inside.sum()), int(lay_idx.size)
         if done == rounds or (not inside.any() and lay_idx.size == 0):
             break
-        # push targets: out of the body along the normal of the closest point...
-        y = x.copy()
-        idx = np.flatnonzero(inside)
-        if idx.size:
-            cp = proximity.query(x[idx])
-            n = tri_normals[cp.triangle]
-            y[idx] = cp.point + clearance * n
-            # where that is still inside (interpenetrating body parts), leave along the
-            # same normal to the first crossing after which the point is outside
-            still = rays.inside(y[idx])
-            if still.any():
-                ex, ok = rays.exits(x[idx][still], n[still], clearance)
-                sub = idx[still]
-                # exits through a whole limb would drag the garment by centimetres: a
-                # vertex squeezed between two body parts is left for a simulator
-                ok &= np.linalg.norm(ex - x[sub], axis=1) <= max_push
-                y[sub[ok]] = ex[ok]
-                keep = sub[~ok]
-                y[keep] = x[keep]
-                idx = np.setdiff1d(idx, keep)
-        # ...and outer layers back above the inner one
-        if lay_idx.size:
-            cp = proximity.query(x[lay_idx])
-            y[lay_idx] = cp.point + lay_h[:, None] * tri_normals[cp.triangle]
+        y, idx = _push_targets(x, inside, lay_idx, lay_h, rays, proximity, tri_normals, clearance, max_push)
         moved_now = np.zeros(len(x), dtype=bool)
         moved_now[idx] = True
         moved_now[lay_idx] = True
@@ -301,13 +277,68 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         w = m.copy()
         w[pinned] *= boost
         goal = np.where(moved_now[:, None], push, 0.0)
-
-        if np.count_nonzero(pinned & ~update_pinned(update, base_pinned)) > MAX_LOW_RANK:
-            # a new factor with every pin so far is cheaper than that many back-substitutions
-            update = PinnedUpdate(refitter.factor(w), len(x))
-            base_w, base_pinned = w, pinned.copy()
-        pin = np.flatnonzero(pinned & ~base_pinned)
-        delta = update.solve(pin, w[pin] - base_w[pin], w[:, None] * goal)
-        x = x + delta
+        x = x + solves.solve(w, pinned, w[:, None] * goal)
     report = IntersectionReport(before, after, layer_before, layer_after, done, int(pinned.sum()))
     return x, report
+
+
+def _push_targets(x, inside, lay_idx, lay_h, rays, proximity, tri_normals, clearance, max_push):
+    """One round's push targets: offenders inside the body out along the normal of their
+    closest point, outer-layer offenders back above the inner layer.
+
+    Returns
+    -------
+    y : (n,3) float
+        The targets (``x`` where nothing is pushed).
+    idx : (k,) int
+        The vertices inside the body that are pushed: those squeezed between body parts
+        beyond ``max_push`` are left out, and stay where they are.
+    """
+    y = x.copy()
+    idx = np.flatnonzero(inside)
+    if idx.size:
+        cp = proximity.query(x[idx])
+        n = tri_normals[cp.triangle]
+        y[idx] = cp.point + clearance * n
+        # where that is still inside (interpenetrating body parts), leave along the
+        # same normal to the first crossing after which the point is outside
+        still = rays.inside(y[idx])
+        if still.any():
+            ex, ok = rays.exits(x[idx][still], n[still], clearance)
+            sub = idx[still]
+            # exits through a whole limb would drag the garment by centimetres: a
+            # vertex squeezed between two body parts is left for a simulator
+            ok &= np.linalg.norm(ex - x[sub], axis=1) <= max_push
+            y[sub[ok]] = ex[ok]
+            keep = sub[~ok]
+            y[keep] = x[keep]
+            idx = np.setdiff1d(idx, keep)
+    if lay_idx.size:
+        cp = proximity.query(x[lay_idx])
+        y[lay_idx] = cp.point + lay_h[:, None] * tri_normals[cp.triangle]
+    return y, idx
+
+
+class _PushSolves:
+    """The post-pass's solves with a growing set of pinned vertices.
+
+    Each is a low-rank update (:class:`PinnedUpdate`) of the current factor: at first the
+    refit's own. When a round brings more than ``MAX_LOW_RANK`` new pins, the
+    back-substitutions would cost more than a factorisation, so the system is factored anew
+    with every pin so far, and later pins update that factor.
+    """
+
+    def __init__(self, refitter, n: int):
+        self.refitter = refitter
+        self.base_w = refitter.mass  # the diagonal the current factor was built with
+        self.base_pinned = np.zeros(n, dtype=bool)  # pins inside that factor
+        self.update = PinnedUpdate(refitter.solver, n)
+
+    def solve(self, w: np.ndarray, pinned: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """δ (n,3) solving (L + diag(w)) δ = ``rhs``, ``w`` differing from the mass on ``pinned`` (n,) bool."""
+        if np.count_nonzero(pinned & ~update_pinned(self.update, self.base_pinned)) > MAX_LOW_RANK:
+            # a new factor with every pin so far is cheaper than that many back-substitutions
+            self.update = PinnedUpdate(self.refitter.factor(w), len(w))
+            self.base_w, self.base_pinned = w, pinned.copy()
+        pin = np.flatnonzero(pinned & ~self.base_pinned)
+        return self.update.solve(pin, w[pin] - self.base_w[pin], rhs)

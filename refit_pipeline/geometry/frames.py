@@ -21,7 +21,8 @@ import numpy as np
 
 from .binding import SurfacePoints
 from .mesh import Mesh
-from .pose_cache import PoseCache, pose_key
+from .pose_cache import FIELDS_SIZE, PoseCache, pose_key
+from .util import row_dots, row_lengths, unitize
 
 __all__ = [
     "vertex_rotations",
@@ -131,8 +132,8 @@ def vertex_rotations(source: Mesh, target: Mesh, rings: int = ROTATION_RINGS,
     es = source.points[j] - source.points[i]
     et = target.points[j] - target.points[i]
     # normalise edge lengths so a uniform scale change is no rotation and every edge counts alike
-    es /= np.maximum(np.linalg.norm(es, axis=1, keepdims=True), 1e-300)
-    et /= np.maximum(np.linalg.norm(et, axis=1, keepdims=True), 1e-300)
+    unitize(es, 1e-300, out=es)
+    unitize(et, 1e-300, out=et)
     n = source.n_vertices
     outer = (et[:, :, None] * es[:, None, :]).reshape(-1, 9)
     h = sum_into_i @ outer
@@ -180,7 +181,7 @@ def rotations_to_quaternions(r: np.ndarray) -> np.ndarray:
 
 def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
     """(g,4) quaternions (w, x, y, z), normalised here -> (g,3,3) rotations."""
-    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)
+    q = unitize(q, 1e-300)
     w, x, y, z = q.T
     r = np.empty((q.shape[0], 3, 3))
     r[:, 0, 0] = 1 - 2 * (y * y + z * z)
@@ -228,7 +229,7 @@ def apply_rotations(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.matmul(rot, v[:, :, None])[:, :, 0]
 
 
-_FIELDS = PoseCache(size=64)
+_FIELDS = PoseCache(size=FIELDS_SIZE)  # one field per body pose (size: see .pose_cache)
 
 
 def direction_field(body: Mesh) -> np.ndarray | None:
@@ -276,7 +277,7 @@ def _direction_field(body: Mesh, key: str) -> np.ndarray | None:
                         type(exc).__name__)
         return None
     n = body.vertex_normals()
-    field -= np.einsum("va,va->v", field, n)[:, None] * n
+    field -= row_dots(field, n)[:, None] * n
     nrm = np.linalg.norm(field, axis=1, keepdims=True)
     field = np.where(nrm > 1e-12, field / np.where(nrm > 0, nrm, 1), 0.0)
     return field
@@ -295,7 +296,7 @@ def interpolate_normals(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray)
     """
     tri = mesh.triangles[surface.triangle]
     nrm = np.einsum("mkc,mk->mc", normals[tri], surface.bary)
-    return nrm / np.maximum(np.sqrt(np.einsum("ij,ij->i", nrm, nrm)), 1e-300)[:, None]
+    return nrm / np.maximum(row_lengths(nrm), 1e-300)[:, None]
 
 
 def frames_at(surface: SurfacePoints, mesh: Mesh, normals: np.ndarray, field: np.ndarray):
@@ -347,7 +348,7 @@ def smooth_normals(body: Mesh, rounds: int = 4, normals: np.ndarray | None = Non
     w = body.vertex_areas() if areas is None else areas
     for _ in range(rounds):
         n = n * w[:, None] + adj @ (n * w[:, None])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        unitize(n, 1e-300, out=n)
     return n
 
 
@@ -397,7 +398,7 @@ def rotate_between(a: np.ndarray, b: np.ndarray, v: np.ndarray) -> np.ndarray:
     (m,3) float
     """
     w = np.cross(a, b)
-    c = np.einsum("ij,ij->i", a, b)
+    c = row_dots(a, b)
     anti = c <= -1 + 1e-12
     with np.errstate(divide="ignore", invalid="ignore"):
         f = np.where(anti, 0.0, 1.0 / (1.0 + c))

@@ -112,7 +112,8 @@ class Topology:
         a = self.face_vertex_indices
         b = self.face_vertex_indices[self.corner_next]
         lo, hi = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
-        # one int64 key per edge: np.unique(axis=0) on pairs sorts them as structured rows, 10x slower
+        # one int64 key per edge: np.unique(axis=0) on pairs sorts them as structured rows, far slower
+        # (docs/BENCHMARKS.md, "Speed against issue #18's goals")
         n = np.int64(max(self.n_vertices, 1))
         key = np.unique(lo * n + hi)
         return np.stack([key // n, key % n], axis=1)
@@ -151,7 +152,7 @@ class Topology:
     @cached_property
     def vertex_corners(self) -> sp.csr_matrix:
         """(n,k) sparse 0/1: corner c is at vertex v. ``vertex_corners @ x`` sums per-corner
-        values per vertex, in corner order (as ``np.add.at`` would, 10x faster)."""
+        values per vertex, in corner order (as ``np.add.at`` would, and much faster)."""
         k = self.face_vertex_indices.size
         return sp.csr_matrix((np.ones(k), (self.face_vertex_indices, np.arange(k))), shape=(self.n_vertices, k))
 

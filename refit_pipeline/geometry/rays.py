@@ -18,7 +18,8 @@ import numpy as np
 
 from .concurrency import helper_threads, in_thread
 from .mesh import Mesh
-from .pose_cache import PoseCache, pose_key
+from .pose_cache import RAYS_SIZE, PoseCache, pose_key
+from .util import row_dots, row_lengths, unitize
 
 __all__ = ["BodyRays", "body_rays", "points_inside", "exit_points", "is_closed", "winding_numbers"]
 
@@ -219,10 +220,10 @@ class _WindingTree:
             qi = np.repeat(qi, fan)
             li = (pi[:, None] * fan + np.arange(fan)).reshape(-1)
             rel = self.centre[li] - qs[qi]
-            dist = np.sqrt(np.einsum("pk,pk->p", rel, rel))
+            dist = row_lengths(rel)
             near = dist <= beta * self.radius[li]
             far = ~near & (dist > 0)
-            w += np.bincount(qi[far], weights=np.einsum("pk,pk->p", rel[far], self.dipole[li[far]]) / dist[far] ** 3,
+            w += np.bincount(qi[far], weights=row_dots(rel[far], self.dipole[li[far]]) / dist[far] ** 3,
                              minlength=len(qs))
             a_all, b_all = qi[near], li[near]
             step = max(1, 200_000 // self.tris.shape[1])
@@ -356,7 +357,7 @@ def exit_points(body: Mesh, points: np.ndarray, directions: np.ndarray, clearanc
 def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
     pts = np.asarray(points, dtype=np.float64)
     dirs = np.asarray(directions, dtype=np.float64)
-    dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-300)
+    dirs = unitize(dirs, 1e-300)
     scene, centre, eps = rays.scene, rays.centre, rays.eps
     org = pts - centre
     travelled = np.zeros(len(pts))
@@ -382,7 +383,7 @@ def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
     return out, found
 
 
-_RAYS = PoseCache(size=32)  # every target pose of a batch like the sample's (28), a few MB each
+_RAYS = PoseCache(size=RAYS_SIZE)  # one ray scene per target pose (size: see .pose_cache)
 
 
 def body_rays(body: Mesh) -> BodyRays:

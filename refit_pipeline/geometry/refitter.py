@@ -39,7 +39,7 @@ from typing import Literal, Sequence
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InputError
+from ..errors import InputError, OptionsError
 from .affine import SetTerms, affine_laplacian, affine_set_terms, ring_weights
 from .binding import BodyProximity, SurfacePoints
 from .bodies import check_body, check_garment_reach, check_target_scale
@@ -56,9 +56,10 @@ from .frames import (
     ROTATION_RINGS,
 )
 from .mesh import Mesh, check_same_connectivity
-from .pose_cache import PoseCache, pose_key
+from .pose_cache import BODY_POSES_SIZE, PoseCache, pose_key
 from .solver import SchurSolver
 from .stencils import Stencils, layer_clusters, one_ring_stencils, panel_outlines
+from .util import row_dots, row_lengths, unitize
 
 __all__ = ["RefitOptions", "RefitResult", "GarmentRefitter", "refit", "looseness", "tightness_weights"]
 
@@ -89,9 +90,11 @@ class RefitOptions:
         Cap on relaxation/rebinding rounds.
     tolerance : float
         Stop when the largest point change is below ``tolerance`` × the garment's
-        bounding-box diagonal (5e-4 = 0.05 %: under 1 mm from the tight fixed point on the
-        sample garments, with no more frame-to-frame change; 1e-4 for 0.1-0.2 mm at twice
-        the rounds; docs/BENCHMARKS.md "Tolerance and rounds").
+        bounding-box diagonal. The default, 5e-4 (0.05 %), stops within 1 mm of the tight
+        fixed point on the sample garments, and a tighter tolerance brings no less
+        frame-to-frame change, only more rounds (docs/BENCHMARKS.md, "Tolerance and
+        rounds"). This is the one statement of that reason; the pipeline's defaults take the
+        value from here.
     tightness : float
         Default per-vertex tightness weight where none is given. The relaxation's reach
         is about ``relax_length`` × w^(-1/4): tightness 16 halves it, 1/16 doubles it.
@@ -155,14 +158,15 @@ class RefitOptions:
         it: each relaxation is followed by one of the offsets across the body (along the
         smoothed body normals) with κ times the layout's tightness, so the gap follows the
         body's new shape over κ^(-1/4) of the layout's reach (16: half of it). 1
-        turns it off (one factorisation fewer). On the sample refits, 16 brings the gap
-        error back to the old area-weighted discretisation's (within 0.02 mm) with
-        1.25-1.7x less distortion (docs/BENCHMARKS.md, "Gap and layout: the normal
-        tightness").
+        turns it off (one factorisation fewer). The default, 16, about halves the sample
+        refits' gap error at some more distortion of the layout; larger values gain
+        little more (docs/BENCHMARKS.md, "Gap and layout: the normal tightness").
     resolve_intersections : bool
         Run the intersection post-pass (:mod:`.collisions`) after the loop: vertices
         inside the target body (that were outside the source) move out smoothly, outer
-        layers stay above inner ones.
+        layers stay above inner ones. On by default, for the Python API as for the CLI and
+        configs (this field is the default they take). False gives the loop's fixed point
+        alone.
     clearance : float, optional
         Clearance of that post-pass (default 0.15 % of the target's bbox diagonal).
     frame_field : {"normals", "source", "target"}
@@ -179,7 +183,13 @@ class RefitOptions:
         (0 = the talk's plain closest point). Without it, a body with a near-symmetry
         (a limb, a torso) lets the garment slide or twist along it by a small amount every
         round and the loop never settles; with it, tangential forces reach equilibrium.
-    solver : {"auto", "cholespy", "scipy"}
+    solver : {"auto", "cvxopt", "cholespy", "scipy"}
+        The sparse Cholesky backend (:mod:`.solver`); "auto" takes the first importable one of :data:`.solver.BACKENDS`.
+
+    Raises
+    ------
+    OptionsError
+        A value out of range (:class:`~refit_pipeline.errors.OptionsError`: a usage error and a ``ValueError``).
     """
 
     mode: Mode = "full"
@@ -191,7 +201,7 @@ class RefitOptions:
     relax_length: float = 0.015
     max_twist_deg: float = 30.0
     frame_field: str = "normals"
-    resolve_intersections: bool = False
+    resolve_intersections: bool = True
     clearance: float | None = None
     anchor: float = 0.3
     gap_scale: float = 0.01
@@ -213,25 +223,25 @@ class RefitOptions:
 
     def __post_init__(self):
         if self.mode not in ("full", "relax", "warp"):
-            raise ValueError(f"RefitOptions.mode must be 'full', 'relax' or 'warp', not {self.mode!r}")
+            raise OptionsError(f"RefitOptions.mode must be 'full', 'relax' or 'warp', not {self.mode!r}")
         if self.max_iterations < 0:
-            raise ValueError("RefitOptions.max_iterations must be >= 0")
+            raise OptionsError("RefitOptions.max_iterations must be >= 0")
         if not self.tolerance > 0:
-            raise ValueError("RefitOptions.tolerance must be > 0")
+            raise OptionsError("RefitOptions.tolerance must be > 0")
         if not self.tightness > 0:
-            raise ValueError("RefitOptions.tightness must be > 0")
+            raise OptionsError("RefitOptions.tightness must be > 0")
         if self.frame_field not in ("source", "target", "normals"):
-            raise ValueError("RefitOptions.frame_field must be 'source', 'target' or 'normals'")
+            raise OptionsError("RefitOptions.frame_field must be 'source', 'target' or 'normals'")
         if not self.anchor >= 0:
-            raise ValueError("RefitOptions.anchor must be >= 0")
+            raise OptionsError("RefitOptions.anchor must be >= 0")
         if not self.relax_length > 0:
-            raise ValueError("RefitOptions.relax_length must be > 0")
+            raise OptionsError("RefitOptions.relax_length must be > 0")
         if not (self.set_weight >= 0 and self.cluster_weight >= 0):
-            raise ValueError("RefitOptions.set_weight and cluster_weight must be >= 0")
+            raise OptionsError("RefitOptions.set_weight and cluster_weight must be >= 0")
         if not self.normal_tightness >= 1:
-            raise ValueError("RefitOptions.normal_tightness must be >= 1")
+            raise OptionsError("RefitOptions.normal_tightness must be >= 1")
         if not self.gap_reach >= 0:
-            raise ValueError("RefitOptions.gap_reach must be >= 0")
+            raise OptionsError("RefitOptions.gap_reach must be >= 0")
 
     @property
     def use_seams(self) -> bool:
@@ -430,11 +440,10 @@ def _require_area(mesh: Mesh, role: str, vertex_areas: np.ndarray | None = None)
                          "(collapsed to a point or a line)")
 
 
-# per-pose body data (closest-point index, smoothed normals, vertex rotations) shared by
-# every refit to the same pose in this process: a batch refits each unit to the same targets.
-# Sized for the sample batch's 28 target poses (3 entries each, plus the source poses and
-# pose pairs): a few MB per pose of a 13k-vertex body
-_BODY_POSES = PoseCache(size=160)
+# per-pose body data (surface, closest-point index, smoothed normals, vertex rotations) shared
+# by every refit to the same pose in this process: a batch refits each unit to the same targets
+# (size: see .pose_cache)
+_BODY_POSES = PoseCache(size=BODY_POSES_SIZE)
 
 
 # The fixed-point residual is solved for only once the last step is below this many
@@ -516,6 +525,37 @@ class GarmentRefitter:
                  options: RefitOptions | None = None, tightness=None, binding: SurfacePoints | None = None):
         self.options = options or RefitOptions()
         t0 = time.perf_counter()
+        garments = self._take_inputs(garment, source_body)
+        self.timings: dict[str, float] = {}
+        self._bind(binding)  # 1. binding to the source body
+        t1 = time.perf_counter()
+        self.timings["bind"] = t1 - t0
+        self._tightness(garments, tightness)  # 2. tightness
+        # 3. stencils: one-rings, plus whole seam outlines and layer clusters
+        self.stencils: Stencils = one_ring_stencils(self.garment)
+        self.sets = self._vertex_sets()
+        t2 = time.perf_counter()
+        self.timings["stencils"] = t2 - t1
+        # 4. the energy and the system matrix, factored once (the warp baseline needs neither)
+        self.laplacian = None
+        self.set_terms: SetTerms | None = None
+        self.solver = None
+        self.normal_solver = None
+        if self.options.mode != "warp":
+            self._assemble()
+            t3 = time.perf_counter()
+            self.timings["assemble"] = t3 - t2
+            self.system = self.set_terms.system(self.laplacian + sp.diags(self.mass))
+            self._factor()
+            self.timings["factor"] = time.perf_counter() - t3
+        self.bbox_diagonal = self.garment.bbox_diagonal()
+        self.timings["prepare"] = time.perf_counter() - t0
+
+    def _take_inputs(self, garment: Mesh | Sequence[Mesh], source_body: Mesh) -> list[Mesh]:
+        """Check the garments and the source body; set ``garment`` (concatenated), ``source``.
+
+        Returns the garments as a list.
+        """
         garments = [garment] if isinstance(garment, Mesh) else list(garment)
         if not garments:
             raise InputError("no garment given")
@@ -528,22 +568,22 @@ class GarmentRefitter:
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         check_garment_reach(self.garment, source_body)
         self.source = source_body
-        self.timings: dict[str, float] = {}
+        return garments
 
-        # 1. binding to the source body
+    def _bind(self, binding: SurfacePoints | None) -> None:
+        """Bind the garment to the source body: ``binding``, ``displacement``, ``unused``."""
         if binding is None:
-            self.binding: SurfacePoints = _proximity(source_body, self.source_key).query(self.garment.points)
+            self.binding: SurfacePoints = _proximity(self.source, self.source_key).query(self.garment.points)
         else:  # no closest-point index of this pose needed
-            self.binding = _rebound(binding, source_body, self.garment.points)
+            self.binding = _rebound(binding, self.source, self.garment.points)
         self.displacement = self.garment.points - self.binding.point
         # points no face uses (modelling leftovers) follow the warp and never rebind: far from
         # the garment they would swing on a long lever and keep the loop from converging
         self.unused = np.ones(self.garment.n_vertices, dtype=bool)
         self.unused[self.garment.topology.used_vertices] = False
-        t1 = time.perf_counter()
-        self.timings["bind"] = t1 - t0
 
-        # 2. tightness
+    def _tightness(self, garments: list[Mesh], tightness) -> None:
+        """The per-vertex tightness: ``relax_length``, ``areas``, ``mass``, ``normal_mass``."""
         if tightness is None:
             weights = None
         elif len(garments) > 1:
@@ -558,7 +598,7 @@ class GarmentRefitter:
         else:
             weights = np.broadcast_to(np.asarray(tightness, dtype=float), (self.garment.n_vertices,)) \
                 if np.ndim(tightness) == 0 else tightness
-        self.relax_length = self.options.relax_length * source_body.bbox_diagonal()
+        self.relax_length = self.options.relax_length * self.source.bbox_diagonal()
         self.areas = _vertex_areas(self.garment)
         # the user's tightness w × looseness for the layout, κ times that for the gap
         w = user_tightness(self.garment, weights, self.options.tightness)
@@ -567,49 +607,42 @@ class GarmentRefitter:
                                       length=self.relax_length, areas=self.areas)
         self.normal_mass = self.options.normal_tightness * self.mass
 
-        # 3. stencils: one-rings, plus whole seam outlines and layer clusters
-        self.stencils: Stencils = one_ring_stencils(self.garment)
-        self.sets = self._vertex_sets()
-        t2 = time.perf_counter()
-        self.timings["stencils"] = t2 - t1
+    def _assemble(self) -> None:
+        """The energy's terms: ``laplacian`` (the one-rings') and ``set_terms`` (seams, clusters)."""
+        pts = self.garment.points
+        self.laplacian = affine_laplacian(pts, self.stencils, ring_weights(pts, self.stencils, self.areas))
+        self.set_terms = affine_set_terms(pts, [m for m, _ in self.sets], [a for _, a in self.sets])
 
-        # 4. the energy and the system matrix, factored once (the warp baseline needs neither)
-        self.laplacian = None
-        self.set_terms: SetTerms | None = None
-        self.solver = None
-        self.normal_solver = None
-        if self.options.mode != "warp":
-            pts = self.garment.points
-            self.laplacian = affine_laplacian(pts, self.stencils,
-                                              ring_weights(pts, self.stencils, self.areas))
-            self.set_terms = affine_set_terms(pts, [m for m, _ in self.sets], [a for _, a in self.sets])
-            t3 = time.perf_counter()
-            self.timings["assemble"] = t3 - t2
-            self.system = self.set_terms.system(self.laplacian + sp.diags(self.mass))
-            try:
-                # the normal tightness's factor, of the same system shifted, runs beside the
-                # refit's own on the second core
-                self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver, background=True)
-                if self.options.normal_tightness > 1.0:
-                    self.normal_solver = self.factor(self.normal_mass, background=True)
-                failed = None
-                for solver in (self.solver, self.normal_solver):  # both joined, whichever fails
-                    try:
-                        if solver is not None:
-                            solver.wait()
-                    except np.linalg.LinAlgError as exc:
-                        failed = failed or exc
-                if failed is not None:
-                    raise failed
-            except np.linalg.LinAlgError as exc:
-                # SPD by construction for any sane garment: points like 1e23 (damaged values
-                # a file still parses) are bad input, not an internal error
-                raise InputError(f"{self.garment.name or 'garment'}: its relaxation system cannot be factored "
-                                 f"({exc}); the garment's points are degenerate or damaged (bounding-box "
-                                 f"diagonal {self.garment.bbox_diagonal():.3g})") from None
-            self.timings["factor"] = time.perf_counter() - t3
-        self.bbox_diagonal = self.garment.bbox_diagonal()
-        self.timings["prepare"] = time.perf_counter() - t0
+    def _factor(self) -> None:
+        """Factor ``system`` (``solver``) and, with a normal tightness, its shift (``normal_solver``),
+        the two in parallel.
+
+        Raises
+        ------
+        InputError
+            The system cannot be factored: the garment's points are degenerate or damaged.
+        """
+        try:
+            # the normal tightness's factor, of the same system shifted, runs beside the
+            # refit's own on the second core
+            self.solver = SchurSolver(self.system, self.garment.n_vertices, self.options.solver, background=True)
+            if self.options.normal_tightness > 1.0:
+                self.normal_solver = self.factor(self.normal_mass, background=True)
+            failed = None
+            for solver in (self.solver, self.normal_solver):  # both joined, whichever fails
+                try:
+                    if solver is not None:
+                        solver.wait()
+                except np.linalg.LinAlgError as exc:
+                    failed = failed or exc
+            if failed is not None:
+                raise failed
+        except np.linalg.LinAlgError as exc:
+            # SPD by construction for any sane garment: points like 1e23 (damaged values
+            # a file still parses) are bad input, not an internal error
+            raise InputError(f"{self.garment.name or 'garment'}: its relaxation system cannot be factored "
+                             f"({exc}); the garment's points are degenerate or damaged (bounding-box "
+                             f"diagonal {self.garment.bbox_diagonal():.3g})") from None
 
     def _vertex_sets(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Seam outlines and layer clusters with their members' weights α.
@@ -770,7 +803,7 @@ class GarmentRefitter:
             return self.relax(targets), None
         both = self.solver.solve(self.mass[:, None] * np.hstack([normals, targets]))
         smooth = both[:, :3]
-        gap = smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-300)
+        gap = unitize(smooth, 1e-300)
         return self._restore_gap(both[:, 3:], targets, gap), gap
 
     def settle(self, points: np.ndarray, target_body: Mesh, proximity: BodyProximity | None = None):
@@ -797,14 +830,9 @@ class GarmentRefitter:
         return self.solver.shifted(np.asarray(diagonal, dtype=np.float64) - self.mass, background)
 
 
-def _row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n,) float: the dot product of each row of (n,3) ``a`` and ``b`` (no (n,3) temporary)."""
-    return np.einsum("ij,ij->i", a, b)
-
-
 def _max_row_norm(a: np.ndarray) -> float:
     """The longest row of (n,3) ``a``."""
-    return float(np.sqrt(np.max(_row_dots(a, a)))) if len(a) else 0.0
+    return float(np.sqrt(np.max(row_dots(a, a)))) if len(a) else 0.0
 
 
 class _RelaxRebindLoop:
@@ -861,8 +889,8 @@ class _RelaxRebindLoop:
         reversed_ = np.zeros(len(dz), dtype=bool)
         if opts.damping:
             floor = (REVERSAL_FLOOR * self.tol) ** 2
-            reversed_ = ((_row_dots(dz, self.last_dz) < 0) & (_row_dots(dz, dz) > floor)
-                         & (_row_dots(self.last_dz, self.last_dz) > floor))
+            reversed_ = ((row_dots(dz, self.last_dz) < 0) & (row_dots(dz, dz) > floor)
+                         & (row_dots(self.last_dz, self.last_dz) > floor))
             gain = np.where(reversed_, np.maximum(gain * 0.5, 1.0 / 64), np.minimum(gain * 1.25, 1.0))
         # past `anneal_after` rounds, rebinding settles: targets move less every round
         gain = np.minimum(gain, opts.anneal_rate ** max(0, len(self.steps) - opts.anneal_after))
@@ -954,7 +982,7 @@ class _Rebinder:
         # field None: the body has no field (frames.direction_field logged why), normals it is
         if field is not None:
             field -= np.sum(field * self.normals, axis=1)[:, None] * self.normals
-            field /= np.maximum(np.linalg.norm(field, axis=1, keepdims=True), 1e-300)
+            unitize(field, 1e-300, out=field)
         self.field = field
         self.anchor_points = warp - d
         b = refitter.binding
@@ -1012,8 +1040,8 @@ class _Rebinder:
         # farther than its query moved (across the body's medial axis, a hood between
         # head and shoulder), or one that turns the displacement sharply (over an ear)
         step, hop = query - self.last_query, new.point - surface.point
-        moved, jump = np.sqrt(_row_dots(step, step)), np.sqrt(_row_dots(hop, hop))
-        cos_turn = _row_dots(new_d, d) / np.maximum(_row_dots(d, d), 1e-300)
+        moved, jump = row_lengths(step), row_lengths(hop)
+        cos_turn = row_dots(new_d, d) / np.maximum(row_dots(d, d), 1e-300)
         stay = (jump > opts.max_jump_ratio * moved + self.jump_floor) | (cos_turn < self.cos_max_turn)
         # a binding flipping back to the face it had two rounds ago is a two-state
         # cycle (a vertex midway between two body parts): it keeps its current face

@@ -46,9 +46,10 @@ import scipy.sparse as sp
 
 from refit_pipeline.errors import InputError
 
-from .binding import BodyProximity
+from .binding import BodyProximity, body_proximity
 from .mesh import Mesh, connected_components
 from .solver import SPDSolver
+from .util import row_dots, unitize
 
 __all__ = [
     "BodySkin",
@@ -227,13 +228,13 @@ def cotan_laplacian(mesh: Mesh) -> sp.csr_matrix:
     p = mesh.points
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    longest_sq = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
+    longest_sq = np.max([row_dots(d, d) for d in (b - a, c - b, a - c)], axis=0)
     # one floor per triangle for all three cotangents keeps K_T semi-definite
     doubled_area = np.maximum(doubled_area, 1e-12 * np.maximum(longest_sq, 1e-300))
     rows, cols, vals = [], [], []
     for k in range(3):
         i, j, o = tri[:, (k + 1) % 3], tri[:, (k + 2) % 3], tri[:, k]  # edge (i, j), opposite corner o
-        cot = np.einsum("ij,ij->i", p[i] - p[o], p[j] - p[o]) / doubled_area
+        cot = row_dots(p[i] - p[o], p[j] - p[o]) / doubled_area
         w = 0.5 * cot
         rows += [i, j, i, j]
         cols += [j, i, i, j]
@@ -532,32 +533,102 @@ def transfer_weights(garments: Mesh | list[Mesh], body: Mesh, body_skin: BodySki
     pts = np.concatenate([m.points for m in meshes])
     normals = np.concatenate([m.vertex_normals() for m in meshes])
 
-    prox = proximity or BodyProximity(body)
-    hit = prox.query(pts)
-    tri = body.triangles[hit.triangle]
-    bary_m = _barycentric_matrix(tri, hit.bary, body.n_vertices)
-    body_n = bary_m @ body.vertex_normals()
-    body_n /= np.maximum(np.linalg.norm(body_n, axis=1, keepdims=True), 1e-300)
-    cos = np.abs(np.einsum("ij,ij->i", normals, body_n))  # |cos|: flipped garment normals accepted
-    matched = (hit.distance <= radius) & (cos >= np.cos(np.radians(opts.max_angle_deg)))
-    if not matched.any():
-        raise InputError(f"{names}: no garment vertex within {radius:.4g} of the body with its normal within "
-                         f"{opts.max_angle_deg:g}° of the body's (closest: {hit.distance.min():.4g}); "
-                         "is the garment on this body?")
-
+    # 1. match
+    hit, bary_m, matched = _match(pts, normals, body, body_proximity(body, proximity), radius, opts.max_angle_deg,
+                                  names)
     blended = (bary_m @ body_skin.matrix()).tocsc()
     used = np.flatnonzero(np.asarray(abs(blended).sum(axis=0)).ravel() > 0)  # joints that appear at all
     values = blended[:, used].toarray()
 
+    # 2.-3. inpaint, pieces without a match first
     joined = Mesh.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+    surface_stiffness, stiffness, graph, ties = _group_stiffness(meshes, joined, offsets, opts.layer_link_ratio * size)
+    known, filled = _fill_pieces_without_a_match(graph, matched, values, pts, offsets)
+    values = harmonic_fill(stiffness, values, known)
+    # 4. smooth by distance
+    if opts.smoothing_ratio > 0:
+        carried = hit.distance if len(meshes) == 1 else _carrier_distance(hit.distance, ties)
+        length = opts.smoothing_ratio * np.maximum(carried - opts.smoothing_offset_ratio * size,
+                                                   SMOOTHING_MIN_DISTANCE_RATIO * size)
+        # along each layer's own surface: a tie to the closest point of another layer (a shirt's
+        # side to the sleeve of the jacket over it) must not carry weights across
+        values = screened_smoothing(surface_stiffness, joined.vertex_areas(), values, length)
+    # 5. clean
+    skin = limit_influences(values, k, joints=used)
+    per = [skin.take(slice(offsets[i], offsets[i + 1])) for i in range(len(meshes))]
+    return WeightTransfer(skin, per, matched, hit.distance, filled, float(radius))
+
+
+def _match(pts: np.ndarray, normals: np.ndarray, body: Mesh, prox: BodyProximity, radius: float,
+           max_angle_deg: float, names: str):
+    """Step 1 of :func:`transfer_weights`: closest body points of the garment points (n,3).
+
+    Returns
+    -------
+    hit : SurfacePoints
+    bary_m : (n, b) sparse
+        Barycentric rows: ``bary_m @ (body values)`` is the values at the closest points.
+    matched : (n,) bool
+        Within ``radius``, with the garment normal within ``max_angle_deg`` of the body's
+        (either way round).
+
+    Raises
+    ------
+    InputError
+        No vertex is matched.
+    """
+    hit = prox.query(pts)
+    tri = body.triangles[hit.triangle]
+    bary_m = _barycentric_matrix(tri, hit.bary, body.n_vertices)
+    body_n = bary_m @ body.vertex_normals()
+    unitize(body_n, 1e-300, out=body_n)
+    cos = np.abs(row_dots(normals, body_n))  # |cos|: flipped garment normals accepted
+    matched = (hit.distance <= radius) & (cos >= np.cos(np.radians(max_angle_deg)))
+    if not matched.any():
+        raise InputError(f"{names}: no garment vertex within {radius:.4g} of the body with its normal within "
+                         f"{max_angle_deg:g}° of the body's (closest: {hit.distance.min():.4g}); "
+                         "is the garment on this body?")
+    return hit, bary_m, matched
+
+
+def _group_stiffness(meshes: list[Mesh], joined: Mesh, offsets: np.ndarray, link_radius: float):
+    """The inpainting's stiffness of a garment or a layer group (``joined``: its meshes as one).
+
+    Returns
+    -------
+    surface_stiffness : (n, n) sparse
+        The cotan stiffness of the meshes' own surfaces.
+    stiffness : (n, n) sparse
+        That plus the ties between layers (:func:`_layer_links`, closer than ``link_radius``).
+    graph : (n, n) sparse
+        Vertex adjacency, ties included: the pieces of :func:`_fill_pieces_without_a_match`.
+    ties : (m, n) sparse or None
+        The ties (None for one garment).
+    """
     surface_stiffness = cotan_laplacian(joined)
     stiffness = surface_stiffness
     graph = joined.topology.vertex_adjacency
+    ties = None
     if len(meshes) > 1:
-        ties = _layer_links(meshes, offsets, opts.layer_link_ratio * size)
+        ties = _layer_links(meshes, offsets, link_radius)
         tie_matrix = (ties.T @ ties).tocsr()
         stiffness = stiffness + LAYER_TIE_WEIGHT * tie_matrix
         graph = graph + abs(tie_matrix)
+    return surface_stiffness, stiffness, graph, ties
+
+
+def _fill_pieces_without_a_match(graph, matched: np.ndarray, values: np.ndarray, pts: np.ndarray,
+                                 offsets: np.ndarray):
+    """Step 3 of :func:`transfer_weights`: a connected piece of ``graph`` with no matched
+    vertex takes the ``values`` row (written in place) of the matched vertex nearest to it.
+
+    Returns
+    -------
+    known : (n,) bool
+        The vertices whose values are fixed for the harmonic fill: matched or filled.
+    filled : list of dict
+        One per filled piece (:attr:`WeightTransfer.filled_pieces`).
+    """
     n_pieces, piece = connected_components(graph)
     matched_per_piece = np.bincount(piece, weights=matched, minlength=n_pieces)
     known = matched.copy()
@@ -577,14 +648,4 @@ def transfer_weights(garments: Mesh | list[Mesh], body: Mesh, body_skin: BodySki
             g = int(np.searchsorted(offsets, members[0], side="right") - 1)
             filled.append({"garment": g, "vertices": int(members.size), "from_vertex": int(src),
                            "distance": float(d.min())})
-    values = harmonic_fill(stiffness, values, known)
-    if opts.smoothing_ratio > 0:
-        carried = hit.distance if len(meshes) == 1 else _carrier_distance(hit.distance, ties)
-        length = opts.smoothing_ratio * np.maximum(carried - opts.smoothing_offset_ratio * size,
-                                                   SMOOTHING_MIN_DISTANCE_RATIO * size)
-        # along each layer's own surface: a tie to the closest point of another layer (a shirt's
-        # side to the sleeve of the jacket over it) must not carry weights across
-        values = screened_smoothing(surface_stiffness, joined.vertex_areas(), values, length)
-    skin = limit_influences(values, k, joints=used)
-    per = [skin.take(slice(offsets[i], offsets[i + 1])) for i in range(len(meshes))]
-    return WeightTransfer(skin, per, matched, hit.distance, filled, float(radius))
+    return known, filled
