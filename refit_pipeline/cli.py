@@ -36,7 +36,9 @@ from refit_pipeline.errors import (
     ConfigError,
     InputError,
     RefitError,
+    exit_code_of,
 )
+from refit_pipeline.text import one_line
 
 PROGRESS_CHOICES = ["auto", "bar", "plain", "openjd", "none"]
 EXECUTORS = ["local", "dask"]
@@ -311,8 +313,8 @@ def _echo_failures(failed: dict) -> None:
     """One line per distinct problem, naming the tasks it stops (a wrong prim stops every task of
     its garment: one line, not one per task)."""
     by_message: dict[str, list[str]] = {}
-    for tid, (_kind, msg, *_rest) in failed.items():
-        by_message.setdefault(msg, []).append(tid)
+    for tid, failure in failed.items():
+        by_message.setdefault(failure.message, []).append(tid)
     for msg, tids in by_message.items():
         shown = ", ".join(tids[:4]) + (f" and {len(tids) - 4} more" if len(tids) > 4 else "")
         click.echo(f"error: task{'s' * (len(tids) > 1)} {shown}: {msg}", err=True)
@@ -516,7 +518,8 @@ def report_cmd(config, report_dir, garments, targets, frames, refits_dir, heat, 
 
 
 @cli.command(short_help="One-off refit of one garment from one body to another, no config.")
-# the old spellings --source/--target/--garment are aliases: elsewhere --target/--garment filter config names
+# -prim names because elsewhere --target/--garment filter config names; --source/--target/--garment
+# stay accepted here as hidden aliases, so scripts written against them keep working
 @click.option("--source-prim", "source", cls=_Option, aliases=("--source",), required=True,
               metavar="STAGE.usd:/Prim", help="Source character body (the body the garment was modelled on).")
 @click.option("--target-prim", "target", cls=_Option, aliases=("--target",), required=True,
@@ -689,11 +692,7 @@ def _refuse_unreadable_inputs(plan) -> None:
     reported now (exit 3), not as failing farm tasks later. `run` fails only those tasks."""
     for t in plan.selected:
         if t.error:
-            raise InputError(t.error[1])
-
-
-def _one_line(exc: BaseException) -> str:
-    return str(exc).strip() or type(exc).__name__
+            raise InputError(t.error.message)
 
 
 def _adopt_usd_thread_limit() -> None:
@@ -734,26 +733,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         return EXIT_INTERRUPTED
-    except ConfigError as exc:
+    except RefitError as exc:  # bad config or input, or e.g. ExecutorError: the dask scheduler does not answer
         if debug:
             traceback.print_exc()
-        for line in _one_line(exc).splitlines():
-            click.echo(f"config error: {line}", err=True)
-        return EXIT_USAGE
-    except InputError as exc:
-        if debug:
-            traceback.print_exc()
-        click.echo(f"input error: {_one_line(exc)}", err=True)
-        return EXIT_INPUT
-    except RefitError as exc:  # e.g. ExecutorError: the dask scheduler does not answer
-        if debug:
-            traceback.print_exc()
-        click.echo(f"error: {_one_line(exc)}", err=True)
-        return EXIT_INTERNAL
+        code = exit_code_of(exc)
+        prefix = {EXIT_USAGE: "config error", EXIT_INPUT: "input error"}.get(code, "error")
+        # a config error may list several problems, one per line; anything else is one line
+        lines = (str(exc).strip() or type(exc).__name__).splitlines() if code == EXIT_USAGE else [one_line(exc)]
+        for line in lines:
+            click.echo(f"{prefix}: {line}", err=True)
+        return code
     except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
         if debug:
             traceback.print_exc()
-        click.echo(f"internal error: {type(exc).__name__}: {_one_line(exc)} (run with --debug for details)", err=True)
+        click.echo(f"internal error: {type(exc).__name__}: {one_line(exc)} (run with --debug for details)", err=True)
         return EXIT_INTERNAL
     return rv if isinstance(rv, int) else EXIT_OK
 

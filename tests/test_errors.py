@@ -26,8 +26,7 @@ def test_failure_keeps_kind_message_and_exit_code_through_pickling(exc, code):
     assert exit_code_of(exc) == code
     back = pickle.loads(pickle.dumps(f))
     assert isinstance(back, Failure) and back.exit_code == code
-    kind, msg = back  # still the (kind, message) pair every caller unpacks
-    assert (kind, msg) == (type(exc).__name__, "one line")
+    assert (back.kind, back.message) == (type(exc).__name__, "one line") and back == f
     assert isinstance(back.error(), {3: InputError, 2: ConfigError}.get(code, RefitError))
 
 

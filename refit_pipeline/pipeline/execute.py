@@ -18,10 +18,12 @@ from typing import Callable
 
 import numpy as np
 
-from refit_pipeline.errors import ConnectivityMismatchError, Failure, InputError, OutputError
+from refit_pipeline.errors import ConfigError, ConnectivityMismatchError, Failure, InputError, OutputError
+from refit_pipeline.faults import JOB_FAULT_ENV, inject_failure
 from refit_pipeline.pipeline.frame_ranges import format_frames, select_times
 from refit_pipeline.pipeline.plan import BodyRef, GarmentJob
 from refit_pipeline.pipeline.quality import edge_distortion_p95
+from refit_pipeline.text import frame_label, one_line
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +63,7 @@ class JobResult:
     samples: dict = field(default_factory=dict)
     convergence: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
-    failed: dict[str, Failure] = field(default_factory=dict)  # target -> (kind, message) + exit code
+    failed: dict[str, Failure] = field(default_factory=dict)  # target -> why it failed
     meta: object = None  # LayerMetadata of the whole unit (identical for every chunk)
     skins: dict = field(default_factory=dict)  # target -> garment -> {prim path: usd.skinning.GarmentSkin}
     frames: int = 0
@@ -98,69 +100,29 @@ class UnitData:
 
     def __init__(self, garments: list[GarmentJob], frames: tuple[int, ...] | None,
                  times: tuple[float | None, ...] | None = None):
-        from refit_pipeline.usd.garment import GarmentPiece, garment_mesh_prims
-        from refit_pipeline.usd.layers import LayerMetadata
-        from refit_pipeline.usd.stage import open_stage, stage_units, usd_read_errors
+        from refit_pipeline.usd.stage import open_stage
 
         self.stages = {}
-        self.pieces: dict[str, list[GarmentPiece]] = {}
+        self.pieces: dict[str, list] = {}  # garment name -> [usd.garment.GarmentPiece]
         self.roots: dict[str, str] = {}
         self.files: dict[str, str] = {}  # garment name -> stage file, for read errors
         for g in garments:
-            stage = self.stages[g.name] = open_stage(g.stage)
+            self.stages[g.name] = open_stage(g.stage)
             self.files[g.name] = g.stage
-            root, prims = garment_mesh_prims(stage, g.prims)
-            self.roots[g.name] = root
-            subsets = dict(g.tightness_subsets)
-            with usd_read_errors(g.stage):
-                pieces = [GarmentPiece(p, seams=g.seams, uv_name=g.uv, tightness_default=g.tightness_default,
-                                       tightness_primvar=g.tightness_primvar, tightness_family=g.tightness_family,
-                                       tightness_subsets=subsets) for p in prims]
-            missing = set(subsets) - set().union(*(p.matched_subsets for p in pieces))
-            if missing:
-                raise InputError(f"{g.stage}: garment {g.name!r}: no GeomSubset named "
-                                 f"{', '.join(sorted(missing))} (tightness.subsets)")
-            self.pieces[g.name] = pieces
+            self.roots[g.name], self.pieces[g.name] = _garment_pieces(self.stages[g.name], g)
         first = garments[0]
         stage0 = self.stages[first.name]
-        self.units = stage_units(stage0)
-        for g in garments[1:]:
-            u = stage_units(self.stages[g.name])
-            if u != self.units:
-                raise InputError(f"{g.stage}: units/up axis ({u.meters_per_unit}, {u.up_axis}) differ from "
-                                 f"layer-group partner {first.stage} ({self.units.meters_per_unit}, "
-                                 f"{self.units.up_axis})")
+        self.units = _shared_units(garments, self.stages)
         all_times = sorted({t for ps in self.pieces.values() for p in ps for t in p.times})
         # the garment's first pose, whatever the frames selected or the chunk: where
         # solver.binding first_pose binds every pose
         self.first_time: float | None = all_times[0] if all_times else None
-        animated = [p for ps in self.pieces.values() for p in ps if p.times]
-        if any(p.times != animated[0].times for p in animated[1:]):
-            # a piece without a sample at some frame holds its nearest pose there
-            log.warning("%s: garment pieces have different time samples (%s); frames use held values",
-                        first.name, "; ".join(f"{p.path}: {format_frames(p.times)}" for p in animated))
-        if not all_times:
-            self.times: list[float | None] = [None]  # static garment: one pose, default value
-        else:
-            self.times = select_times(all_times, frames)
-            if not self.times:
-                raise InputError(f"{first.stage}: none of the selected frames {format_frames(frames)} "
-                                 f"exist in the garment (it has {format_frames(all_times)})")
-            if frames is not None:
-                absent = sorted(set(frames) - {int(t) for t in self.times})
-                if absent:
-                    log.warning("%s: frames %s are not in the garment; skipped", first.name,
-                                format_frames(absent))
+        _warn_held_samples(first.name, self.flat_pieces())
         self.tcps = stage0.GetTimeCodesPerSecond()
-        self.all_times = list(self.times)  # every selected frame; metadata describes them all
-        timed = [t for t in self.all_times if t is not None]
-        self.meta = LayerMetadata(
-            meters_per_unit=self.units.meters_per_unit, up_axis=self.units.up_axis,
-            time_codes_per_second=self.tcps, frames_per_second=stage0.GetFramesPerSecond(),
-            start_time_code=min(timed) if timed else None, end_time_code=max(timed) if timed else None)
-        if times is not None:  # a chunk of the frames (parallel runs)
-            wanted = set(times)
-            self.times = [t for t in self.all_times if t in wanted]
+        self.all_times = _selected_times(first, all_times, frames)  # every selected frame; metadata describes them all
+        self.meta = _layer_metadata(stage0, self.units, self.all_times)
+        wanted = set(self.all_times if times is None else times)  # a chunk of the frames (parallel runs)
+        self.times = [t for t in self.all_times if t in wanted]
 
     def flat_pieces(self):
         return [p for ps in self.pieces.values() for p in ps]
@@ -171,6 +133,73 @@ class UnitData:
         from pxr import Usd
 
         return Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)
+
+
+def _garment_pieces(stage, g: GarmentJob):
+    """(root path, [GarmentPiece]) of garment ``g`` in its opened ``stage``."""
+    from refit_pipeline.usd.garment import GarmentPiece, garment_mesh_prims
+    from refit_pipeline.usd.stage import usd_read_errors
+
+    root, prims = garment_mesh_prims(stage, g.prims)
+    subsets = dict(g.tightness_subsets)
+    with usd_read_errors(g.stage):
+        pieces = [GarmentPiece(p, seams=g.seams, uv_name=g.uv, tightness_default=g.tightness_default,
+                               tightness_primvar=g.tightness_primvar, tightness_family=g.tightness_family,
+                               tightness_subsets=subsets) for p in prims]
+    missing = set(subsets) - set().union(*(p.matched_subsets for p in pieces))
+    if missing:
+        raise InputError(f"{g.stage}: garment {g.name!r}: no GeomSubset named "
+                         f"{', '.join(sorted(missing))} (tightness.subsets)")
+    return root, pieces
+
+
+def _shared_units(garments: list[GarmentJob], stages: dict):
+    """The units of a unit's garments, which a layer group's members must share."""
+    from refit_pipeline.usd.stage import stage_units
+
+    first = garments[0]
+    units = stage_units(stages[first.name])
+    for g in garments[1:]:
+        u = stage_units(stages[g.name])
+        if u != units:
+            raise InputError(f"{g.stage}: units/up axis ({u.meters_per_unit}, {u.up_axis}) differ from "
+                             f"layer-group partner {first.stage} ({units.meters_per_unit}, {units.up_axis})")
+    return units
+
+
+def _warn_held_samples(name: str, pieces: list) -> None:
+    """One warning when animated pieces have different time samples: a piece without a
+    sample at some frame holds its nearest pose there."""
+    animated = [p for p in pieces if p.times]
+    if any(p.times != animated[0].times for p in animated[1:]):
+        log.warning("%s: garment pieces have different time samples (%s); frames use held values",
+                    name, "; ".join(f"{p.path}: {format_frames(p.times)}" for p in animated))
+
+
+def _selected_times(first: GarmentJob, all_times: list[float], frames: tuple[int, ...] | None) -> list[float | None]:
+    """The garment's time codes among ``frames`` ([None]: a static garment, one pose at the
+    default value); frames the garment lacks are skipped with a warning, none at all is an error."""
+    if not all_times:
+        return [None]
+    times = select_times(all_times, frames)
+    if not times:
+        raise InputError(f"{first.stage}: none of the selected frames {format_frames(frames)} "
+                         f"exist in the garment (it has {format_frames(all_times)})")
+    absent = sorted(set(frames) - {int(t) for t in times}) if frames is not None else []
+    if absent:
+        log.warning("%s: frames %s are not in the garment; skipped", first.name, format_frames(absent))
+    return times
+
+
+def _layer_metadata(stage, units, times: list[float | None]):
+    """The output layers' metadata: the garment's units and time codes, the selected range."""
+    from refit_pipeline.usd.layers import LayerMetadata
+
+    timed = [t for t in times if t is not None]
+    return LayerMetadata(
+        meters_per_unit=units.meters_per_unit, up_axis=units.up_axis,
+        time_codes_per_second=stage.GetTimeCodesPerSecond(), frames_per_second=stage.GetFramesPerSecond(),
+        start_time_code=min(timed) if timed else None, end_time_code=max(timed) if timed else None)
 
 
 def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> _Body:
@@ -202,159 +231,214 @@ def open_body(ref: BodyRef, garment_units, garment_tcps: float, policy: str) -> 
     return body
 
 
+@dataclass
+class TargetOutcome:
+    """A unit's refit to one target over a job's frames.
+
+    ``samples[garment][prim path][time]`` is a (n, 3) float32 array of local points (time
+    None: a static garment's default value, or the default readers get the first frame's
+    refit at). ``convergence[time]`` is the engine's ``RefitResult.convergence()`` record of
+    the unit's refit at that frame; ``stats[time]`` holds ``seconds`` (the refit to this
+    target; the frame's preparation is shared and not counted) and ``edge_distortion_p95``
+    per garment (:func:`~refit_pipeline.pipeline.quality.edge_distortion_p95`, the figure
+    ``validate`` gates). ``skins[garment][prim path]`` is the garment's
+    :class:`~refit_pipeline.usd.skinning.GarmentSkin` on this target, for the job holding its
+    rest frame when the output is skinned.
+    """
+
+    samples: dict
+    convergence: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+    skins: dict = field(default_factory=dict)
+
+
+@dataclass
+class UnitOutcome:
+    """:func:`refit_unit`'s result: an outcome per target that refit, a failure per target that did not."""
+
+    targets: dict[str, TargetOutcome]
+    failed: dict[str, Failure]
+
+
+def engine_options(solver: dict, seams: bool):
+    """The engine's :class:`~refit_pipeline.RefitOptions` from a job's ``solver`` settings;
+    a key that is unset (None) or not an engine option keeps the engine's default."""
+    from dataclasses import fields
+
+    from refit_pipeline import RefitOptions
+
+    names = {f.name for f in fields(RefitOptions)} - {"seams"}
+    return RefitOptions(seams=seams, **{k: v for k, v in solver.items() if k in names and v is not None})
+
+
 def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: dict, policy: str,
-               progress: Callable[[str, float], None] | None = None, unit: str | None = None,
-               skins: dict | None = None):
+               progress: Callable[[str, float], None] | None = None, unit: str | None = None) -> UnitOutcome:
     """Refit every garment piece of ``data`` to every target, frame by frame.
 
-    ``progress(target, delta)`` is called after each frame of each target with the
-    fraction of that target's task it completed (1 / number of the unit's frames).
-    In mode ``"full"`` every refit that did not converge is logged as a warning naming
-    ``unit`` (default: the garment names joined by ``+``), the target and the frame.
-
-    Returns
-    -------
-    results : {target name: {piece prim path per garment: {time: (n, 3) float32 local points}}}
-        keyed as results[target][garment][prim path][time].
-    failed : {target name: (kind, message)}
-    convergence : {target name: {time: dict}}
-        The engine's ``RefitResult.convergence()`` per target and frame (time None: a
-        static garment's default value).
-    stats : {target name: {time: {"seconds": float, "edge_distortion_p95": {garment: float}}}}
-        Seconds in the refit to that target at that frame (the frame's preparation is
-        shared by every target and not counted), and the p95 edge distortion of each
-        garment (:func:`~refit_pipeline.pipeline.quality.edge_distortion_p95`, the figure
-        ``validate`` gates).
-
-    With ``solver["skinning"]`` set and a ``skins`` dict given, the chunk holding a
-    target's rest frame (:mod:`refit_pipeline.pipeline.skinning`) also fills
-    ``skins[target][garment][prim path]`` with the garment's skin on that target.
+    Each frame is prepared once (:class:`~refit_pipeline.GarmentRefitter`) and refit to every
+    target still standing. ``progress(target, delta)`` is called after each frame of each
+    target with the fraction of that target's task it completed (1 / number of the unit's
+    frames). In mode ``"full"`` every refit that did not converge is logged as a warning
+    naming ``unit`` (default: the garment names joined by ``+``), the target and the frame.
+    With ``solver["skinning"]`` set, the job holding a target's rest frame
+    (:mod:`refit_pipeline.pipeline.skinning`) also fills that target's ``skins``.
     """
-    from refit_pipeline import GarmentRefitter, RefitOptions
-    from refit_pipeline.usd.stage import usd_read_errors
+    from refit_pipeline import GarmentRefitter
 
-    extra = {}
-    for name in ("relax_length", "gap_reach", "normal_tightness"):
-        if solver.get(name) is not None:  # None: keep the engine's default
-            extra[name] = solver[name]
-    opts = RefitOptions(mode=solver["mode"], seams=any(p.uv is not None for p in data.flat_pieces()),
-                        clusters=solver["clusters"], max_iterations=solver["max_iterations"],
-                        tolerance=solver["tolerance"],
-                        resolve_intersections=solver.get("resolve_intersections", False),
-                        clearance=solver.get("clearance"), **extra)
-    src = open_body(source, data.units, data.tcps, policy)
-    bodies: dict[str, _Body] = {}
-    failed: dict[str, tuple[str, str]] = {}
-    skinning = _skinning_wanted(data, solver, skins, unit)
-    rest_frames: dict[str, tuple] = {}  # target -> (SkinnedBody, rest frame): skinned output
-    for t in targets:
-        try:
-            b = open_body(t, data.units, data.tcps, policy)
-            chosen = skinning(b) if skinning else None
-            if chosen is not None:
-                rest_frames[t.name] = chosen
-        except InputError as exc:
-            failed[t.name] = Failure.of(exc)
-            continue
-        if b.fingerprint != src.fingerprint:
-            exc = ConnectivityMismatchError(
-                f"{t.stage}: body of {t.name!r} does not share connectivity with source {source.name!r} "
-                f"({b.fingerprint} vs {src.fingerprint})")
-            failed[t.name] = Failure.of(exc)
-            continue
-        bodies[t.name] = b
-    # an animated body without a sample at a garment frame would be held or interpolated
-    # by USD: a refit to a pose the garment was never in, silently; refuse it instead
-    timed = [t for t in data.times if t is not None]  # this chunk's frames
-    first_pose = solver.get("binding", "per_pose") == "first_pose" and data.first_time is not None
-    src_timed = sorted({*timed, data.first_time}) if first_pose else timed
-    for b in [src, *bodies.values()]:
-        lacking = _frames_lacking(b, src_timed if b is src else timed)
-        if not lacking:
-            continue
-        msg = (f"{b.ref.stage}: body of {b.ref.name!r} has no time sample at frames {format_frames(lacking)} "
-               f"of the garment (it has {format_frames(sorted(b.evaluator.time_samples()))}); "
-               "USD would hold or interpolate its pose")
-        if b is src:
-            for name in bodies:
-                failed[name] = Failure.of(InputError(msg))
-            bodies.clear()
-            break
-        failed[b.ref.name] = Failure.of(InputError(msg))
-        del bodies[b.ref.name]
-    pieces = data.flat_pieces()
-    owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
-    results = {name: {g: {p.path: {} for p in ps} for g, ps in data.pieces.items()} for name in bodies}
-    rest_frames = {name: v for name, v in rest_frames.items() if name in bodies}
-    convergence: dict[str, dict] = {name: {} for name in bodies}
-    stats: dict[str, dict] = {name: {} for name in bodies}
+    opts = engine_options(solver, seams=any(p.uv is not None for p in data.flat_pieces()))
     unit_name = unit or "+".join(data.pieces)
-    n_frames = len(data.all_times)
-
-    read: dict = {}  # time -> the garment's meshes there (the first pose's is read once)
-
-    def garment_meshes(t):
-        if t not in read:
-            read.clear()
-            read[t] = []
-            for g, p in owner:
-                with usd_read_errors(data.files[g]):
-                    read[t].append(p.engine_mesh(p.world_points(data.usd_time(t))))
-        return read[t]
-
-    binding = None
-    if first_pose and bodies:
-        from refit_pipeline.geometry.refitter import closest_binding
-
-        first = garment_meshes(data.first_time)
-        binding = closest_binding(np.concatenate([m.points for m in first]), src.mesh(data.first_time))
+    src = open_body(source, data.units, data.tcps, policy)
+    bodies, failed, rest_frames = _open_targets(data, src, targets, solver, policy, unit_name)
+    _refuse_unsampled(data, src, bodies, failed, solver.get("binding", "per_pose") == "first_pose")
+    outcomes = {name: TargetOutcome({g: {p.path: {} for p in ps} for g, ps in data.pieces.items()})
+                for name in bodies}
+    frames = _GarmentFrames(data)
+    binding = _first_pose_binding(data, src, frames, solver) if bodies else None
+    pieces = data.flat_pieces()
     for t in data.times:
-        tc = data.usd_time(t)
-        meshes = garment_meshes(t)
+        meshes = frames.meshes(t)
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness,
                                    binding=binding)
         for name in list(bodies):
-            started = _time.perf_counter()
             try:
-                res = refitter.refit(bodies[name].mesh(t))
-                if name in rest_frames and rest_frames[name][1] == t:
-                    from refit_pipeline.pipeline.skinning import garment_skins
-
-                    done = res.garment_points if len(pieces) > 1 else [res.points]
-                    by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in done],
-                                            bodies[name].mesh(t), bodies[name], rest_frames[name][0], t,
-                                            solver["skinning"])
-                    skins[name] = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
+                _refit_frame(data, refitter, meshes, t, bodies[name], rest_frames.get(name), solver,
+                             outcomes[name])
             except InputError as exc:
-                failed[name] = Failure.of(exc, f"frame {'default' if t is None else f'{t:g}'}: {exc}")
-                del bodies[name], results[name], convergence[name], stats[name]
+                failed[name] = Failure.of(exc, f"frame {frame_label(t)}: {exc}")
+                del bodies[name], outcomes[name]
                 continue
-            seconds = _time.perf_counter() - started
-            parts = res.garment_points if len(pieces) > 1 else [res.points]  # finite: refit() refuses others
-            written = []  # the points as written (float32, local) read back into world space, as validate does
-            for (g, p), world in zip(owner, parts):
-                local, read_back = p.written_points(np.asarray(world, dtype=np.float64), tc)
-                results[name][g][p.path][t] = local
-                written.append(read_back)
-                if p.has_default and t == data.all_times[0]:
-                    # the asset's default value is unrefit; readers at the default time code
-                    # get the refit of the first frame instead
-                    results[name][g][p.path][None] = local
-            record = convergence[name][t] = res.convergence()
-            stats[name][t] = {"seconds": seconds, "edge_distortion_p95": {
-                g: edge_distortion_p95([m.points for m, (g2, _) in zip(meshes, owner) if g2 == g],
-                                       [w for w, (g2, _) in zip(written, owner) if g2 == g],
-                                       [m.topology.edges for m, (g2, _) in zip(meshes, owner) if g2 == g])
-                for g in data.pieces}}
-            if not record["converged"] and solver["mode"] == "full":
-                log.warning("%s -> %s frame %s: not converged (%d rounds, residual %.3g vs tolerance %.3g = "
-                            "%.2fx, %d refused rebindings)", unit_name, name, "default" if t is None else f"{t:g}",
-                            record["rounds"], record["residual"], record["tolerance"], record["residual_ratio"],
-                            record["refused_rebindings"])
+            _warn_unconverged(outcomes[name].convergence[t], solver["mode"], unit_name, name, t)
             if progress:
-                progress(name, 1.0 / n_frames)
-    return results, failed, convergence, stats
+                progress(name, 1.0 / len(data.all_times))
+    return UnitOutcome(outcomes, failed)
+
+
+def _open_targets(data: UnitData, src: _Body, targets: list[BodyRef], solver: dict, policy: str, unit: str):
+    """The targets' bodies that open and share the source's connectivity.
+
+    Returns ({target: _Body}, {target: Failure} of the others, {target: (SkinnedBody, rest
+    frame)} of those whose output is skinned).
+    """
+    bodies: dict[str, _Body] = {}
+    failed: dict[str, Failure] = {}
+    rest_frames: dict[str, tuple] = {}
+    skinning = _skinning_wanted(data, solver, unit)
+    for t in targets:
+        try:
+            b = open_body(t, data.units, data.tcps, policy)
+            chosen = skinning(b) if skinning else None
+        except InputError as exc:
+            failed[t.name] = Failure.of(exc)
+            continue
+        if b.fingerprint != src.fingerprint:
+            failed[t.name] = Failure.of(ConnectivityMismatchError(
+                f"{t.stage}: body of {t.name!r} does not share connectivity with source {src.ref.name!r} "
+                f"({b.fingerprint} vs {src.fingerprint})"))
+            continue
+        bodies[t.name] = b
+        if chosen is not None:
+            rest_frames[t.name] = chosen
+    return bodies, failed, rest_frames
+
+
+def _refuse_unsampled(data: UnitData, src: _Body, bodies: dict[str, _Body], failed: dict[str, Failure],
+                      first_pose: bool) -> None:
+    """Fail the targets (all of them, for the source) whose animated body has no time sample
+    at one of this job's garment frames: USD would hold or interpolate a pose the garment was
+    never in, silently. With ``first_pose`` binding the source also needs the first pose."""
+    timed = [t for t in data.times if t is not None]
+    src_timed = sorted({*timed, data.first_time}) if first_pose and data.first_time is not None else timed
+    for b in [src, *bodies.values()]:
+        lacking = _frames_lacking(b, src_timed if b is src else timed)
+        if not lacking:
+            continue
+        error = InputError(f"{b.ref.stage}: body of {b.ref.name!r} has no time sample at frames "
+                           f"{format_frames(lacking)} of the garment (it has "
+                           f"{format_frames(sorted(b.evaluator.time_samples()))}); USD would hold or "
+                           "interpolate its pose")
+        if b is src:
+            failed.update({name: Failure.of(error) for name in bodies})
+            bodies.clear()
+            return
+        failed[b.ref.name] = Failure.of(error)
+        del bodies[b.ref.name]
+
+
+class _GarmentFrames:
+    """The unit's garment meshes at one time, read once and kept until another time is asked."""
+
+    def __init__(self, data: UnitData):
+        self.data = data
+        self.owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
+        self.time: object = ()
+        self.read: list = []
+
+    def meshes(self, t: float | None) -> list:
+        from refit_pipeline.usd.stage import usd_read_errors
+
+        if t != self.time:
+            self.read = []
+            for g, p in self.owner:
+                with usd_read_errors(self.data.files[g]):
+                    self.read.append(p.engine_mesh(p.world_points(self.data.usd_time(t))))
+            self.time = t
+        return self.read
+
+
+def _first_pose_binding(data: UnitData, src: _Body, frames: _GarmentFrames, solver: dict):
+    """With ``solver.binding: first_pose``, the closest-point binding of the garment's first
+    pose to the source there, which binds every pose; else None (each pose binds itself)."""
+    if solver.get("binding", "per_pose") != "first_pose" or data.first_time is None:
+        return None
+    from refit_pipeline.geometry.refitter import closest_binding
+
+    first = frames.meshes(data.first_time)
+    return closest_binding(np.concatenate([m.points for m in first]), src.mesh(data.first_time))
+
+
+def _refit_frame(data: UnitData, refitter, meshes: list, t: float | None, body: _Body, rest_frame, solver: dict,
+                 outcome: TargetOutcome) -> None:
+    """Refit the prepared frame ``t`` to ``body`` and record it in ``outcome``: the points as
+    written, the convergence record, the seconds and the edge distortion, and the skin when
+    ``t`` is the target's rest frame (``rest_frame``: (SkinnedBody, time) or None)."""
+    pieces = data.flat_pieces()
+    owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
+    tc = data.usd_time(t)
+    started = _time.perf_counter()
+    res = refitter.refit(body.mesh(t))
+    parts = res.garment_points if len(pieces) > 1 else [res.points]  # finite: refit() refuses others
+    if rest_frame is not None and rest_frame[1] == t:
+        from refit_pipeline.pipeline.skinning import garment_skins
+
+        by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts], body.mesh(t), body,
+                                rest_frame[0], t, solver["skinning"])
+        outcome.skins = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
+    seconds = _time.perf_counter() - started
+    written = []  # the points as written (float32, local) read back into world space, as validate does
+    for (g, p), world in zip(owner, parts):
+        local, read_back = p.written_points(np.asarray(world, dtype=np.float64), tc)
+        outcome.samples[g][p.path][t] = local
+        written.append(read_back)
+        if p.has_default and t == data.all_times[0]:
+            # the asset's default value is unrefit; readers at the default time code get
+            # the refit of the first frame instead
+            outcome.samples[g][p.path][None] = local
+    outcome.convergence[t] = res.convergence()
+
+    def of(g, values):
+        return [v for v, (g2, _) in zip(values, owner) if g2 == g]
+
+    outcome.stats[t] = {"seconds": seconds, "edge_distortion_p95": {
+        g: edge_distortion_p95([m.points for m in of(g, meshes)], of(g, written),
+                               [m.topology.edges for m in of(g, meshes)]) for g in data.pieces}}
+
+
+def _warn_unconverged(record: dict, mode: str, unit: str, target: str, t: float | None) -> None:
+    if not record["converged"] and mode == "full":
+        log.warning("%s -> %s frame %s: not converged (%d rounds, residual %.3g vs tolerance %.3g = %.2fx, "
+                    "%d refused rebindings)", unit, target, frame_label(t), record["rounds"], record["residual"],
+                    record["tolerance"], record["residual_ratio"], record["refused_rebindings"])
 
 
 def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
@@ -366,38 +450,30 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
     its unit is done (:func:`write_task_files`).
     """
     t0 = _time.perf_counter()
-    _injected_crash(spec.unit)
+    inject_failure(JOB_FAULT_ENV, spec.unit, exact=True)  # test hook: a crash mid-refit, as native code can
     result = JobResult(spec.unit)
     try:
         data = UnitData(spec.garments, spec.frames, spec.times)
         cb = (lambda target, delta: progress(f"{spec.unit}__{target}{spec.task_suffix}",
                                              delta * spec.progress_scale)) if progress else None
-        result.samples, failed, result.convergence, result.stats = refit_unit(
-            data, spec.source, spec.targets, spec.solver, spec.units_policy, cb, unit=spec.unit, skins=result.skins)
+        outcome = refit_unit(data, spec.source, spec.targets, spec.solver, spec.units_policy, cb, unit=spec.unit)
     except Exception as exc:  # noqa: BLE001 - one broken unit must not stop the others
         if not isinstance(exc, InputError):
             log.debug("unit %s failed", spec.unit, exc_info=True)
         for t in spec.targets:
             result.failed[t.name] = Failure.of(exc, _describe(exc))
         return result
-    result.failed.update(failed)
+    result.failed.update(outcome.failed)
+    for name, target in outcome.targets.items():
+        result.samples[name], result.convergence[name], result.stats[name] = \
+            target.samples, target.convergence, target.stats
+        if target.skins:
+            result.skins[name] = target.skins
     result.meta = data.meta
     result.frames = len(data.times)
     result.seconds = _time.perf_counter() - t0
     return result
 
-
-#: test hook: ``REFIT_PIPELINE_JOB_FAULT=UNIT`` makes the process running a job of that unit
-#: really crash (SIGSEGV) as native code can mid-refit (tests/test_crash_isolation.py).
-JOB_FAULT_ENV = "REFIT_PIPELINE_JOB_FAULT"
-
-
-def _injected_crash(unit: str) -> None:
-    if os.environ.get(JOB_FAULT_ENV) == unit:
-        import faulthandler
-
-        faulthandler.disable()
-        faulthandler._sigsegv()
 
 
 def merge_results(into: JobResult, other: JobResult) -> None:
@@ -425,7 +501,7 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
 
     Returns
     -------
-    (targets written, {target: (kind, message)} for targets whose write failed)
+    (targets written, {target: Failure} for targets whose write failed)
     """
     from refit_pipeline.usd.layers import build_task_layer, export_atomic
 
@@ -447,15 +523,14 @@ def write_task_files(result: JobResult, outputs: dict[str, dict[str, str]], task
     return done, failed
 
 
-def _skinning_wanted(data: UnitData, solver: dict, skins: dict | None, unit: str | None):
-    """``skinning_target`` when this job writes skinned output (``solver["skinning"]`` and a
-    ``skins`` dict to fill), else None; a garment mesh that is its own root prim cannot sit
-    under a SkelRoot, so it keeps point caches (one log line)."""
-    if not solver.get("skinning") or skins is None:
+def _skinning_wanted(data: UnitData, solver: dict, unit: str):
+    """``skinning_target`` when this job writes skinned output (``solver["skinning"]``), else
+    None; a garment mesh that is its own root prim cannot sit under a SkelRoot, so it keeps
+    point caches (one log line)."""
+    if not solver.get("skinning"):
         return None
     if any(str(p.prim.GetPath()) == data.roots[g] for g, ps in data.pieces.items() for p in ps):
-        log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches",
-                 unit or "+".join(data.pieces))
+        log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches", unit)
         return None
     from refit_pipeline.pipeline.skinning import skinning_target
 
@@ -474,14 +549,12 @@ def _frames_lacking(body: _Body, times: list[float]) -> list[float]:
 
 
 def _describe(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
+    text = one_line(exc)
     return text if isinstance(exc, (InputError, OutputError)) else f"{type(exc).__name__}: {text}"
 
 
 def parse_stage_prim(text: str, option: str) -> tuple[str, str | None]:
     """``STAGE.usd:/Prim/Path`` -> (stage, prim path); ``STAGE.usd`` -> (stage, None)."""
-    from refit_pipeline.errors import ConfigError
-
     stage, sep, prim = text.rpartition(":/")
     if not sep:
         return text, None
@@ -509,11 +582,10 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     frame's edge distortion, :func:`~refit_pipeline.pipeline.quality.quality_summary`)
     and ``seconds`` (in the refits, over all frames).
     """
-    from refit_pipeline.pipeline.plan import BodyRef, GarmentJob, convergence_summary
+    from refit_pipeline.pipeline.plan import convergence_summary
     from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
-    from refit_pipeline.usd.layers import build_refit_layer, export_atomic
-
     from refit_pipeline.pipeline.solver_defaults import SOLVER_DEFAULTS
+    from refit_pipeline.usd.layers import build_refit_layer, export_atomic
 
     solver = solver or dict(SOLVER_DEFAULTS)
     gjob = GarmentJob(name="garment", stage=garment[0], prims=(garment[1],) if garment[1] else None,
@@ -525,23 +597,18 @@ def refit_one(*, garment: tuple[str, str | None], source: tuple[str, str | None]
     inputs |= {os.path.realpath(layer.realPath) for st in data.stages.values() for layer in st.GetUsedLayers()
                if layer.realPath}
     if os.path.realpath(out_path) in inputs:
-        from refit_pipeline.errors import ConfigError
-
         raise ConfigError(f"-o/--output: {out} is an input layer; sources are never overwritten")
     src = BodyRef("source", source[0], source[1])
     tgt = BodyRef("target", target[0], target[1])
     cb = (lambda _t, frac: progress(frac)) if progress else None
-    skins: dict = {}
-    results, failed, convergence, stats = refit_unit(data, src, [tgt], solver, units_policy, cb,
-                                                     unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}",
-                                                     skins=skins)
-    if failed:
-        raise failed["target"].error()
+    outcome = refit_unit(data, src, [tgt], solver, units_policy, cb,
+                         unit=f"{garment[0]}{':' + garment[1] if garment[1] else ''}")
+    if outcome.failed:
+        raise outcome.failed["target"].error()
+    done = outcome.targets["target"]
     layer = build_refit_layer(out_path, root_path=data.roots["garment"], garment_file=Path(garment[0]),
-                              samples=results["target"]["garment"], meta=data.meta,
-                              convergence=convergence["target"],
-                              skins=skins.get("target", {}).get("garment"))
+                              samples=done.samples["garment"], meta=data.meta, convergence=done.convergence,
+                              skins=done.skins.get("garment"))
     export_atomic(layer, out_path)
-    return {"frames": len(data.times), "output": str(out_path),
-            "convergence": convergence_summary(convergence["target"]),
-            "quality": quality_summary(stats["target"]).get("garment", {}), "seconds": refit_seconds(stats["target"])}
+    return {"frames": len(data.times), "output": str(out_path), "convergence": convergence_summary(done.convergence),
+            "quality": quality_summary(done.stats).get("garment", {}), "seconds": refit_seconds(done.stats)}

@@ -264,21 +264,41 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
     two tasks write the same file. Summary ids are ``<unit>__<target>@<frames>``.
     """
     summary = RunSummary()
+    jobs, ids = _pending_chunk_jobs(plan, tasks, force, summary)
+    if jobs:
+        prepare_output_dir(plan.out_dir)
+    progress = Progress(sum(len(j.targets) for _, j in jobs), progress_mode)
+    writer = _ChunkWriter(plan, {id(job): ft for ft, job in jobs}, ids, summary, progress)
+    # nothing to run: no cluster to reach
+    runner = (make_executor(executor, workers=workers, scheduler=scheduler, threads=threads, log_level=log_level,
+                            log_json=log_json) if jobs else SerialExecutor())
+    try:
+        execute_jobs([j for _, j in jobs], writer.finish, progress, runner)
+    finally:
+        progress.close()
+        runner.close()
+    return summary
+
+
+def _pending_chunk_jobs(plan: Plan, tasks: list[FarmTask], force: bool, summary: RunSummary):
+    """A job per farm task with targets not up to date (those are recorded in ``summary``).
+
+    Returns ([(FarmTask, JobSpec)], {(unit, chunk label, target): summary id}).
+    """
     jobs, ids = [], {}
     for ft in tasks:
         pending = []
         for target in ft.targets:
-            tid = f"{ft.unit}__{target}@{ft.label}"
-            ids[(ft.unit, ft.label, target)] = tid
-            if not force and chunk_done(plan, ft.unit, target, ft.times, ft.base[target], ft.label):
-                summary.skipped.append(tid)
-                conv = (_read_record(record_file(plan, ft.unit, target, ft.label)) or {}).get("convergence")
-                summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "up-to-date",
-                                                   frames=(conv or {}).get("frames", 0), convergence=conv,
-                                                   outputs=_chunk_rel_outputs(plan, ft, target))
-                log.info("up to date: %s", tid)
-            else:
+            tid = ids[(ft.unit, ft.label, target)] = f"{ft.unit}__{target}@{ft.label}"
+            if force or not chunk_done(plan, ft.unit, target, ft.times, ft.base[target], ft.label):
                 pending.append(target)
+                continue
+            summary.skipped.append(tid)
+            conv = (_read_record(record_file(plan, ft.unit, target, ft.label)) or {}).get("convergence")
+            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "up-to-date",
+                                               frames=(conv or {}).get("frames", 0), convergence=conv,
+                                               outputs=_chunk_rel_outputs(plan, ft, target))
+            log.info("up to date: %s", tid)
         if not pending:
             continue
         base = ft.base[pending[0]]
@@ -288,19 +308,24 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             frames=plan.frames, solver=_point_cache_solver(plan), units_policy=plan.config.model.units,
             task_format=plan.config.model.output.task_format, times=ft.times, n_times=ft.n_times,
             task_suffix=f"@{ft.label}", progress_scale=ft.n_times / len(ft.times))))
-    if jobs:
-        prepare_output_dir(plan.out_dir)
-    progress = Progress(sum(len(j.targets) for _, j in jobs), progress_mode)
-    by_job = {id(job): ft for ft, job in jobs}
+    return jobs, ids
 
-    def finish(result: JobResult, job: JobSpec) -> None:
-        ft = by_job[id(job)]
+
+class _ChunkWriter:
+    """Writes each finished farm job's chunk files and records, and its tasks in the summary."""
+
+    def __init__(self, plan: Plan, by_job: dict, ids: dict, summary: RunSummary, progress: Progress):
+        self.plan, self.by_job, self.ids, self.summary, self.progress = plan, by_job, ids, summary, progress
+
+    def finish(self, result: JobResult, job: JobSpec) -> None:
+        plan, summary, progress = self.plan, self.summary, self.progress
+        ft = self.by_job[id(job)]
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)
         for target in done:
             conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
             write_record(plan, ft, target, conv)
-            tid = ids[(ft.unit, ft.label, target)]
+            tid = self.ids[(ft.unit, ft.label, target)]
             summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "ran", frames=len(conv),
                                                seconds=refit_seconds(stats), convergence=convergence_summary(conv),
                                                quality=quality_summary(stats),
@@ -308,22 +333,12 @@ def run_farm_tasks(plan: Plan, tasks: list[FarmTask], *, force: bool = False, pr
             summary.ran.append(tid)
             progress.finish(tid, f"done: {tid} ({frames_text(result.frames)})")
         for target, failure in result.failed.items():
-            msg = failure[1]
             _remove_record(plan, ft, target)
-            tid = ids[(ft.unit, ft.label, target)]
+            tid = self.ids[(ft.unit, ft.label, target)]
             summary.failed[tid] = failure
-            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "failed", error=(failure[0], msg))
-            progress.finish(tid, f"FAILED: {tid}: {msg}" if progress.mode == "openjd" else "", failed=True)
-
-    # nothing to run: no cluster to reach
-    runner = (make_executor(executor, workers=workers, scheduler=scheduler, threads=threads, log_level=log_level,
-                            log_json=log_json) if jobs else SerialExecutor())
-    try:
-        execute_jobs([j for _, j in jobs], finish, progress, runner)
-    finally:
-        progress.close()
-        runner.close()
-    return summary
+            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "failed", error=failure)
+            progress.finish(tid, f"FAILED: {tid}: {failure.message}" if progress.mode == "openjd" else "",
+                            failed=True)
 
 
 # -- assembling -------------------------------------------------------------------------------
@@ -375,13 +390,31 @@ def assemble(plan: Plan) -> AssembleSummary:
     cover every selected frame, and are joined with value clips. Targets with neither
     get no variant and are listed in :attr:`AssembleSummary.missing`.
     """
-    from pxr import Sdf, Vt
-
     from refit_pipeline.pipeline.runner import write_assemblies
-    from refit_pipeline.usd.layers import asset_path_from
 
     summary = AssembleSummary()
-    clips: dict[tuple[str, str], list[tuple[tuple, str]]] = {}  # (garment, target) -> chunks
+    done, clips = _finished_tasks(plan, summary)
+
+    def variant_file(garment: str, target: str) -> Path:
+        if (garment, target) in clips:
+            return chunk_file(plan, garment, target, clips[(garment, target)][0][1])
+        return plan.task_file(garment, target)
+
+    def decorate(layer, out: Path, garment: str, root: str, variant_set: str) -> None:
+        _author_chunk_clips(plan, layer, out, garment, root, variant_set, clips)
+
+    summary.assemblies = [str(p) for p in write_assemblies(plan, done=done, task_file=variant_file,
+                                                           decorate=decorate)]
+    return summary
+
+
+def _finished_tasks(plan: Plan, summary: AssembleSummary) -> tuple[set[str], dict]:
+    """The tasks an assembly can show: up to date in the manifest, or covered by recorded
+    chunks; the others go to ``summary.missing`` with the frames they lack.
+
+    Returns (task ids, {(garment, target): [(chunk times, chunk label)] covering every frame}).
+    """
+    clips: dict[tuple[str, str], list[tuple[tuple, str]]] = {}
     done: set[str] = set()
     for unit, tasks in _units(plan).items():
         all_times = None
@@ -391,9 +424,10 @@ def assemble(plan: Plan) -> AssembleSummary:
                 continue
             if all_times is None:
                 all_times = _unit_times(plan, unit, tasks)
-            cover = _cover(all_times, _recorded_chunks(plan, unit, task.target, task))
+            chunks = _recorded_chunks(plan, unit, task.target, task)
+            cover = _cover(all_times, chunks)
             if cover is None:
-                have = {t for c, _ in _recorded_chunks(plan, unit, task.target, task) for t in c}
+                have = {t for c, _ in chunks for t in c}
                 lacking = [t for t in all_times if t not in have]
                 summary.missing[task.id] = ("frames " + (format_frames(lacking) if None not in lacking else STATIC)
                                             if lacking else "chunks overlap; rerun with --force")
@@ -402,35 +436,33 @@ def assemble(plan: Plan) -> AssembleSummary:
             summary.chunked.append(task.id)
             for g in task.garments:
                 clips[(g, task.target)] = cover
+    return done, clips
 
-    def variant_file(garment: str, target: str) -> Path:
-        if (garment, target) in clips:
-            return chunk_file(plan, garment, target, clips[(garment, target)][0][1])
-        return plan.task_file(garment, target)
 
-    def decorate(layer, out: Path, garment: str, root: str, variant_set: str) -> None:
-        # variants of chunked targets: one value clip per chunk file; the reference to the
-        # first chunk (authored by build_assembly_layer) supplies the default value
-        with Sdf.ChangeBlock():
-            prim = layer.GetPrimAtPath(root)
-            vset = prim.variantSets[variant_set]
-            for target, vspec in vset.variants.items():
-                chunks = clips.get((garment, target))
-                if not chunks or len(chunks) == 1:
-                    continue
-                first = [c[0][0] for c in chunks]
-                last = chunks[-1][0][-1]
-                vspec.primSpec.SetInfo("clips", {"default": {
-                    "assetPaths": Sdf.AssetPathArray([asset_path_from(out, chunk_file(plan, garment, target, lab))
-                                                      for _, lab in chunks]),
-                    "primPath": root,
-                    "active": Vt.Vec2dArray([(float(t), float(i)) for i, t in enumerate(first)]),
-                    "times": Vt.Vec2dArray([(float(first[0]), float(first[0])), (float(last), float(last))]),
-                }})
+def _author_chunk_clips(plan: Plan, layer, out: Path, garment: str, root: str, variant_set: str,
+                        clips: dict) -> None:
+    """Variants of chunked targets: one value clip per chunk file; the reference to the
+    first chunk (authored by ``build_assembly_layer``) supplies the default value."""
+    from pxr import Sdf, Vt
 
-    summary.assemblies = [str(p) for p in write_assemblies(plan, done=done, task_file=variant_file,
-                                                           decorate=decorate)]
-    return summary
+    from refit_pipeline.usd.layers import asset_path_from
+
+    with Sdf.ChangeBlock():
+        prim = layer.GetPrimAtPath(root)
+        vset = prim.variantSets[variant_set]
+        for target, vspec in vset.variants.items():
+            chunks = clips.get((garment, target))
+            if not chunks or len(chunks) == 1:
+                continue
+            first = [c[0][0] for c in chunks]
+            last = chunks[-1][0][-1]
+            vspec.primSpec.SetInfo("clips", {"default": {
+                "assetPaths": Sdf.AssetPathArray([asset_path_from(out, chunk_file(plan, garment, target, lab))
+                                                  for _, lab in chunks]),
+                "primPath": root,
+                "active": Vt.Vec2dArray([(float(t), float(i)) for i, t in enumerate(first)]),
+                "times": Vt.Vec2dArray([(float(first[0]), float(first[0])), (float(last), float(last))]),
+            }})
 
 
 def _point_cache_solver(plan) -> dict:

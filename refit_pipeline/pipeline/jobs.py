@@ -25,6 +25,7 @@ from typing import Any
 from refit_pipeline.errors import ConfigError
 from refit_pipeline.files import write_text_atomic
 from refit_pipeline.pipeline.plan import Plan
+from refit_pipeline.text import one_line
 
 SPEC_VERSION = "jobtemplate-2023-09"
 
@@ -62,25 +63,8 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
     units: dict[str, list] = {}
     for ft in tasks:
         units.setdefault(ft.unit, []).append(ft)
-    steps = []
-    for unit, fts in units.items():
-        times = [t for ft in fts for t in ft.times]
-        step: dict[str, Any] = {"name": _step_name(unit)}
-        if times == [None]:  # static garment: one task
-            task_arg = f"{unit}@static"
-        else:
-            if not all(float(t).is_integer() for t in times):
-                raise ConfigError(f"export-job: unit {unit!r} has non-integer time codes; a farm frame "
-                                  "parameter holds integers (select integer frames with `frames`)")
-            from refit_pipeline.pipeline.frame_ranges import format_frames
-
-            step["parameterSpace"] = {"taskParameterDefinitions": [{
-                "name": "Frame", "type": "CHUNK[INT]", "range": format_frames(times),
-                "chunks": {"defaultTaskCount": chunk_size, "rangeConstraint": "NONCONTIGUOUS"}}]}
-            task_arg = f"{unit}@{{{{Task.Param.Frame}}}}"
-        step["script"] = {"actions": {"onRun": {
-            "command": exe, "args": [*pre, "run", "{{Param.Config}}", "--task", task_arg, *common]}}}
-        steps.append(step)
+    steps = [_refit_step(unit, [t for ft in fts for t in ft.times], [*argv, "run"], common, chunk_size)
+             for unit, fts in units.items()]
     steps.append({
         "name": "Assemble",
         "dependencies": [{"dependsOn": s["name"]} for s in steps],
@@ -104,6 +88,27 @@ def openjd_template(plan: Plan, tasks, *, chunk_size: int, threads: int | None =
     }
     validate_openjd(template)
     return template
+
+
+def _refit_step(unit: str, times: list, run: list[str], common: list[str], chunk_size: int) -> dict[str, Any]:
+    """The step refitting ``unit`` at ``times``: one task for a static garment (``[None]``),
+    else a chunked integer Frame parameter. ``run`` is the command line up to ``run``."""
+    step: dict[str, Any] = {"name": _step_name(unit)}
+    if times == [None]:
+        task_arg = f"{unit}@static"
+    else:
+        if not all(float(t).is_integer() for t in times):
+            raise ConfigError(f"export-job: unit {unit!r} has non-integer time codes; a farm frame "
+                              "parameter holds integers (select integer frames with `frames`)")
+        from refit_pipeline.pipeline.frame_ranges import format_frames
+
+        step["parameterSpace"] = {"taskParameterDefinitions": [{
+            "name": "Frame", "type": "CHUNK[INT]", "range": format_frames(times),
+            "chunks": {"defaultTaskCount": chunk_size, "rangeConstraint": "NONCONTIGUOUS"}}]}
+        task_arg = f"{unit}@{{{{Task.Param.Frame}}}}"
+    step["script"] = {"actions": {"onRun": {
+        "command": run[0], "args": [*run[1:], "{{Param.Config}}", "--task", task_arg, *common]}}}
+    return step
 
 
 def _path_param(name: str, kind: str, flow: str, path: Path, template_dir, description: str) -> dict[str, Any]:
@@ -138,7 +143,7 @@ def validate_openjd(template: dict[str, Any]) -> bool:
         decode_job_template(template=template, supported_extensions=["TASK_CHUNKING"])
     except DecodeValidationError as exc:
         raise ConfigError("export-job: invalid Open Job Description template: "
-                          + " ".join(str(exc).split())) from None
+                          + one_line(exc)) from None
     return True
 
 

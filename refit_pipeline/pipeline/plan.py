@@ -66,7 +66,7 @@ class Task:
     outputs: dict[str, str]  # garment name -> absolute output path
     key: str = ""
     selected: bool = True  # False: only planned so assemblies know about it (--target filter)
-    error: Failure | None = None  # (kind, message): an input stage could not be read for the key
+    error: Failure | None = None  # an input stage could not be read for the key
 
     @property
     def id(self) -> str:
@@ -321,54 +321,68 @@ def make_plan(cfg: LoadedConfig, *, garments: list[str] | None = None, targets: 
         frame_sel = parse_frames(frames if frames is not None else model.frames)
     except ConfigError as exc:
         raise ConfigError(f"--{exc}" if frames is not None else f"{cfg.path}: {exc}") from None
-    units = cfg.units()
-    if garments:
-        known = set(model.garments) | {u for u, _ in units}
-        bad = [g for g in garments if g not in known]
-        if bad:
-            raise ConfigError(f"--garment: unknown garment or layer group {bad[0]!r} "
-                              f"(known: {', '.join(sorted(known))})")
-        wanted = set(garments)
-        units = [(u, m) for u, m in units if u in wanted or wanted & set(m)]
-    if targets:
-        bad = [t for t in targets if t not in model.characters]
-        if bad:
-            raise ConfigError(f"--target: unknown character {bad[0]!r} "
-                              f"(known: {', '.join(model.characters)})")
+    units = _selected_units(cfg, garments)
+    bad = [t for t in targets or () if t not in model.characters]
+    if bad:
+        raise ConfigError(f"--target: unknown character {bad[0]!r} (known: {', '.join(model.characters)})")
     if out_dir is not None:  # the config's own output.directory was checked when it loaded
         from refit_pipeline.pipeline.config import check_output_names
 
         check_output_names(cfg, out_dir)
     base_out = cfg.resolve(out_dir if out_dir is not None else model.output.directory)
     bodies = {n: BodyRef(n, str(cfg.resolve(c.stage)), c.prim) for n, c in model.characters.items()}
-    solver = model.solver.model_dump()
-    if model.output.skinning != "none":  # carried with the solver options: workers see it, task hashes include it
-        solver["skinning"] = {"mode": model.output.skinning, **model.output.skin_transfer.model_dump()}
-    plan = Plan(cfg, base_out, frame_sel, [], {}, bodies, {}, solver)
+    plan = Plan(cfg, base_out, frame_sel, [], {}, bodies, {}, _solver_settings(model))
     from refit_pipeline.pipeline import preflight
 
     # every input stage read once, in one isolated process, before this one opens any
     preflight.check_stages([str(cfg.resolve(g.stage)) for g in model.garments.values()]
                            + [b.stage for b in bodies.values()])
     for unit, members in units:
-        source = model.garments[members[0]].source
-        plan.sources[unit] = source
-        for m in members:
-            plan.garments[m] = _garment_job(cfg, m)
-        for target in cfg.targets_of(members[0]):
-            # tasks filtered out by --target stay in the plan (unselected) so that the
-            # assembly layers still list their variants when they are done
-            task = Task(unit, target, list(members),
-                        {m: str(plan.task_file(m, target)) for m in members},
-                        selected=not targets or target in targets)
-            try:
-                task.key = task_key(plan, task)
-            except InputError as exc:  # an unreadable stage fails its tasks, not the whole plan
-                task.error = Failure.of(exc)
-            plan.tasks.append(task)
+        _add_unit_tasks(plan, cfg, unit, members, targets)
     _refuse_overwriting_inputs(plan, "output.directory" if out_dir is None else "--output-dir")
     plan.manifest = Manifest(base_out / MANIFEST_NAME)
     return plan
+
+
+def _selected_units(cfg: LoadedConfig, garments: list[str] | None) -> list[tuple[str, list[str]]]:
+    """The config's units (garments and layer groups) that ``garments`` selects (all without
+    it); a garment selects its whole group. Unknown names are a ConfigError."""
+    units = cfg.units()
+    if not garments:
+        return units
+    known = set(cfg.model.garments) | {u for u, _ in units}
+    bad = [g for g in garments if g not in known]
+    if bad:
+        raise ConfigError(f"--garment: unknown garment or layer group {bad[0]!r} "
+                          f"(known: {', '.join(sorted(known))})")
+    wanted = set(garments)
+    return [(u, m) for u, m in units if u in wanted or wanted & set(m)]
+
+
+def _solver_settings(model) -> dict:
+    """The solver settings every job gets; the skinned output mode and transfer options
+    travel with them, so workers see them and task keys include them."""
+    solver = model.solver.model_dump()
+    if model.output.skinning != "none":
+        solver["skinning"] = {"mode": model.output.skinning, **model.output.skin_transfer.model_dump()}
+    return solver
+
+
+def _add_unit_tasks(plan: Plan, cfg: LoadedConfig, unit: str, members: list[str], targets: list[str] | None) -> None:
+    """A task per target of the unit, with its key (an unreadable stage fails its tasks, not
+    the whole plan). Tasks ``targets`` filters out stay in the plan unselected, so that the
+    assembly layers still list their variants when they are done."""
+    plan.sources[unit] = cfg.model.garments[members[0]].source
+    for m in members:
+        plan.garments[m] = _garment_job(cfg, m)
+    for target in cfg.targets_of(members[0]):
+        task = Task(unit, target, list(members), {m: str(plan.task_file(m, target)) for m in members},
+                    selected=not targets or target in targets)
+        try:
+            task.key = task_key(plan, task)
+        except InputError as exc:
+            task.error = Failure.of(exc)
+        plan.tasks.append(task)
 
 
 #: Folders of the output directory where the tool writes files whose names it does not

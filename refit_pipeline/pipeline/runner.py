@@ -29,6 +29,7 @@ from refit_pipeline.pipeline.executors import Executor, make_executor
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary
 from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
 from refit_pipeline.pipeline.progress import Progress, frames_text
+from refit_pipeline.text import one_line
 
 log = logging.getLogger(__name__)
 
@@ -36,14 +37,14 @@ log = logging.getLogger(__name__)
 class RunSummary:
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
-    failed: dict[str, Failure] = field(default_factory=dict)  # task id -> (kind, message) + exit code
+    failed: dict[str, Failure] = field(default_factory=dict)  # task id -> why it failed
     assemblies: list[str] = field(default_factory=list)
     records: dict[str, dict] = field(default_factory=dict)  # task id -> task_record(), for `run --json`
 
     @property
     def exit_code(self) -> int:
         """0; else the failures' exit code when they share one (3: bad inputs only), else 4."""
-        codes = {getattr(f, "exit_code", EXIT_INTERNAL) for f in self.failed.values()}
+        codes = {f.exit_code for f in self.failed.values()}
         if not codes:
             return 0
         return codes.pop() if len(codes) == 1 else EXIT_INTERNAL
@@ -51,7 +52,7 @@ class RunSummary:
 
 def task_record(task_id: str, unit: str, target: str, garments: list[str], state: str, *, frames: int = 0,
                 seconds: float | None = None, convergence: dict | None = None, quality: dict | None = None,
-                error: tuple[str, str] | None = None, outputs: dict[str, str] | None = None) -> dict:
+                error: Failure | None = None, outputs: dict[str, str] | None = None) -> dict:
     """One task of ``run --json`` (docs/CLI.md#run-json): plain JSON values.
 
     ``state`` is ``"ran"``, ``"up-to-date"`` or ``"failed"``; ``seconds`` the time in this
@@ -62,7 +63,7 @@ def task_record(task_id: str, unit: str, target: str, garments: list[str], state
     return {"id": task_id, "unit": unit, "target": target, "garments": list(garments), "state": state,
             "frames": frames, "seconds": None if seconds is None else round(seconds, 3),
             "convergence": convergence, "quality": quality,
-            "error": None if error is None else {"kind": error[0], "message": error[1]},
+            "error": None if error is None else {"kind": error.kind, "message": error.message},
             "outputs": outputs or {}}
 
 
@@ -137,8 +138,24 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
     status = task_status(plan, force)
     pending = [t for t in plan.selected if not status[t.id]]
     summary.skipped = [t.id for t in plan.selected if status[t.id]]
-    tasks_by_id = {t.id: t for t in plan.tasks}
-    for t in plan.selected:  # records in plan order; run or failed tasks replace theirs below
+    _record_up_to_date(plan, status, summary)
+    prepare_output_dir(plan.out_dir, check=bool(pending))
+    pending = _without_unreadable(plan, pending, summary)
+    progress = Progress(len(pending), progress_mode)
+    jobs = make_jobs(plan, pending, runner.slots)  # frame chunks per unit: one per worker
+    try:
+        execute_jobs(jobs, _UnitWriter(plan, jobs, summary, progress).finish, progress, runner)
+    finally:
+        progress.close()
+        runner.close()
+    summary.assemblies = [str(p) for p in write_assemblies(plan)]
+    return summary
+
+
+def _record_up_to_date(plan: Plan, status: dict[str, bool], summary: RunSummary) -> None:
+    """A record per selected task in plan order: up to date (from the manifest) or pending
+    (run or failed tasks replace theirs as they finish)."""
+    for t in plan.selected:
         entry = plan.manifest.tasks.get(t.id, {}) if status[t.id] else {}
         summary.records[t.id] = task_record(
             t.id, t.unit, t.target, t.garments, "up-to-date" if status[t.id] else "pending",
@@ -146,8 +163,13 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             quality=entry.get("quality"), outputs=_outputs(plan, t))
     for tid in summary.skipped:
         log.info("up to date: %s", tid)
-    prepare_output_dir(plan.out_dir, check=bool(pending))
-    if pending:  # a wrong prim, a body of other connectivity: said once per config key, before any work
+
+
+def _without_unreadable(plan: Plan, pending: list[Task], summary: RunSummary) -> list[Task]:
+    """``pending`` less the tasks whose inputs are known bad before any work (a wrong prim, a
+    body of other connectivity: said once per config key) or could not even be read for
+    their key; those are recorded as failed."""
+    if pending:
         from refit_pipeline.pipeline.inputs import check_inputs, task_problem
 
         found, _ = check_inputs(plan)
@@ -155,62 +177,60 @@ def run_plan(plan: Plan, *, workers: int = 1, force: bool = False, progress_mode
             bad = task_problem(found, plan, t)
             if bad is not None and t.error is None:
                 t.error = Failure.of(bad.exception())
-    for t in [t for t in pending if t.error]:  # its inputs could not even be read for its key
-        pending.remove(t)
+    for t in [t for t in pending if t.error]:
         summary.failed[t.id] = t.error
         summary.records[t.id] = task_record(t.id, t.unit, t.target, t.garments, "failed", error=t.error)
         plan.manifest.forget(t)
-    progress = Progress(len(pending), progress_mode)
-    jobs = make_jobs(plan, pending, runner.slots)  # frame chunks per unit: one per worker
-    chunks_left = {}
-    for job in jobs:
-        chunks_left[job.unit] = chunks_left.get(job.unit, 0) + 1
-    merged: dict[str, JobResult] = {}
+    return [t for t in pending if not t.error]
 
-    def finish(result: JobResult, job: JobSpec) -> None:
+
+class _UnitWriter:
+    """Gathers each unit's job results (one per frame chunk) and, once the last chunk is in,
+    writes its task files and records its tasks in the manifest and the summary."""
+
+    def __init__(self, plan: Plan, jobs: list[JobSpec], summary: RunSummary, progress: Progress):
+        self.plan, self.summary, self.progress = plan, summary, progress
+        self.tasks_by_id = {t.id: t for t in plan.tasks}
+        self.chunks_left: dict[str, int] = {}
+        for job in jobs:
+            self.chunks_left[job.unit] = self.chunks_left.get(job.unit, 0) + 1
+        self.merged: dict[str, JobResult] = {}
+
+    def finish(self, result: JobResult, job: JobSpec) -> None:
         unit = result.unit
-        if unit in merged:
-            merge_results(merged[unit], result)
+        if unit in self.merged:
+            merge_results(self.merged[unit], result)
         else:
-            merged[unit] = result
-        chunks_left[unit] -= 1
-        if chunks_left[unit]:
+            self.merged[unit] = result
+        self.chunks_left[unit] -= 1
+        if self.chunks_left[unit]:
             return
-        result = merged.pop(unit)
-        with directory_lock(plan.out_dir):  # files and their manifest entries, one run at a time
-            _write_and_record(result, job)
+        with directory_lock(self.plan.out_dir):  # files and their manifest entries, one run at a time
+            self._write_and_record(self.merged.pop(unit), job)
 
-    def _write_and_record(result: JobResult, job: JobSpec) -> None:
-        unit = result.unit
+    def _write_and_record(self, result: JobResult, job: JobSpec) -> None:
+        plan, summary, progress = self.plan, self.summary, self.progress
         done, write_failed = write_task_files(result, job.outputs, job.task_format)
         result.failed.update(write_failed)
         for target in done:
-            task = tasks_by_id[f"{unit}__{target}"]
+            task = self.tasks_by_id[f"{result.unit}__{target}"]
             conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
             plan.manifest.record(task, conv, stats)
             summary.records[task.id] = task_record(
-                task.id, unit, target, task.garments, "ran", frames=len(conv), seconds=refit_seconds(stats),
+                task.id, result.unit, target, task.garments, "ran", frames=len(conv), seconds=refit_seconds(stats),
                 convergence=convergence_summary(conv), quality=quality_summary(stats), outputs=_outputs(plan, task))
             summary.ran.append(task.id)
             progress.finish(task.id, f"done: {task.id} ({frames_text(result.frames)})")
         for target, failure in result.failed.items():
-            msg = failure[1]
-            task = tasks_by_id[f"{unit}__{target}"]
+            task = self.tasks_by_id[f"{result.unit}__{target}"]
             plan.manifest.forget(task)
             summary.failed[task.id] = failure
-            summary.records[task.id] = task_record(task.id, unit, target, task.garments, "failed",
-                                                   error=(failure[0], msg))
+            summary.records[task.id] = task_record(task.id, result.unit, target, task.garments, "failed",
+                                                   error=failure)
             # elsewhere the CLI lists failures at the end
-            progress.finish(task.id, f"FAILED: {task.id}: {msg}" if progress.mode == "openjd" else "", failed=True)
+            progress.finish(task.id, f"FAILED: {task.id}: {failure.message}" if progress.mode == "openjd" else "",
+                            failed=True)
         plan.manifest.save()
-
-    try:
-        execute_jobs(jobs, finish, progress, runner)
-    finally:
-        progress.close()
-        runner.close()
-    summary.assemblies = [str(p) for p in write_assemblies(plan)]
-    return summary
 
 
 def prepare_output_dir(out_dir: Path, check: bool = True) -> None:
@@ -259,8 +279,7 @@ def failed_job(job: JobSpec, exc: BaseException) -> JobResult:
                 "WorkerCrash", f"the worker process died refitting {job.unit} (a crash below Python, "
                 "e.g. in USD or a native library); its tasks are skipped", EXIT_INTERNAL)
         else:
-            text = " ".join(str(exc).split()) or type(exc).__name__
-            result.failed[t.name] = Failure.of(exc, f"worker failed: {type(exc).__name__}: {text}")
+            result.failed[t.name] = Failure.of(exc, f"worker failed: {type(exc).__name__}: {one_line(exc)}")
     return result
 
 

@@ -180,10 +180,7 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
     prox = None
     for t in data.times:
         body = source.mesh(t)
-        if prox is None:
-            prox = BodyProximity(body)
-        else:
-            prox.update(body)  # same connectivity every frame: refit the BVH, keep the index
+        prox = BodyProximity.follow(prox, body)  # same connectivity every frame: refit the BVH, keep the index
         for g in names:
             pts = np.concatenate([p.world_points(data.usd_time(t)) for p in data.pieces[g]])
             bound = prox.query(pts)
@@ -208,10 +205,7 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
         tprox = None
         for t in data.times:
             body = target.mesh(t)
-            if tprox is None:
-                tprox = BodyProximity(body)
-            else:
-                tprox.update(body)
+            tprox = BodyProximity.follow(tprox, body)
             for g in names:
                 frames, problem = read[g]
                 if problem:

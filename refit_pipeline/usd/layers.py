@@ -28,6 +28,7 @@ from pxr import Sdf, Vt
 
 from refit_pipeline.errors import OutputError
 from refit_pipeline.files import atomic_file
+from refit_pipeline.usd.specs import asset_path_from, extent
 
 
 @dataclass(frozen=True)
@@ -108,11 +109,6 @@ def _new_layer(ext: str, meta: LayerMetadata) -> Sdf.Layer:
     return layer
 
 
-def _extent(points: np.ndarray) -> Vt.Vec3fArray:
-    p = points.astype(np.float32)
-    return Vt.Vec3fArray.FromNumpy(np.stack([p.min(axis=0), p.max(axis=0)]))
-
-
 def _author_point_overs(layer: Sdf.Layer, samples: PointSamples,
                         convergence: ConvergenceRecords | None = None) -> None:
     """``over`` specs with points + extent for every prim in ``samples`` (inside a ChangeBlock).
@@ -133,10 +129,10 @@ def _author_point_overs(layer: Sdf.Layer, samples: PointSamples,
             value = Vt.Vec3fArray.FromNumpy(pts)
             if time is None:
                 points_attr.default = value
-                extent_attr.default = _extent(pts)
+                extent_attr.default = extent(pts)
             else:
                 layer.SetTimeSample(points_attr.path, float(time), value)
-                layer.SetTimeSample(extent_attr.path, float(time), _extent(pts))
+                layer.SetTimeSample(extent_attr.path, float(time), extent(pts))
 
 
 def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usdc",
@@ -159,21 +155,29 @@ def build_task_layer(samples: PointSamples, meta: LayerMetadata, ext: str = "usd
     """
     layer = _new_layer(ext, meta)
     with Sdf.ChangeBlock():
-        if skins:
-            from refit_pipeline.usd.skinning import author_skinned_overs
-
-            plain = {p: v for p, v in samples.items() if p not in skins}
-            _author_point_overs(layer, plain, convergence)
-            _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
-            root = str(Sdf.Path(sorted(skins)[0]).GetPrefixes()[0])
-            author_skinned_overs(layer, root, skins, Path(task_file), samples)
-        else:
-            _author_point_overs(layer, samples, convergence)
+        root = str(Sdf.Path(sorted(skins)[0]).GetPrefixes()[0]) if skins else None
+        _author_refit_overs(layer, samples, convergence, skins, root, task_file)
         # a garment's prims share one root (usd.garment.garment_mesh_prims); naming it keeps the
         # task file a referenceable asset for pxr's validators (StageMetadataChecker)
         if len(layer.rootPrims) == 1:
             layer.defaultPrim = layer.rootPrims[0].name
     return layer
+
+
+def _author_refit_overs(layer: Sdf.Layer, samples: PointSamples, convergence: ConvergenceRecords | None,
+                        skins: dict | None, root_path: str | None, layer_file: Path | None) -> None:
+    """The refit's prims (inside a ChangeBlock): point overs, or for the prims in ``skins``
+    the skinned garment under ``root_path`` (:func:`usd.skinning.author_skinned_overs`:
+    their samples become ``refit:posedPoints``; the skeleton is referenced relative to
+    ``layer_file``, the layer's final path) with the convergence record alone here."""
+    if not skins:
+        _author_point_overs(layer, samples, convergence)
+        return
+    from refit_pipeline.usd.skinning import author_skinned_overs
+
+    _author_point_overs(layer, {p: v for p, v in samples.items() if p not in skins}, convergence)
+    _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
+    author_skinned_overs(layer, root_path, skins, Path(layer_file), samples)
 
 
 def _author_convergence_only(layer: Sdf.Layer, samples: PointSamples,
@@ -193,15 +197,6 @@ def read_convergence(spec_or_prim) -> dict[str, dict]:
     else:
         data = spec_or_prim.GetCustomDataByKey(CONVERGENCE_KEY)
     return {str(k): dict(v) for k, v in data.items() if isinstance(v, dict)} if isinstance(data, dict) else {}
-
-
-def asset_path_from(layer_file: Path, target: Path) -> str:
-    """``target`` as an asset path relative to the directory of ``layer_file``.
-
-    Always starts with ``./`` or ``../`` so Ar anchors it to the layer, never to a search path.
-    """
-    rel = os.path.relpath(Path(target).resolve(), Path(layer_file).resolve().parent).replace(os.sep, "/")
-    return rel if rel.startswith("../") else f"./{rel}"
 
 
 @dataclass(frozen=True)
@@ -257,15 +252,8 @@ def build_refit_layer(out_file: Path, *, root_path: str, garment_file: Path, sam
         prim = Sdf.CreatePrimInLayer(layer, path)
         prim.specifier = Sdf.SpecifierDef
         prim.referenceList.Prepend(Sdf.Reference(asset_path_from(out_file, garment_file), path))
-        if skins:
-            from refit_pipeline.usd.skinning import author_skinned_overs
-
-            _author_point_overs(layer, {p: v for p, v in samples.items() if p not in skins}, convergence)
-            _author_convergence_only(layer, {p: samples[p] for p in samples if p in skins}, convergence)
-            author_skinned_overs(layer, root_path, skins, out_file, samples)
-            prim.specifier = Sdf.SpecifierDef  # author_skinned_overs set the type only
-        else:
-            _author_point_overs(layer, samples, convergence)
+        _author_refit_overs(layer, samples, convergence, skins, root_path, out_file)
+        prim.specifier = Sdf.SpecifierDef  # the skinned overs set the root's type only
         if len(path.GetPrefixes()) == 1:
             layer.defaultPrim = path.name
     return layer

@@ -14,6 +14,7 @@ from pxr import Usd, UsdGeom
 
 from refit_pipeline.errors import InputError, TopologyError
 from refit_pipeline.usd.stage import stage_file
+from refit_pipeline.text import frame_label
 
 
 @dataclass
@@ -116,10 +117,10 @@ def local_points(prim: Usd.Prim, time: Usd.TimeCode) -> np.ndarray:
     """Mesh points in the prim's local space at ``time``, (n, 3) float64."""
     pts = UsdGeom.Mesh(prim).GetPointsAttr().Get(time)
     if pts is None:
-        raise InputError(f"{where(prim)}: no points at time {_fmt_time(time)}")
+        raise InputError(f"{where(prim)}: no points at time {timecode_label(time)}")
     out = np.asarray(pts, dtype=np.float64)
     if out.ndim != 2 or out.shape[1] != 3 or not np.isfinite(out).all():
-        raise InputError(f"{where(prim)}: points at time {_fmt_time(time)} are not finite 3-vectors")
+        raise InputError(f"{where(prim)}: points at time {timecode_label(time)} are not finite 3-vectors")
     return out
 
 
@@ -133,8 +134,9 @@ def apply_matrix(points: np.ndarray, m: np.ndarray) -> np.ndarray:
     return points @ m[:3, :3] + m[3, :3]
 
 
-def _fmt_time(time: Usd.TimeCode) -> str:
-    return "default" if time.IsDefault() else f"{time.GetValue():g}"
+def timecode_label(time: Usd.TimeCode) -> str:
+    """A Usd time code as messages print it (:func:`refit_pipeline.text.frame_label`)."""
+    return frame_label(None if time.IsDefault() else time.GetValue())
 
 
 def read_uv(prim: Usd.Prim, name: str) -> tuple[np.ndarray, np.ndarray] | None:

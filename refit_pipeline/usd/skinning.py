@@ -32,6 +32,7 @@ from refit_pipeline.errors import InputError
 from refit_pipeline.geometry.skinning import BodySkin, SkinWeights
 from refit_pipeline.usd.mesh import as_mesh, local_to_world, where
 from refit_pipeline.usd.skel import bind_points_world, check_bind_transforms
+from refit_pipeline.usd.specs import asset_path_from, extent
 
 #: name of the Skeleton prim authored under the garment's root
 SKELETON_NAME = "Skeleton"
@@ -210,8 +211,6 @@ def author_skinned_overs(layer: Sdf.Layer, root_path: str, skins: dict[str, Garm
     task_file : the final path of the layer (the Skeleton reference is relative to it).
     posed : {mesh prim path: {time: (n, 3) local points}}, the per-pose refits.
     """
-    from refit_pipeline.usd.layers import _extent, asset_path_from
-
     root = Sdf.CreatePrimInLayer(layer, Sdf.Path(root_path))
     root.typeName = "SkelRoot"
     first = skins[sorted(skins)[0]]
@@ -240,7 +239,7 @@ def author_skinned_overs(layer: Sdf.Layer, root_path: str, skins: dict[str, Garm
         pts = Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
         pts.default = Vt.Vec3fArray.FromNumpy(rest)
         ext = Sdf.AttributeSpec(spec, "extent", Sdf.ValueTypeNames.Float3Array)
-        ext.default = _extent(rest)
+        ext.default = extent(rest)
         posed_attr = Sdf.AttributeSpec(spec, POSED_POINTS, Sdf.ValueTypeNames.Point3fArray)
         posed_attr.custom = True
         if posed.get(prim_path, {}).get(None) is not None:  # a static garment: its refit in the bind pose

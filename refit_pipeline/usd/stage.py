@@ -18,6 +18,8 @@ import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom
 
 from refit_pipeline.errors import InputError
+from refit_pipeline.faults import READ_FAULT_ENV, inject_failure
+from refit_pipeline.text import one_line
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +53,7 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
-    _injected_crash(path)
+    inject_failure(READ_FAULT_ENV, str(path))  # test hook: a crash in the parser, as a malformed file can
     # USD's own warnings (e.g. an unresolved reference) become one log line each that
     # names the stage, instead of multi-line reports on stderr
     with Tf.DiagnosticTrap() as trap:
@@ -73,29 +75,6 @@ def open_stage(path: str | os.PathLike, session_layer: Sdf.Layer | None = None) 
     return stage
 
 
-#: test hook: ``REFIT_PIPELINE_READ_FAULT=[abort:|hang:]TEXT`` makes ANY process that opens a stage
-#: whose path contains TEXT really crash (SIGSEGV, SIGABRT with ``abort:``) or hang, as a malformed
-#: file can in the parser (tests/test_crash_isolation.py). Never set it otherwise.
-READ_FAULT_ENV = "REFIT_PIPELINE_READ_FAULT"
-
-
-def _injected_crash(path: Path) -> None:
-    fault = os.environ.get(READ_FAULT_ENV)
-    if not fault:
-        return
-    mode, _, text = fault.partition(":") if fault.startswith(("abort:", "hang:")) else ("segv", "", fault)
-    if text and text in str(path):
-        if mode == "hang":
-            import time
-
-            time.sleep(3600)
-        import faulthandler
-
-        faulthandler.disable()
-        if mode == "abort":
-            os.abort()
-        faulthandler._sigsegv()
-
 
 @contextlib.contextmanager
 def usd_read_errors(path: str | os.PathLike):
@@ -116,7 +95,7 @@ _TF_ERROR = re.compile(r"Error in '[^']*' at line \d+ in file \S+ : '(.*?)'(?= E
 
 def usd_error_text(exc: BaseException | str) -> str:
     """One line of a USD error: the first commentary, without Tf's C++ function and file."""
-    text = " ".join(str(exc).split())
+    text = one_line(exc)
     m = _TF_ERROR.search(text)
     return (m.group(1) if m else text)[:300]
 

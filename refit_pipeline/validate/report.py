@@ -14,6 +14,7 @@ import os
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass, field
 
+from refit_pipeline.errors import EXIT_OK, EXIT_VALIDATION
 from refit_pipeline.files import write_text_atomic
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
@@ -113,7 +114,7 @@ class Report:
     @property
     def exit_code(self) -> int:
         """0 clean, 1 failures (or warnings with ``strict``)."""
-        return 1 if any(self.failed(r) for r in self.merged()) else 0
+        return EXIT_VALIDATION if any(self.failed(r) for r in self.merged()) else EXIT_OK
 
     # -- writers ------------------------------------------------------------------------
 

@@ -184,63 +184,66 @@ def validate_config(path: str, *, outputs: bool | None = None, out_dir: str | No
     report = Report(_rel(path), strict=strict)
     pool = _Pool(jobs, timeout, isolate)
     chars = {n: {"name": n, "stage": str(cfg.resolve(c.stage)), "prim": c.prim} for n, c in model.characters.items()}
-
-    # 1. garments
-    gjobs = []
-    for name, g in model.garments.items():
-        gjobs.append({"kind": "stage", "subject": f"inputs.garment.{name}", "path": str(cfg.resolve(g.stage)),
-                      "role": "garment", "prims": g.prims(), "frames": list(frame_sel) if frame_sel else None,
-                      "soften": ["refitPipeline:TimeSamples"] if frame_sel else []})
-    gout = dict(zip(model.garments, pool.map(gjobs)))
+    gout = dict(zip(model.garments, pool.map(_garment_jobs(cfg, frame_sel))))  # 1. garments
     _collect(report, gout.values())
-
-    # garment frames that exist (selected): what bodies and outputs are checked at
-    gframes: dict[str, list[float] | None] = {}
-    for name, out in gout.items():
-        info = out["info"]
-        gframes[name] = info.get("frames") or None  # None: a static garment (its default value)
-    users: dict[str, set[float]] = {c: set() for c in chars}
-    used: set[str] = set()
-    for name, g in model.garments.items():
-        for c in [g.source, *cfg.targets_of(name)]:
-            used.add(c)
-            users[c].update(gframes[name] or [])
-
-    # 2. characters and garment-to-body distances
-    cjobs = [{"kind": "stage", "subject": f"inputs.character.{c}", "path": chars[c]["stage"], "role": "body",
-              "prim": chars[c]["prim"], "frames": sorted(users[c]) or None} for c in chars if c in used]
-    fjobs = []
-    for name, g in model.garments.items():
-        if not _stage_opened(gout[name]):
-            continue
-        fjobs.append({"kind": "fit", "subject": f"inputs.garment.{name}", "garment": {"stage": str(cfg.resolve(g.stage)),
-                      "prims": g.prims()}, "source": chars[g.source], "frames": gframes[name],
-                      "max_distance": g.quality.max_body_distance})
+    # garment frames that exist (selected): what bodies and outputs are checked at; None: a
+    # static garment (its default value)
+    gframes = {name: out["info"].get("frames") or None for name, out in gout.items()}
+    cjobs = _character_jobs(cfg, chars, gframes)  # 2. characters and garment-to-body distances
+    fjobs = [{"kind": "fit", "subject": f"inputs.garment.{name}",
+              "garment": {"stage": str(cfg.resolve(g.stage)), "prims": g.prims()}, "source": chars[g.source],
+              "frames": gframes[name], "max_distance": g.quality.max_body_distance}
+             for name, g in model.garments.items() if _stage_opened(gout[name])]
     outs = pool.map(cjobs + fjobs)
     cout = {j["subject"].split(".")[-1]: o for j, o in zip(cjobs, outs[:len(cjobs)])}
     _collect(report, outs)
     _cross_checks(report, cfg, gout, cout, chars)
-
-    # 3. outputs
-    base = cfg.resolve(out_dir if out_dir is not None else model.output.directory)
+    base = cfg.resolve(out_dir if out_dir is not None else model.output.directory)  # 3. outputs
     if outputs or (outputs is None and _outputs_exist(base)):
-        ojobs = []
-        for name, g in model.garments.items():
-            assembly = base / "garments" / f"{name}.{model.output.assembly_format}"
-            targets = cfg.targets_of(name)
-            ojobs.append({"kind": "output", "subject": f"outputs.{name}", "assembly": str(assembly),
-                          "variant_set": model.output.variant_set,
-                          "garment": {"stage": str(cfg.resolve(g.stage)), "prims": g.prims()},
-                          "source": chars[g.source], "targets": [chars[t] for t in targets],
-                          "task_files": {t: str(base / "tasks" / name / f"{t}.{model.output.task_format}")
-                                         for t in targets},
-                          "frames": gframes[name], "gates": g.quality.model_dump()})
-        _collect(report, pool.map(ojobs))
+        _collect(report, pool.map(_output_jobs(cfg, chars, gframes, base)))
     else:
         log.info("no outputs in %s; validated inputs only (--outputs to require them)", base)
     _apply_waivers(report, {**model.validate_.waive, **(waive or {})}, "inputs.", _rel(path))
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def _garment_jobs(cfg, frame_sel) -> list[dict]:
+    """A stage job per garment; with selected frames, a garment lacking some only warns."""
+    return [{"kind": "stage", "subject": f"inputs.garment.{name}", "path": str(cfg.resolve(g.stage)),
+             "role": "garment", "prims": g.prims(), "frames": list(frame_sel) if frame_sel else None,
+             "soften": ["refitPipeline:TimeSamples"] if frame_sel else []}
+            for name, g in cfg.model.garments.items()]
+
+
+def _character_jobs(cfg, chars: dict, gframes: dict) -> list[dict]:
+    """A body stage job per character some garment uses (as source or target), at the frames
+    of the garments that use it."""
+    users: dict[str, set[float]] = {c: set() for c in chars}
+    used: set[str] = set()
+    for name, g in cfg.model.garments.items():
+        for c in [g.source, *cfg.targets_of(name)]:
+            used.add(c)
+            users[c].update(gframes[name] or [])
+    return [{"kind": "stage", "subject": f"inputs.character.{c}", "path": chars[c]["stage"], "role": "body",
+             "prim": chars[c]["prim"], "frames": sorted(users[c]) or None} for c in chars if c in used]
+
+
+def _output_jobs(cfg, chars: dict, gframes: dict, base: Path) -> list[dict]:
+    """An output job per garment: its assembly's variants, one per target, and their gates."""
+    model = cfg.model
+    jobs = []
+    for name, g in model.garments.items():
+        targets = cfg.targets_of(name)
+        jobs.append({"kind": "output", "subject": f"outputs.{name}",
+                     "assembly": str(base / "garments" / f"{name}.{model.output.assembly_format}"),
+                     "variant_set": model.output.variant_set,
+                     "garment": {"stage": str(cfg.resolve(g.stage)), "prims": g.prims()},
+                     "source": chars[g.source], "targets": [chars[t] for t in targets],
+                     "task_files": {t: str(base / "tasks" / name / f"{t}.{model.output.task_format}")
+                                    for t in targets},
+                     "frames": gframes[name], "gates": g.quality.model_dump()})
+    return jobs
 
 
 def _stage_opened(out: dict) -> bool:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from pxr import Gf, Usd, UsdGeom, UsdValidation
 
+from refit_pipeline.usd.mesh import timecode_label
 from refit_pipeline.validate import checks
 
 KEYWORD = "RefitPipeline"
@@ -51,10 +52,6 @@ def _times(attr: Usd.Attribute, time_range: UsdValidation.ValidationTimeRange) -
     out = [Usd.TimeCode.Default()] if time_range.IncludesTimeCodeDefault() else []
     out += [Usd.TimeCode(s) for s in attr.GetTimeSamplesInInterval(time_range.GetInterval())]
     return out
-
-
-def _fmt(tc: Usd.TimeCode) -> str:
-    return "default" if tc.IsDefault() else f"{tc.GetValue():g}"
 
 
 def _connectivity(mesh: UsdGeom.Mesh):
@@ -110,10 +107,10 @@ def points_finite(prim: Usd.Prim, time_range) -> list:
         bad = checks.nonfinite_points(np.asarray(pts))
         if bad.size:
             out.append(_error(prim, "NonFinitePoints", _ERR,
-                              f"frame {_fmt(tc)}: {bad.size} points are NaN or infinite (first: point {bad[0]})"))
+                              f"frame {timecode_label(tc)}: {bad.size} points are NaN or infinite (first: point {bad[0]})"))
         if n0 is not None and len(pts) != n0:
             out.append(_error(prim, "PointCountChanges", _ERR,
-                              f"frame {_fmt(tc)}: {len(pts)} points, {n0} at the first sample"))
+                              f"frame {timecode_label(tc)}: {len(pts)} points, {n0} at the first sample"))
     return out
 
 
@@ -137,7 +134,7 @@ def degenerate_faces(prim: Usd.Prim, time_range) -> list:
         bad = checks.degenerate_faces(p, counts, indices)
         if bad.size:
             out.append(_error(prim, "DegenerateFaces", _WARN,
-                              f"frame {_fmt(tc)}: {bad.size} degenerate or zero-area faces (first: face {bad[0]})"))
+                              f"frame {timecode_label(tc)}: {bad.size} degenerate or zero-area faces (first: face {bad[0]})"))
     return out
 
 
@@ -200,6 +197,12 @@ def primvar_sizes(prim: Usd.Prim, time_range) -> list:
 
 
 _TIMES_CACHE: dict[tuple[str, str], list[float]] = {}
+
+
+def forget_time_samples() -> None:
+    """Empty the animated-times cache: a worker calls it before each stage it validates,
+    since a file may have changed since the last one."""
+    _TIMES_CACHE.clear()
 
 
 def _animated_times(prim: Usd.Prim) -> list[float]:
@@ -266,10 +269,11 @@ def project_validators(time_dependent: bool | None = None) -> list:
 
 
 def builtin_validators() -> list:
-    """pxr's own validators (everything registered that is not ours)."""
+    """pxr's own validators (everything registered that is not ours), by name: the registry
+    hands them out in an order that changes from run to run, and reports should not."""
     registry = UsdValidation.ValidationRegistry()
-    return [v for v in registry.GetOrLoadAllValidators()
-            if not v.GetMetadata().name.startswith(PREFIX)]
+    return sorted((v for v in registry.GetOrLoadAllValidators() if not v.GetMetadata().name.startswith(PREFIX)),
+                  key=lambda v: v.GetMetadata().name)
 
 
 register()

@@ -17,12 +17,15 @@ import json
 import os
 import sys
 import traceback
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
+from refit_pipeline.faults import VALIDATE_FAULT_ENV, inject_failure
 from refit_pipeline.validate.report import FAIL, PASS, SKIP, WARN, CheckResult
+from refit_pipeline.text import frame_label, one_line
 
 # checks the worker runs itself (not single-stage validators)
 OPEN = "refitPipeline:OpenStage"
@@ -41,18 +44,17 @@ ROM_DEPTH = "refitPipeline:RangeOfMotionDepth"
 ROM_STRETCH = "refitPipeline:RangeOfMotionStretch"
 
 
-def _fmt_time(t: float | None) -> str:
-    return "default" if t is None else f"{t:g}"
-
-
 def _tc(t: float | None):
     from pxr import Usd
 
     return Usd.TimeCode.Default() if t is None else Usd.TimeCode(t)
 
 
+MESSAGE_LIMIT = 400  # characters of a result's message (a USD error can run to pages)
+
+
 def _one_line(text: object) -> str:
-    return " ".join(str(text).split())[:400]
+    return one_line(text, MESSAGE_LIMIT)
 
 
 class _Ctx:
@@ -215,16 +217,13 @@ def _error_results(errors, ctx: _Ctx, frame: str, escalate: set[str], soften: se
 
 def stage_job(job: dict) -> tuple[list[CheckResult], dict]:
     """Built-in and project validators on one stage, per frame for the time-dependent ones."""
-    from pxr import Usd, UsdValidation
-
-    from refit_pipeline.usd.mesh import points_time_samples, read_topology
     from refit_pipeline.usd.stage import stage_units
     from refit_pipeline.validate import usd_validators as uv
 
     path = job["path"]
     ctx = _Ctx(job["subject"], path)
     info: dict = {"ok": False}
-    uv._TIMES_CACHE.clear()  # one stage per job; a file may have changed since the last one
+    uv.forget_time_samples()
     stage = open_stage(path, ctx)
     if stage is None:
         return ctx.results, info
@@ -239,54 +238,82 @@ def stage_job(job: dict) -> tuple[list[CheckResult], dict]:
     # a body is the surface everything binds to: what is a warning on a garment fails here
     escalate = {uv.NONMANIFOLD, uv.DEGENERATE} if role == "body" else set()
     soften = set(job.get("soften", ()))
+    existing = _existing_times(meshes, role)
+    frames = [float(f) for f in job["frames"]] if job.get("frames") is not None else list(existing) or [None]
+    _project_checks(ctx, meshes, frames, escalate, soften)
+    info["meshes"] = _mesh_info(meshes)
+    # the frames that exist among those checked: what bodies and outputs are checked at
+    info["frames"] = [t for t in frames if t is not None and t in set(existing)]
+    info["ok"] = not any(r.status == FAIL for r in ctx.results)
+    return ctx.results, info
+
+
+def _existing_times(meshes: list, role: str) -> list[float]:
+    """The time samples that pose the meshes: a body's skeleton animation (or points), else
+    every mesh's points."""
+    from refit_pipeline.usd.mesh import points_time_samples
+
+    if role != "body":
+        return sorted({t for m in meshes for t in points_time_samples(m)})
+    from refit_pipeline.usd.skel import BodyEvaluator
+
+    try:
+        return list(BodyEvaluator(meshes[0]).time_samples())
+    except Exception:  # noqa: BLE001 - a broken skel binding: the skel validators report it
+        return points_time_samples(meshes[0])
+
+
+def _project_checks(ctx: _Ctx, meshes: list, frames: list, escalate: set[str], soften: set[str]) -> None:
+    """Our validators on the meshes: the static ones once, the time-dependent ones per
+    frame; a validator that reports nothing on a mesh passes there."""
+    from pxr import Usd, UsdValidation
+
+    from refit_pipeline.validate import usd_validators as uv
+
     mesh_paths = [str(m.GetPath()) for m in meshes]
 
-    static = UsdValidation.ValidationContext(uv.project_validators(time_dependent=False))
-    found = _error_results(static.Validate(meshes), ctx, "", escalate, soften)
-    for name in [n for n, (_, timed) in uv.VALIDATORS.items() if not timed]:
-        for p in mesh_paths:
-            if (name, p) not in found:
-                ctx.add(name, PASS, prim=p)
-
-    if role == "body":
-        from refit_pipeline.usd.skel import BodyEvaluator
-
-        try:
-            existing = list(BodyEvaluator(meshes[0]).time_samples())
-        except Exception:  # noqa: BLE001 - a broken skel binding: the skel validators report it
-            existing = points_time_samples(meshes[0])
-    else:
-        existing = sorted({t for m in meshes for t in points_time_samples(m)})
-    if job.get("frames") is not None:
-        frames: list[float | None] = [float(f) for f in job["frames"]]
-    else:
-        frames = list(existing) or [None]
-    timed = UsdValidation.ValidationContext(uv.project_validators(time_dependent=True))
-    timed_names = [n for n, (_, t) in uv.VALIDATORS.items() if t]
-    for t in frames:
-        frame = _fmt_time(t)
-        if t is None:
-            rng = UsdValidation.ValidationTimeRange(Usd.TimeCode.Default())
-            found = _error_results(timed.Validate(meshes, rng), ctx, frame, escalate, soften)
-        else:
-            found = _error_results(timed.Validate(meshes, [Usd.TimeCode(t)]), ctx, frame, escalate, soften)
-        for name in timed_names:
+    def passes(found, names, frame=""):
+        for name in names:
             for p in mesh_paths:
                 if (name, p) not in found:
                     ctx.add(name, PASS, prim=p, frame=frame)
 
-    info["meshes"] = {}
+    static = UsdValidation.ValidationContext(uv.project_validators(time_dependent=False))
+    passes(_error_results(static.Validate(meshes), ctx, "", escalate, soften),
+           [n for n, (_, timed) in uv.VALIDATORS.items() if not timed])
+    timed = UsdValidation.ValidationContext(uv.project_validators(time_dependent=True))
+    timed_names = [n for n, (_, t) in uv.VALIDATORS.items() if t]
+    for t in frames:
+        when = UsdValidation.ValidationTimeRange(Usd.TimeCode.Default()) if t is None else [Usd.TimeCode(t)]
+        passes(_error_results(timed.Validate(meshes, when), ctx, frame_label(t), escalate, soften), timed_names,
+               frame_label(t))
+
+
+def _mesh_info(meshes: list) -> dict:
+    """{mesh path: {"fingerprint", "points"}} (fingerprint None and the error when unreadable)."""
+    from refit_pipeline.usd.mesh import read_topology
+
+    info = {}
     for m in meshes:
         try:
             topo = read_topology(m)
-            info["meshes"][str(m.GetPath())] = {"fingerprint": topo.fingerprint, "points": topo.num_points}
+            info[str(m.GetPath())] = {"fingerprint": topo.fingerprint, "points": topo.num_points}
         except Exception as exc:  # noqa: BLE001 - MeshTopology already reported it
-            info["meshes"][str(m.GetPath())] = {"fingerprint": None, "error": _one_line(exc)}
-    # the frames that exist among those checked: what bodies and outputs are checked at
-    have = set(existing)
-    info["frames"] = [t for t in frames if t is not None and (t in have)]
-    info["ok"] = not any(r.status == FAIL for r in ctx.results)
-    return ctx.results, info
+            info[str(m.GetPath())] = {"fingerprint": None, "error": _one_line(exc)}
+    return info
+
+
+class _Proximity:
+    """The closest-point index a job moves through a body's poses (:meth:`BodyProximity.follow`)."""
+
+    def __init__(self):
+        self.index = None
+
+    def to(self, body):
+        from refit_pipeline.geometry.binding import BodyProximity
+
+        self.index = BodyProximity.follow(self.index, body)
+        return self.index
 
 
 # -- fit: garment vertices far from the source body -----------------------------------------------
@@ -336,22 +363,17 @@ def fit_job(job: dict) -> tuple[list[CheckResult], dict]:
     body = _body(job["source"], units, stage.GetTimeCodesPerSecond(), ctx)
     if body is None:
         return ctx.results, {}
-    from refit_pipeline.geometry.binding import BodyProximity
-
-    prox = None
+    proximity = _Proximity()
     limit = job.get("max_distance")
     for t in job["frames"] or [None]:
-        frame = _fmt_time(t)
+        frame = frame_label(t)
         try:
             bmesh = body.mesh(t)
         except Exception as exc:  # noqa: BLE001 - a body that cannot be evaluated is a finding
             ctx.add(BODY_DISTANCE, FAIL, frame=frame, message=f"source body: {_one_line(exc)}",
                     asset=job["source"]["stage"])
             continue
-        if prox is None:
-            prox = BodyProximity(bmesh)
-        else:
-            prox.update(bmesh)
+        prox = proximity.to(bmesh)
         gate = limit if limit is not None else 0.2 * bmesh.bbox_diagonal()
         for m in meshes:
             p = str(m.GetPath())
@@ -415,135 +437,170 @@ def _convergence_check(ctx: _Ctx, records: dict[str, dict], root: str, frames: l
     for t in frames:
         rec = records.get(frame_key(t))
         if not isinstance(rec, dict) or not isinstance(rec.get("converged"), bool):
-            ctx.add(CONVERGENCE, SKIP, prim=root, frame=_fmt_time(t), message="no convergence record for this frame")
+            ctx.add(CONVERGENCE, SKIP, prim=root, frame=frame_label(t), message="no convergence record for this frame")
             continue
         ratio = float(rec.get("residual_ratio", 0.0))
         detail = (f"{rec.get('rounds', '?')} rounds, residual {float(rec.get('residual', 0.0)):.3g} = {ratio:.3g}x "
                   f"the tolerance {float(rec.get('tolerance', 0.0)):.3g}, {rec.get('refused_rebindings', 0)} "
                   f"refused rebindings, {rec.get('transport_fallbacks', 0)} transport fallbacks")
-        ctx.add(CONVERGENCE, PASS if rec["converged"] else WARN, prim=root, frame=_fmt_time(t),
+        ctx.add(CONVERGENCE, PASS if rec["converged"] else WARN, prim=root, frame=frame_label(t),
                 message=("converged: " if rec["converged"] else "not converged: ") + detail, value=ratio, limit=1.0)
+
+
+@dataclass(frozen=True)
+class QualityGate:
+    """One quality gate on a refit frame: a figure of :class:`~refit_pipeline.validate.checks.FitQuality`
+    (``figure``, also the ``gates`` key of its limit) fails above its limit."""
+
+    name: str
+    figure: str
+    describe: Callable[[float, float], str]  # (value, limit) -> the result's message
+
+    def check(self, ctx: _Ctx, quality, gates: dict, root: str, frame: str) -> None:
+        value, limit = getattr(quality, self.figure), gates[self.figure]
+        ctx.add(self.name, FAIL if value > limit else PASS, prim=root, frame=frame,
+                message=self.describe(value, limit), value=value, limit=limit)
+
+
+QUALITY_GATES = (
+    QualityGate(EDGE_DISTORTION, "edge_distortion_p95",
+                lambda v, lim: f"p95 edge-length distortion {v:.4f} (limit {lim:g})"),
+    QualityGate(INSIDE_BODY, "inside_percent",
+                lambda v, lim: f"{v:.3f} % of garment vertices inside the target body (limit {lim:g} %)"),
+    QualityGate(TIGHTNESS, "tightness_deviation_p95",
+                lambda v, lim: f"p95 change of the distance to the body {v:.4g} (limit {lim:g})"),
+)
+
+
+@dataclass
+class _SourceFit:
+    """The modelled garment on its source body, per frame: what every target's refit is compared with."""
+
+    root: str
+    meshes: list  # Usd prims of the garment's meshes
+    units: object
+    tcps: float
+    rest: dict  # time -> (n, 3) world points of all meshes, concatenated
+    gap: dict  # time -> (n,) distance to the source body
+    topo: dict  # mesh path -> MeshTopology
+    mesh_edges: dict  # mesh path -> (e, 2) int edges
+    edges: np.ndarray  # (e, 2) int edges of the concatenated meshes
+
+    @property
+    def paths(self) -> list[str]:
+        return [str(m.GetPath()) for m in self.meshes]
+
+    def rest_points(self, i: int, t) -> np.ndarray:
+        """The modelled points of mesh ``i`` at frame ``t``."""
+        offsets = np.cumsum([0] + [self.topo[p].num_points for p in self.paths])
+        return self.rest[t][offsets[i]:offsets[i + 1]]
 
 
 def output_job(job: dict) -> tuple[list[CheckResult], dict]:
     """Every target's variant and frames present and finite, and the quality gates, per frame."""
+    src_ctx = _Ctx(job["subject"] + ".source", job["garment"]["stage"])
+    fit = _source_fit(job, src_ctx)
+    if fit is None:
+        return src_ctx.results, {}
+    results = list(src_ctx.results)
+    if Path(job["assembly"]).is_file():
+        results.extend(output_layer_checks(job["assembly"], job["subject"]))
+    proximity = _Proximity()  # one index for every target body's poses
+    for target in job["targets"]:
+        results.extend(_target_output_checks(job, fit, target, proximity))
+    return results, {}
+
+
+def _source_fit(job: dict, ctx: _Ctx) -> _SourceFit | None:
+    """The garment as modelled on its source body at the job's frames, or None (reported in ``ctx``)."""
     from refit_pipeline.errors import InputError
-    from refit_pipeline.geometry.binding import BodyProximity
-    from refit_pipeline.geometry.rays import points_inside
-    from refit_pipeline.usd.layers import variant_selection_layer
     from refit_pipeline.usd.mesh import read_topology
-    from refit_pipeline.usd.skinning import posed_points_attr
     from refit_pipeline.validate import checks
 
-    assembly = job["assembly"]
-    gates = job["gates"]
-    src_ctx = _Ctx(job["subject"] + ".source", job["garment"]["stage"])
-    g = _garment(job, src_ctx)
+    g = _garment(job, ctx)
     if g is None:
-        return src_ctx.results, {}
+        return None
     stage, root, meshes, units = g
     tcps = stage.GetTimeCodesPerSecond()
-    source = _body(job["source"], units, tcps, src_ctx)
+    source = _body(job["source"], units, tcps, ctx)
     if source is None:
-        return src_ctx.results, {}
-    frames = job["frames"] or [None]
-    # the source fit per frame: garment points, their distance to the source body, edges
-    rest: dict = {}
-    gap: dict = {}
-    prox = None
+        return None
+    rest, gap, proximity = {}, {}, _Proximity()
     try:
         topo = {str(m.GetPath()): read_topology(m) for m in meshes}
-        for t in frames:
+        for t in job["frames"] or [None]:
             pts = np.concatenate([_world(m, t) for m in meshes])
-            bmesh = source.mesh(t)
-            if prox is None:
-                prox = BodyProximity(bmesh)
-            else:
-                prox.update(bmesh)
-            rest[t], gap[t] = pts, prox.query(pts).distance
+            rest[t], gap[t] = pts, proximity.to(source.mesh(t)).query(pts).distance
     except InputError as exc:  # the input checks name the problem; outputs cannot be compared
-        src_ctx.add(PRIMS, FAIL, message=f"cannot read the modelled garment on its source body: {_one_line(exc)}")
-        return src_ctx.results, {}
-    offsets = np.cumsum([0] + [topo[str(m.GetPath())].num_points for m in meshes])
+        ctx.add(PRIMS, FAIL, message=f"cannot read the modelled garment on its source body: {_one_line(exc)}")
+        return None
     mesh_edges = {p: checks.unique_edges(t.counts, t.indices) for p, t in topo.items()}
     edges = _joined_edges([str(m.GetPath()) for m in meshes], topo, mesh_edges)
-    results = list(src_ctx.results)
-    if Path(assembly).is_file():
-        results.extend(output_layer_checks(assembly, job["subject"]))
-    tprox = None
-    for target in job["targets"]:
-        name = target["name"]
-        ctx = _Ctx(f"{job['subject']}.{name}", assembly)
-        results_target = ctx.results
-        a_stage = open_stage(assembly, ctx, variant_selection_layer(root, job["variant_set"], name))
-        if a_stage is None:
-            results.extend(results_target)
+    return _SourceFit(root, meshes, units, tcps, rest, gap, topo, mesh_edges, edges)
+
+
+def _target_output_checks(job: dict, fit: _SourceFit, target: dict, proximity: _Proximity) -> list:
+    """One target's variant: present, its convergence records, its skin, and per frame its
+    points (present, finite, refit) and the quality gates."""
+    from refit_pipeline.geometry.rays import points_inside
+    from refit_pipeline.usd.layers import variant_selection_layer
+    from refit_pipeline.validate import checks
+
+    name, root, assembly = target["name"], fit.root, job["assembly"]
+    ctx = _Ctx(f"{job['subject']}.{name}", assembly)
+    a_stage = open_stage(assembly, ctx, variant_selection_layer(root, job["variant_set"], name))
+    if a_stage is None:
+        return ctx.results
+    vset = a_stage.GetPrimAtPath(root).GetVariantSets().GetVariantSet(job["variant_set"]) \
+        if a_stage.GetPrimAtPath(root) else None
+    if not vset or name not in vset.GetVariantNames():
+        ctx.add(VARIANT, FAIL, prim=root, message=f"no variant {name!r} in variant set {job['variant_set']!r} "
+                                                  f"(task file {job['task_files'].get(name, '?')})")
+        return ctx.results
+    ctx.add(VARIANT, PASS, prim=root, message=f"variant {job['variant_set']}={name}")
+    frames = job["frames"] or [None]
+    _convergence_check(ctx, _recorded_convergence(a_stage, root, fit.paths), root, frames)
+    body = _body(target, fit.units, fit.tcps, ctx)
+    _skin_checks(ctx, a_stage, root, fit.paths, frames, body, fit.units, job["gates"], fit.topo, fit.mesh_edges)
+    for t in frames:
+        refit = _output_frame_points(ctx, a_stage, fit, t)
+        if refit is None or body is None:
             continue
-        vset = a_stage.GetPrimAtPath(root).GetVariantSets().GetVariantSet(job["variant_set"]) \
-            if a_stage.GetPrimAtPath(root) else None
-        if not vset or name not in vset.GetVariantNames():
-            ctx.add(VARIANT, FAIL, prim=root, message=f"no variant {name!r} in variant set {job['variant_set']!r} "
-                                                      f"(task file {job['task_files'].get(name, '?')})")
-            results.extend(results_target)
-            continue
-        ctx.add(VARIANT, PASS, prim=root, message=f"variant {job['variant_set']}={name}")
-        _convergence_check(ctx, _recorded_convergence(a_stage, root, [str(m.GetPath()) for m in meshes]), root,
-                           frames)
-        body = _body(target, units, tcps, ctx)
-        _skin_checks(ctx, a_stage, root, [str(m.GetPath()) for m in meshes], frames, body, units, gates, topo,
-                     mesh_edges)
-        for t in frames:
-            frame = _fmt_time(t)
-            parts, ok = [], True
-            for m in meshes:
-                p = str(m.GetPath())
-                prim = a_stage.GetPrimAtPath(p)
-                attr = posed_points_attr(prim) if prim else None
-                if t is not None and attr is not None and not any(np.isclose(attr.GetTimeSamples(), t)):
-                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame, message="no refit time sample at this frame")
-                    ok = False
-                    continue
-                try:
-                    pts = _world_of(prim, attr, t) if prim else None
-                except Exception as exc:  # noqa: BLE001 - non-finite or missing points
-                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame, message=_one_line(exc))
-                    ok = False
-                    continue
-                if pts is None or len(pts) != topo[p].num_points:
-                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame,
-                            message=f"{0 if pts is None else len(pts)} points, the garment has {topo[p].num_points}")
-                    ok = False
-                    continue
-                if np.allclose(pts, rest[t][offsets[meshes.index(m)]:offsets[meshes.index(m) + 1]]):
-                    ctx.add(OUTPUT_FRAME, FAIL, prim=p, frame=frame,
-                            message="points equal the unrefit garment (the variant shows no refit)")
-                    ok = False
-                    continue
-                ctx.add(OUTPUT_FRAME, PASS, prim=p, frame=frame)
-                parts.append(pts)
-            if not ok or body is None:
-                continue
-            refit = np.concatenate(parts)
-            tmesh = body.mesh(t)
-            if tprox is None:
-                tprox = BodyProximity(tmesh)
-            else:
-                tprox.update(tmesh)
-            q = checks.fit_quality(rest[t], refit, edges, gap[t], tprox.query(refit).distance,
-                                   points_inside(tmesh, refit))
-            lim = gates["edge_distortion_p95"]
-            ctx.add(EDGE_DISTORTION, FAIL if q.edge_distortion_p95 > lim else PASS, prim=root, frame=frame,
-                    message=f"p95 edge-length distortion {q.edge_distortion_p95:.4f} (limit {lim:g})",
-                    value=q.edge_distortion_p95, limit=lim)
-            pct, lim = q.inside_percent, gates["inside_percent"]
-            ctx.add(INSIDE_BODY, FAIL if pct > lim else PASS, prim=root, frame=frame,
-                    message=f"{pct:.3f} % of garment vertices inside the target body (limit {lim:g} %)",
-                    value=pct, limit=lim)
-            p95, lim = q.tightness_deviation_p95, gates["tightness_deviation_p95"]
-            ctx.add(TIGHTNESS, FAIL if p95 > lim else PASS, prim=root, frame=frame,
-                    message=f"p95 change of the distance to the body {p95:.4g} (limit {lim:g})", value=p95, limit=lim)
-        results.extend(results_target)
-    return results, {}
+        tmesh = body.mesh(t)
+        q = checks.fit_quality(fit.rest[t], refit, fit.edges, fit.gap[t], proximity.to(tmesh).query(refit).distance,
+                               points_inside(tmesh, refit))
+        for gate in QUALITY_GATES:
+            gate.check(ctx, q, job["gates"], root, frame_label(t))
+    return ctx.results
+
+
+def _output_frame_points(ctx: _Ctx, a_stage, fit: _SourceFit, t) -> np.ndarray | None:
+    """The refit's world points of every mesh at frame ``t``, concatenated; None when a mesh
+    has no sample there, unreadable or non-finite points, the wrong count, or the unrefit
+    garment's points (each an OutputFrame failure)."""
+    from refit_pipeline.usd.skinning import posed_points_attr
+
+    frame, parts, ok = frame_label(t), [], True
+    for i, p in enumerate(fit.paths):
+        prim = a_stage.GetPrimAtPath(p)
+        attr = posed_points_attr(prim) if prim else None
+        problem, pts = None, None
+        if t is not None and attr is not None and not any(np.isclose(attr.GetTimeSamples(), t)):
+            problem = "no refit time sample at this frame"
+        else:
+            try:
+                pts = _world_of(prim, attr, t) if prim else None
+            except Exception as exc:  # noqa: BLE001 - non-finite or missing points
+                problem = _one_line(exc)
+        n = fit.topo[p].num_points
+        if problem is None and (pts is None or len(pts) != n):
+            problem = f"{0 if pts is None else len(pts)} points, the garment has {n}"
+        if problem is None and np.allclose(pts, fit.rest_points(i, t)):
+            problem = "points equal the unrefit garment (the variant shows no refit)"
+        ctx.add(OUTPUT_FRAME, FAIL if problem else PASS, prim=p, frame=frame, message=problem or "")
+        ok = ok and problem is None
+        parts.append(pts)
+    return np.concatenate(parts) if ok else None
 
 
 def _world_of(prim, attr, t):
@@ -553,10 +610,10 @@ def _world_of(prim, attr, t):
 
     value = attr.Get(_tc(t))
     if value is None:
-        raise InputError(f"{prim.GetPath()}: no {attr.GetName()} at frame {_fmt_time(t)}")
+        raise InputError(f"{prim.GetPath()}: no {attr.GetName()} at frame {frame_label(t)}")
     pts = np.asarray(value, dtype=np.float64)
     if pts.ndim != 2 or not np.isfinite(pts).all():
-        raise InputError(f"{prim.GetPath()}: {attr.GetName()} at frame {_fmt_time(t)} are not finite 3-vectors")
+        raise InputError(f"{prim.GetPath()}: {attr.GetName()} at frame {frame_label(t)} are not finite 3-vectors")
     return apply_matrix(pts, local_to_world(prim, _tc(t)))
 
 
@@ -609,7 +666,7 @@ def _skin_checks(ctx: _Ctx, a_stage, root: str, mesh_paths: list[str], frames: l
     for t in timed:
         height = float(np.ptp(body.mesh(t).points[:, up]))
         a = posed_agreement(skin_pts[t], np.concatenate(refit_pts[t]), height)
-        ctx.add(SKIN_AGREEMENT, FAIL if a["p95_percent"] > lim else PASS, prim=root, frame=_fmt_time(t),
+        ctx.add(SKIN_AGREEMENT, FAIL if a["p95_percent"] > lim else PASS, prim=root, frame=frame_label(t),
                 message=f"skinned vs per-pose refit: mean {a['mean_percent']:.3f} %, p95 {a['p95_percent']:.3f} % "
                         f"of the body height (limit {lim:g} %)", value=a["p95_percent"], limit=lim)
     _range_of_motion(ctx, a_stage, root, skinned, body, up, gates, _joined_edges(skinned, topo, mesh_edges),
@@ -635,7 +692,7 @@ def _range_of_motion(ctx: _Ctx, a_stage, root: str, skinned: list[str], body, up
             (ROM_STRETCH, "stretch", "rom_stretch_p95", "p95 edge stretch against the rest shape {:.3f}")):
         worst = motion.worst(key)
         value, lim = getattr(worst, key), gates[gate]
-        ctx.add(check, FAIL if value > lim else PASS, prim=root, frame=_fmt_time(worst.time),
+        ctx.add(check, FAIL if value > lim else PASS, prim=root, frame=frame_label(worst.time),
                 message=f"{text.format(value)} ({n}; limit {lim:g})", value=value, limit=lim)
 
 
@@ -665,19 +722,9 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m refit_pipeline.validate.worker JOB.json OUT.json", file=sys.stderr)
         return 2
     job = json.loads(Path(args[0]).read_text())
-    # test hook: REFIT_PIPELINE_VALIDATE_FAULT=[hang:]TEXT makes a worker whose job mentions
-    # TEXT really crash (SIGSEGV, as a malformed file can in the parser) or hang
-    fault = os.environ.get("REFIT_PIPELINE_VALIDATE_FAULT", "")
-    mode, _, text = fault.rpartition(":") if fault.startswith("hang:") else ("segv", "", fault)
-    if text and text in json.dumps(job):
-        if mode == "hang":
-            import time
-
-            time.sleep(3600)
-        import faulthandler
-
-        faulthandler.disable()
-        faulthandler._sigsegv()
+    # test hook: REFIT_PIPELINE_VALIDATE_FAULT=[abort:|hang:]TEXT makes a worker whose job mentions
+    # TEXT really crash (SIGSEGV, as a malformed file can in the parser), abort or hang
+    inject_failure(VALIDATE_FAULT_ENV, json.dumps(job))
     _apply_thread_limit()
     try:
         out = run(job)

@@ -14,6 +14,7 @@ import uuid
 from contextlib import contextmanager
 
 from refit_pipeline.errors import RefitError
+from refit_pipeline.text import one_line
 
 log = logging.getLogger(__name__)
 
@@ -45,8 +46,7 @@ def connect(address: str | None):
     try:
         return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, TimeoutError) as exc:
-        text = " ".join(str(exc).split()) or type(exc).__name__
-        raise ExecutorError(f"cannot reach dask scheduler {address}: {text}") from None
+        raise ExecutorError(f"cannot reach dask scheduler {address}: {one_line(exc)}") from None
 
 
 def worker_slots(client) -> int:
