@@ -97,10 +97,7 @@ def range_of_motion(stage, prims: list[str], body, up: int, edges: np.ndarray,
         inside = points_inside(bmesh, pts) & ~inside_at_bind
         depth = 0.0
         if inside.any():
-            if prox is None:
-                prox = BodyProximity(bmesh)
-            else:
-                prox.update(bmesh)
+            prox = BodyProximity.follow(prox, bmesh)
             depth = float(prox.query(pts[inside]).distance.max()) / height * 100
         out.frames.append(MotionFrame(t, float(inside.mean() * 100), depth,
                                       float(np.percentile(edge_stretch(rest, pts, edges), 95))))
