@@ -81,6 +81,17 @@ def test_limit_influences_clamps_cuts_and_normalises():
     assert (s.weights >= 0).all() and np.allclose(s.weights.sum(1), 1)
 
 
+def test_limit_influences_drops_round_off_tails_but_keeps_each_rows_largest():
+    from refit_pipeline.geometry.skinning import MIN_INFLUENCE
+
+    w = np.array([[0.7, 0.3, 1e-39, 2e-39], [0.5, 0.5 - 1e-9, 1e-9, 0.0], [1e-8, 3e-9, 0.0, 0.0]])
+    s = limit_influences(w, 4)
+    assert s.indices[0].tolist() == [0, 1, 0, 0] and np.allclose(s.weights[0], [0.7, 0.3, 0, 0])
+    assert s.weights[1, 2] == 0 and s.indices[1, 2] == 0  # a 1e-9 influence is none
+    assert s.indices[2, 0] == 0 and s.weights[2].tolist() == [1.0, 0, 0, 0]  # a row of tails keeps its largest
+    assert ((s.weights == 0) | (s.weights >= MIN_INFLUENCE)).all()
+
+
 def test_limit_influences_on_the_used_joints_columns_only_selects_the_same():
     rng = np.random.default_rng(3)
     full = np.zeros((400, 40))

@@ -7,6 +7,8 @@ sample run is marked slow.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -155,3 +157,18 @@ def test_sequence_sample_slice_runs(sample_assets, tmp_path, hashes):
     assert attr.GetTimeSamples() == [2.0, 3.0, 4.0]
     assert all(np.isfinite(np.asarray(attr.Get(t))).all() for t in (2, 3, 4))
     assert hashes(sample_assets / "sequences") == before
+
+
+def test_skinned_output_does_not_depend_on_the_worker_count(sample_assets, tmp_path):
+    """1 worker (2 BLAS threads) and 2 workers (1 each) write the same bytes, the skin
+    weights included: their round-off tails (far below any weight that moves a vertex)
+    differ with the thread count and must not reach the file."""
+    outs = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}"
+        # a fresh process each, as a farm or a shell runs it (this one's BLAS is already set up)
+        subprocess.run([sys.executable, "-m", "refit_pipeline", "-q", "run", str(SAMPLE_CONFIG), "--garment",
+                        "tshirt_lowpoly", "--target", "child", "--output-dir", str(out), "--workers", workers,
+                        "--progress", "none"], check=True)
+        outs.append(out / "tasks" / "tshirt_lowpoly" / "child.usdc")
+    assert outs[0].read_bytes() == outs[1].read_bytes()

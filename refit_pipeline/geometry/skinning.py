@@ -307,8 +307,18 @@ def screened_smoothing(stiffness: sp.spmatrix, areas: np.ndarray, values: np.nda
     return SPDSolver((sp.csr_matrix(stiffness) + screen).tocsc()).solve(rhs).reshape(rhs.shape)
 
 
-def limit_influences(weights: np.ndarray | sp.spmatrix, k: int, joints: np.ndarray | None = None) -> SkinWeights:
-    """Clamp to >= 0, keep the ``k`` largest influences per row, normalise to sum 1.
+#: influences below this weight are dropped before the ``k`` largest are kept. The distance
+#: smoothing leaves every joint an exponentially small tail far from where it acts; such a
+#: weight moves no vertex, and its value (and which joint holds it) is round-off that differs
+#: with the BLAS thread count, so keeping it would make the written weights (float32
+#: denormals) depend on how a run is split into processes.
+MIN_INFLUENCE = 1e-6
+
+
+def limit_influences(weights: np.ndarray | sp.spmatrix, k: int, joints: np.ndarray | None = None,
+                     min_weight: float = MIN_INFLUENCE) -> SkinWeights:
+    """Clamp to >= 0, drop influences under ``min_weight``, keep the ``k`` largest per row,
+    normalise to sum 1.
 
     Parameters
     ----------
@@ -318,6 +328,8 @@ def limit_influences(weights: np.ndarray | sp.spmatrix, k: int, joints: np.ndarr
         The joint of each column, when ``weights`` holds only some joints' columns (the
         others all zero): selecting among the few columns given is much faster than among
         all the rig's joints (docs/BENCHMARKS.md, "Figures behind code choices").
+    min_weight : float
+        Influences below it count as none (:data:`MIN_INFLUENCE`).
 
     Returns
     -------
@@ -329,6 +341,10 @@ def limit_influences(weights: np.ndarray | sp.spmatrix, k: int, joints: np.ndarr
     w = weights.toarray() if sp.issparse(weights) else np.array(weights, dtype=np.float64)
     n, n_joints = w.shape
     np.maximum(w, 0.0, out=w)
+    small = w < min_weight
+    if n and n_joints:
+        small[np.arange(n), np.argmax(w, axis=1)] = False  # a row keeps its largest influence
+    w[small] = 0.0
     k_eff = min(k, n_joints)
     top = np.argpartition(-w, k_eff - 1, axis=1)[:, :k_eff] if k_eff < n_joints else np.tile(np.arange(n_joints), (n, 1))
     tw = np.take_along_axis(w, top, axis=1)
