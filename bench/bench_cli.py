@@ -22,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = ROOT / "sample_assets"
-SOURCE = {"skirt": "adult_female"}
+SOURCE = {"skirt": "adult_female", "skirt_lowpoly": "adult_female"}
 
 
 def wall(cmd: list[str]) -> float:
