@@ -469,9 +469,21 @@ def _carrier_distance(distance: np.ndarray, ties: sp.csr_matrix) -> np.ndarray:
     shirt, so it is smoothed no more than the shirt under it."""
     out = np.asarray(distance, dtype=np.float64).copy()
     if ties.shape[0]:
-        owner = np.asarray(ties.argmax(axis=1)).ravel()  # each row: +1 at its vertex, -bary at the other layer
+        owner = _tie_owners(ties)
         np.minimum.at(out, owner, out[owner] - ties @ out)
     return out
+
+
+def _tie_owners(ties: sp.csr_matrix) -> np.ndarray:
+    """(m,) int: the tied vertex of each row of :func:`_layer_links` (its one positive entry,
+    +1; the closest point's barycentric weights enter as -b <= 0), read off the CSR arrays
+    (scipy's row-wise ``argmax`` loops over the rows in Python)."""
+    ties = ties.tocsr()
+    positive = ties.data > 0
+    rows = np.repeat(np.arange(ties.shape[0]), np.diff(ties.indptr))[positive]
+    if not np.array_equal(rows, np.arange(ties.shape[0])):  # pragma: no cover - _layer_links' rows
+        raise ValueError("a tie row must hold exactly one positive entry")
+    return ties.indices[positive].astype(np.int64)
 
 
 def _layer_links(meshes: list[Mesh], offsets: np.ndarray, radius: float) -> sp.csr_matrix:
