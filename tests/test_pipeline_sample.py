@@ -159,16 +159,17 @@ def test_sequence_sample_slice_runs(sample_assets, tmp_path, hashes):
     assert hashes(sample_assets / "sequences") == before
 
 
-def test_skinned_output_does_not_depend_on_the_worker_count(sample_assets, tmp_path):
-    """1 worker (2 BLAS threads) and 2 workers (1 each) write the same bytes, the skin
-    weights included: their round-off tails (far below any weight that moves a vertex)
-    differ with the thread count and must not reach the file."""
+def test_output_does_not_depend_on_the_worker_count(sample_assets, tmp_path):
+    """1 worker (a thread budget of 2: two targets refit at once, 2 BLAS threads) and 2 workers
+    (1 thread each: one target after the other) write the same bytes, the skin weights
+    included: their round-off tails (far below any weight that moves a vertex) differ with
+    the thread count and must not reach the file."""
     outs = []
     for workers in ("1", "2"):
         out = tmp_path / f"w{workers}"
         # a fresh process each, as a farm or a shell runs it (this one's BLAS is already set up)
         subprocess.run([sys.executable, "-m", "refit_pipeline", "-q", "run", str(SAMPLE_CONFIG), "--garment",
-                        "tshirt_lowpoly", "--target", "child", "--output-dir", str(out), "--workers", workers,
-                        "--progress", "none"], check=True)
-        outs.append(out / "tasks" / "tshirt_lowpoly" / "child.usdc")
-    assert outs[0].read_bytes() == outs[1].read_bytes()
+                        "tshirt_lowpoly", "--target", "child", "--target", "elder", "--output-dir", str(out),
+                        "--workers", workers, "--progress", "none"], check=True)
+        outs.append([(out / "tasks" / "tshirt_lowpoly" / f"{t}.usdc").read_bytes() for t in ("child", "elder")])
+    assert outs[0] == outs[1]

@@ -89,3 +89,31 @@ def test_a_helper_threads_error_reaches_its_caller():
     failing = in_thread(lambda: [][1], "refit-test")
     with pytest.raises(IndexError):
         failing.result()
+
+
+def test_targets_of_a_frame_refit_side_by_side_within_the_budget_in_order():
+    import threading
+
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.geometry.concurrency import set_thread_budget
+    from refit_pipeline.pipeline.execute import _each_target
+
+    met = threading.Barrier(2, timeout=10)  # passes only if two refits run at the same time
+
+    def refit_to(name):
+        if name in ("a", "b"):
+            met.wait()
+        if name == "bad":
+            raise InputError("non-finite points")
+
+    try:
+        set_thread_budget(2)
+        got = list(_each_target(refit_to, ["a", "b", "bad", "c"]))
+        set_thread_budget(1)  # a farm slot of one core: one target after the other, in the caller's thread
+        seen = []
+        alone = list(_each_target(lambda name: seen.append(threading.get_ident()), ["c", "d"]))
+    finally:
+        set_thread_budget(None)
+    assert [n for n, _ in got] == ["a", "b", "bad", "c"]
+    assert [e is None for _, e in got] == [True, True, False, True] and isinstance(got[2][1], InputError)
+    assert alone == [("c", None), ("d", None)] and seen == [threading.get_ident()] * 2

@@ -300,11 +300,11 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness,
                                    binding=binding)
-        for name in list(bodies):
-            try:
-                _refit_frame(data, refitter, meshes, t, bodies[name], rest_frames.get(name), solver,
-                             outcomes[name])
-            except InputError as exc:
+        def refit_to(name: str, t=t, meshes=meshes, refitter=refitter) -> None:
+            _refit_frame(data, refitter, meshes, t, bodies[name], rest_frames.get(name), solver, outcomes[name])
+
+        for name, exc in _each_target(refit_to, list(bodies)):
+            if exc is not None:
                 failed[name] = Failure.of(exc, f"frame {frame_label(t)}: {exc}")
                 del bodies[name], outcomes[name]
                 continue
@@ -312,6 +312,33 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
             if progress:
                 progress(name, 1.0 / len(data.all_times))
     return UnitOutcome(outcomes, failed)
+
+
+def _each_target(refit_to: Callable[[str], None], names: list[str]):
+    """Run ``refit_to(name)`` for every target, as many at once as the engine's thread
+    budget allows (the refits of one prepared frame share nothing they write; a layered
+    garment's refit keeps one core busy only about half the time), and yield (name, the
+    InputError it raised or None) in ``names``' order, so logs, progress and outputs do not
+    depend on which finished first. Any other exception is raised here."""
+    from refit_pipeline.geometry.concurrency import thread_budget
+
+    def attempt(name: str):
+        try:
+            refit_to(name)
+        except InputError as exc:
+            return exc
+        return None
+
+    n = min(thread_budget(), len(names))
+    if n <= 1:
+        for name in names:
+            yield name, attempt(name)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n, thread_name_prefix="refit-target") as pool:
+        for name, error in zip(names, pool.map(attempt, names)):
+            yield name, error
 
 
 def _open_targets(data: UnitData, src: _Body, targets: list[BodyRef], solver: dict, policy: str, unit: str):
