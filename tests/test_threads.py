@@ -91,11 +91,10 @@ def test_a_helper_threads_error_reaches_its_caller():
         failing.result()
 
 
-def test_targets_of_a_frame_refit_side_by_side_within_the_budget_in_order():
+def test_targets_of_a_frame_refit_side_by_side_in_order():
     import threading
 
     from refit_pipeline.errors import InputError
-    from refit_pipeline.geometry.concurrency import set_thread_budget
     from refit_pipeline.pipeline.execute import _each_target
 
     met = threading.Barrier(2, timeout=10)  # passes only if two refits run at the same time
@@ -106,14 +105,45 @@ def test_targets_of_a_frame_refit_side_by_side_within_the_budget_in_order():
         if name == "bad":
             raise InputError("non-finite points")
 
-    try:
-        set_thread_budget(2)
-        got = list(_each_target(refit_to, ["a", "b", "bad", "c"]))
-        set_thread_budget(1)  # a farm slot of one core: one target after the other, in the caller's thread
-        seen = []
-        alone = list(_each_target(lambda name: seen.append(threading.get_ident()), ["c", "d"]))
-    finally:
-        set_thread_budget(None)
+    got = list(_each_target(refit_to, ["a", "b", "bad", "c"], 2))
     assert [n for n, _ in got] == ["a", "b", "bad", "c"]
     assert [e is None for _, e in got] == [True, True, False, True] and isinstance(got[2][1], InputError)
-    assert alone == [("c", None), ("d", None)] and seen == [threading.get_ident()] * 2
+    seen = []  # one at a time: in the caller's thread
+    assert list(_each_target(lambda name: seen.append(threading.get_ident()), ["c", "d"], 1)) == [("c", None),
+                                                                                                 ("d", None)]
+    assert seen == [threading.get_ident()] * 2
+
+
+def test_frames_refit_side_by_side_within_the_budget_in_order():
+    import threading
+
+    from refit_pipeline.geometry.concurrency import set_thread_budget
+    from refit_pipeline.pipeline.execute import _each_frame
+
+    met = threading.Barrier(2, timeout=10)
+    calls = []
+
+    def refit_frame(t, names, side_by_side):
+        if t in (1.0, 2.0):
+            met.wait()  # frames 1 and 2 at the same time, or a BrokenBarrierError
+        calls.append((t, tuple(names), side_by_side))
+        return {n: t for n in names}
+
+    alive = ["child", "elder"]
+    try:
+        set_thread_budget(2)
+        got = list(_each_frame(refit_frame, [1.0, 2.0, 3.0], lambda: list(alive)))
+        set_thread_budget(1)  # one frame after the other, each to the targets still standing
+        seq = []
+        for t, done in _each_frame(lambda t, names, k: {n: k for n in names}, [4.0, 5.0], lambda: list(alive)):
+            seq.append((t, done))
+            if "elder" in alive:
+                alive.remove("elder")  # it failed at frame 4: frame 5 refits the child alone
+        set_thread_budget(2)  # a single frame: its targets side by side instead
+        single = list(_each_frame(lambda t, names, k: {"side_by_side": k}, [6.0], lambda: list(alive)))
+    finally:
+        set_thread_budget(None)
+    assert [t for t, _ in got] == [1.0, 2.0, 3.0] and all(done == {"child": t, "elder": t} for t, done in got)
+    assert seq == [(4.0, {"child": 1, "elder": 1}), (5.0, {"child": 1})]
+    assert sorted(k for _, _, k in calls) == [1, 1, 1]  # side by side, each frame's targets one at a time
+    assert single == [(6.0, {"side_by_side": 2})]

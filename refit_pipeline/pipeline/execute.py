@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,10 @@ from refit_pipeline.pipeline.quality import edge_distortion_p95
 from refit_pipeline.text import frame_label, one_line
 
 log = logging.getLogger(__name__)
+
+#: one job's threads read USD (bodies posed by UsdSkel, garment points and transforms) one at a
+#: time; the numeric work between the reads is what runs side by side
+_USD_READS = threading.RLock()
 
 ProgressFn = Callable[[str, float], None]  # (task id, fraction of that task done)
 
@@ -87,7 +92,7 @@ class _Body:
 
         from refit_pipeline.usd.stage import usd_read_errors
 
-        with usd_read_errors(self.ref.stage):
+        with _USD_READS, usd_read_errors(self.ref.stage):
             if time is None:
                 pts = self.evaluator.bind_points() @ self.matrix
             else:
@@ -290,37 +295,88 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     src = open_body(source, data.units, data.tcps, policy)
     bodies, failed, rest_frames = _open_targets(data, src, targets, solver, policy, unit_name)
     _refuse_unsampled(data, src, bodies, failed, solver.get("binding", "per_pose") == "first_pose")
-    outcomes = {name: TargetOutcome({g: {p.path: {} for p in ps} for g, ps in data.pieces.items()})
-                for name in bodies}
+    outcomes = {name: _empty_outcome(data) for name in bodies}
     frames = _GarmentFrames(data)
     binding = _first_pose_binding(data, src, frames, solver) if bodies else None
     pieces = data.flat_pieces()
-    for t in data.times:
+
+    def refit_frame(t, names: list[str], side_by_side: int) -> dict:
+        """Prepare frame ``t`` and refit it to ``names``: {name: TargetOutcome of this frame, or
+        the InputError that target raised}."""
         meshes = frames.meshes(t)
         refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
                                    tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness,
                                    binding=binding)
-        def refit_to(name: str, t=t, meshes=meshes, refitter=refitter) -> None:
-            _refit_frame(data, refitter, meshes, t, bodies[name], rest_frames.get(name), solver, outcomes[name])
+        done: dict = {name: _empty_outcome(data) for name in names}
 
-        for name, exc in _each_target(refit_to, list(bodies)):
+        def refit_to(name: str) -> None:
+            _refit_frame(data, refitter, meshes, t, bodies[name], rest_frames.get(name), solver, done[name])
+
+        for name, exc in _each_target(refit_to, names, side_by_side):
             if exc is not None:
-                failed[name] = Failure.of(exc, f"frame {frame_label(t)}: {exc}")
-                del bodies[name], outcomes[name]
+                done[name] = exc
+        return done
+
+    for t, done in _each_frame(refit_frame, data.times, lambda: [n for n in bodies if n not in failed]):
+        for name, got in done.items():
+            if name in failed:  # failed at an earlier frame (refit beside it, its later frames are dropped)
                 continue
-            _warn_unconverged(outcomes[name].convergence[t], solver["mode"], unit_name, name, t)
+            if isinstance(got, InputError):
+                failed[name] = Failure.of(got, f"frame {frame_label(t)}: {got}")
+                del outcomes[name]
+                continue
+            _merge_frame(outcomes[name], got)
+            _warn_unconverged(got.convergence[t], solver["mode"], unit_name, name, t)
             if progress:
                 progress(name, 1.0 / len(data.all_times))
     return UnitOutcome(outcomes, failed)
 
 
-def _each_target(refit_to: Callable[[str], None], names: list[str]):
-    """Run ``refit_to(name)`` for every target, as many at once as the engine's thread
-    budget allows (the refits of one prepared frame share nothing they write; a layered
-    garment's refit keeps one core busy only about half the time), and yield (name, the
-    InputError it raised or None) in ``names``' order, so logs, progress and outputs do not
-    depend on which finished first. Any other exception is raised here."""
+def _empty_outcome(data: UnitData) -> TargetOutcome:
+    return TargetOutcome({g: {p.path: {} for p in ps} for g, ps in data.pieces.items()})
+
+
+def _merge_frame(into: TargetOutcome, frame: TargetOutcome) -> None:
+    """Add one frame's outcome (:func:`_refit_frame`'s) to a target's."""
+    for g, prims in frame.samples.items():
+        for prim, times in prims.items():
+            into.samples[g][prim].update(times)
+    into.convergence.update(frame.convergence)
+    into.stats.update(frame.stats)
+    if frame.skins:
+        into.skins = frame.skins
+
+
+def _each_frame(refit_frame: Callable, times: list, alive: Callable[[], list[str]]):
+    """Yield (t, ``refit_frame(t, names, side_by_side)``) in ``times``' order.
+
+    With a thread budget of 2 or more and as many frames, that many frames are prepared and
+    refit at once (each to its targets one after the other: a frame's preparation then
+    overlaps another's refits too); a single frame refits its targets side by side instead
+    (:func:`_each_target`). One at a time, each frame refits only the targets still
+    standing (``alive()``); side by side every frame gets the targets standing at the start,
+    and the caller drops a target's frames after its first failure.
+    """
     from refit_pipeline.geometry.concurrency import thread_budget
+
+    budget = thread_budget()
+    if budget < 2 or len(times) < 2:
+        for t in times:
+            yield t, refit_frame(t, alive(), budget)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    names = alive()
+    with ThreadPoolExecutor(min(budget, len(times)), thread_name_prefix="refit-frame") as pool:
+        yield from zip(times, pool.map(lambda t: refit_frame(t, names, 1), times))
+
+
+def _each_target(refit_to: Callable[[str], None], names: list[str], side_by_side: int):
+    """Run ``refit_to(name)`` for every target, up to ``side_by_side`` at once (the refits of
+    one prepared frame share nothing they write; a layered garment's refit keeps one core
+    busy only about half the time), and yield (name, the InputError it raised or None) in
+    ``names``' order, so logs, progress and outputs do not depend on which finished first.
+    Any other exception is raised here."""
 
     def attempt(name: str):
         try:
@@ -329,7 +385,7 @@ def _each_target(refit_to: Callable[[str], None], names: list[str]):
             return exc
         return None
 
-    n = min(thread_budget(), len(names))
+    n = min(side_by_side, len(names))
     if n <= 1:
         for name in names:
             yield name, attempt(name)
@@ -404,13 +460,14 @@ class _GarmentFrames:
     def meshes(self, t: float | None) -> list:
         from refit_pipeline.usd.stage import usd_read_errors
 
-        if t != self.time:
-            self.read = []
-            for g, p in self.owner:
-                with usd_read_errors(self.data.files[g]):
-                    self.read.append(p.engine_mesh(p.world_points(self.data.usd_time(t))))
-            self.time = t
-        return self.read
+        with _USD_READS:
+            if t != self.time:
+                read = []
+                for g, p in self.owner:
+                    with usd_read_errors(self.data.files[g]):
+                        read.append(p.engine_mesh(p.world_points(self.data.usd_time(t))))
+                self.read, self.time = read, t
+            return self.read
 
 
 def _first_pose_binding(data: UnitData, src: _Body, frames: _GarmentFrames, solver: dict):
@@ -438,13 +495,15 @@ def _refit_frame(data: UnitData, refitter, meshes: list, t: float | None, body: 
     if rest_frame is not None and rest_frame[1] == t:
         from refit_pipeline.pipeline.skinning import garment_skins
 
-        by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts], body.mesh(t), body,
-                                rest_frame[0], t, solver["skinning"])
+        with _USD_READS:
+            by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts], body.mesh(t),
+                                    body, rest_frame[0], t, solver["skinning"])
         outcome.skins = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
     seconds = _time.perf_counter() - started
     written = []  # the points as written (float32, local) read back into world space, as validate does
     for (g, p), world in zip(owner, parts):
-        local, read_back = p.written_points(np.asarray(world, dtype=np.float64), tc)
+        with _USD_READS:
+            local, read_back = p.written_points(np.asarray(world, dtype=np.float64), tc)
         outcome.samples[g][p.path][t] = local
         written.append(read_back)
         if p.has_default and t == data.all_times[0]:
