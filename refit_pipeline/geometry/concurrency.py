@@ -2,8 +2,9 @@
 
 Two places in the engine do: a shifted system's factor beside the refit's own
 (:mod:`.solver`), and the second ray direction of an inside test (:mod:`.rays`); the
-pipeline refits up to :func:`thread_budget` targets of one prepared garment pose side by side
-(``pipeline.execute``). A farm slot given one core must not get two, so all of them ask first. The pipeline sets the budget:
+pipeline prepares and refits up to :func:`thread_budget` garment poses side by side (a single
+pose: its targets), in ``pipeline.execute``. A farm slot given one core must not get two, so
+all of them ask first. The pipeline sets the budget:
 ``--threads N`` (:func:`refit_pipeline.pipeline.threads.limit_threads`) and each local
 worker's share of the cores, through ``REFIT_PIPELINE_THREADS``. Unset, it is the machine's
 core count. ``OMP_NUM_THREADS`` and the like bound the BLAS pools only.
