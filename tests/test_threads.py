@@ -114,7 +114,7 @@ def test_targets_of_a_frame_refit_side_by_side_in_order():
     assert seen == [threading.get_ident()] * 2
 
 
-def test_frames_refit_side_by_side_within_the_budget_in_order():
+def test_frames_or_their_targets_refit_side_by_side_within_the_budget_in_order():
     import threading
 
     from refit_pipeline.geometry.concurrency import set_thread_budget
@@ -129,21 +129,25 @@ def test_frames_refit_side_by_side_within_the_budget_in_order():
         calls.append((t, tuple(names), side_by_side))
         return {n: t for n in names}
 
+    three = ["child", "elder", "teen"]  # 3 targets do not divide among 2 threads: frames side by side
     alive = ["child", "elder"]
     try:
         set_thread_budget(2)
-        got = list(_each_frame(refit_frame, [1.0, 2.0, 3.0], lambda: list(alive)))
+        got = list(_each_frame(refit_frame, [1.0, 2.0, 3.0], lambda: list(three)))
+        # 2 targets do: one frame after the other, its targets side by side (they share its factor)
+        paired = list(_each_frame(lambda t, names, k: {n: k for n in names}, [4.0, 5.0], lambda: list(alive)))
         set_thread_budget(1)  # one frame after the other, each to the targets still standing
         seq = []
         for t, done in _each_frame(lambda t, names, k: {n: k for n in names}, [4.0, 5.0], lambda: list(alive)):
             seq.append((t, done))
             if "elder" in alive:
                 alive.remove("elder")  # it failed at frame 4: frame 5 refits the child alone
-        set_thread_budget(2)  # a single frame: its targets side by side instead
+        set_thread_budget(2)  # a single frame: its targets side by side
         single = list(_each_frame(lambda t, names, k: {"side_by_side": k}, [6.0], lambda: list(alive)))
     finally:
         set_thread_budget(None)
-    assert [t for t, _ in got] == [1.0, 2.0, 3.0] and all(done == {"child": t, "elder": t} for t, done in got)
-    assert seq == [(4.0, {"child": 1, "elder": 1}), (5.0, {"child": 1})]
+    assert [t for t, _ in got] == [1.0, 2.0, 3.0] and all(done == dict.fromkeys(three, t) for t, done in got)
     assert sorted(k for _, _, k in calls) == [1, 1, 1]  # side by side, each frame's targets one at a time
+    assert paired == [(4.0, {"child": 2, "elder": 2}), (5.0, {"child": 2, "elder": 2})]
+    assert seq == [(4.0, {"child": 1, "elder": 1}), (5.0, {"child": 1})]
     assert single == [(6.0, {"side_by_side": 2})]

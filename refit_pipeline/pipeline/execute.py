@@ -350,17 +350,20 @@ def _merge_frame(into: TargetOutcome, frame: TargetOutcome) -> None:
 def _each_frame(refit_frame: Callable, times: list, alive: Callable[[], list[str]]):
     """Yield (t, ``refit_frame(t, names, side_by_side)``) in ``times``' order.
 
-    With a thread budget of 2 or more and as many frames, that many frames are prepared and
-    refit at once (each to its targets one after the other: a frame's preparation then
-    overlaps another's refits too); a single frame refits its targets side by side instead
-    (:func:`_each_target`). One at a time, each frame refits only the targets still
-    standing (``alive()``); side by side every frame gets the targets standing at the start,
+    With a thread budget of 2 or more, the targets of each frame refit side by side
+    (:func:`_each_target`) when they divide evenly among the threads: they share the
+    prepared frame's factor, which measured faster than two frames' factors at once.
+    Otherwise, with as many frames as threads, that many frames are prepared and refit at
+    once, each to its targets one after the other (a frame's preparation then overlaps
+    another's refits too). One frame at a time, each frame refits only the targets still
+    standing (``alive()``); frames side by side all get the targets standing at the start,
     and the caller drops a target's frames after its first failure.
     """
     from refit_pipeline.geometry.concurrency import thread_budget
 
     budget = thread_budget()
-    if budget < 2 or len(times) < 2:
+    targets = len(alive())
+    if budget < 2 or len(times) < 2 or (targets >= budget and targets % budget == 0):
         for t in times:
             yield t, refit_frame(t, alive(), budget)
         return
