@@ -151,3 +151,27 @@ def test_frames_or_their_targets_refit_side_by_side_within_the_budget_in_order()
     assert paired == [(4.0, {"child": 2, "elder": 2}), (5.0, {"child": 2, "elder": 2})]
     assert seq == [(4.0, {"child": 1, "elder": 1}), (5.0, {"child": 1})]
     assert single == [(6.0, {"side_by_side": 2})]
+
+
+def test_an_error_drops_the_frames_not_started_yet():
+    import time
+
+    from refit_pipeline.geometry.concurrency import set_thread_budget
+    from refit_pipeline.pipeline.execute import _each_frame
+
+    started = []
+
+    def refit_frame(t, names, side_by_side):
+        started.append(t)
+        if t == 1.0:
+            raise RuntimeError("a bug at frame 1")
+        time.sleep(0.05)
+        return {}
+
+    try:
+        set_thread_budget(2)
+        with pytest.raises(RuntimeError, match="frame 1"):
+            list(_each_frame(refit_frame, [float(t) for t in range(1, 41)], lambda: ["a", "b", "c"]))
+    finally:
+        set_thread_budget(None)
+    assert len(started) < 10  # the other 39 frames were not all run first

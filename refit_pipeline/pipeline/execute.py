@@ -370,6 +370,7 @@ def _each_frame(refit_frame: Callable, times: list, alive: Callable[[], list[str
     from concurrent.futures import ThreadPoolExecutor
 
     names = alive()
+    # an error or Ctrl-C while waiting cancels the frames not started yet (Executor.map's iterator)
     with ThreadPoolExecutor(min(budget, len(times)), thread_name_prefix="refit-frame") as pool:
         yield from zip(times, pool.map(lambda t: refit_frame(t, names, 1), times))
 
