@@ -318,12 +318,11 @@ def test_layer_group_layers_get_matching_weights_where_they_touch():
 
 
 def test_tie_owners_are_the_rows_tied_vertices():
-    from refit_pipeline.geometry.skinning import _layer_links, _tie_owners
+    from refit_pipeline.geometry.skinning import _layer_links
 
     inner, outer = body_sphere(24, 12), body_sphere(17, 9, radii=(1.05, 1.05, 1.05))
     offsets = np.cumsum([0, inner.n_vertices, outer.n_vertices])
-    ties = _layer_links([inner, outer], offsets, 0.2)
+    ties, owners = _layer_links([inner, outer], offsets, 0.2)
     assert ties.shape[0] == offsets[-1]  # every vertex of each layer is within 0.2 of the other
-    owners = _tie_owners(ties)
     np.testing.assert_array_equal(owners, np.asarray(ties.argmax(axis=1)).ravel())
     np.testing.assert_array_equal(np.sort(owners), np.arange(offsets[-1]))

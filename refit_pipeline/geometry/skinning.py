@@ -463,36 +463,24 @@ def _barycentric_matrix(tri_vertices: np.ndarray, bary: np.ndarray, n_body: int)
                          shape=(n, n_body))
 
 
-def _carrier_distance(distance: np.ndarray, ties: sp.csr_matrix) -> np.ndarray:
+def _carrier_distance(distance: np.ndarray, ties: sp.csr_matrix, owners: np.ndarray) -> np.ndarray:
     """(n,) per vertex of a layer group, the smaller of its own distance to the body and that of
     the closest point it is tied to on another layer: a jacket over a shirt is carried by the
     shirt, so it is smoothed no more than the shirt under it."""
     out = np.asarray(distance, dtype=np.float64).copy()
     if ties.shape[0]:
-        owner = _tie_owners(ties)
-        np.minimum.at(out, owner, out[owner] - ties @ out)
+        np.minimum.at(out, owners, out[owners] - ties @ out)
     return out
 
 
-def _tie_owners(ties: sp.csr_matrix) -> np.ndarray:
-    """(m,) int: the tied vertex of each row of :func:`_layer_links` (its one positive entry,
-    +1; the closest point's barycentric weights enter as -b <= 0), read off the CSR arrays
-    (scipy's row-wise ``argmax`` loops over the rows in Python)."""
-    ties = ties.tocsr()
-    positive = ties.data > 0
-    rows = np.repeat(np.arange(ties.shape[0]), np.diff(ties.indptr))[positive]
-    if not np.array_equal(rows, np.arange(ties.shape[0])):  # pragma: no cover - _layer_links' rows
-        raise ValueError("a tie row must hold exactly one positive entry")
-    return ties.indices[positive].astype(np.int64)
-
-
-def _layer_links(meshes: list[Mesh], offsets: np.ndarray, radius: float) -> sp.csr_matrix:
+def _layer_links(meshes: list[Mesh], offsets: np.ndarray, radius: float) -> tuple[sp.csr_matrix, np.ndarray]:
     """(m, n) sparse rows c = e_v − Σ_i b_i e_i tying each vertex v to its closest point on
     every other layer of the group (barycentric b in that layer's triangle), when closer than
-    ``radius``. cᵀc added to the stiffness is a penalty (w_v − w(closest point))², exact for
-    weights linear across the layers, so coarse and fine layers tie without sampling error."""
+    ``radius``, and the (m,) int vertex v of each row. cᵀc added to the stiffness is a penalty
+    (w_v − w(closest point))², exact for weights linear across the layers, so coarse and fine
+    layers tie without sampling error."""
     n = int(offsets[-1])
-    rows, cols, vals = [], [], []
+    rows, cols, vals, owners = [], [], [], []
     m = 0
     for b, mb in enumerate(meshes):
         prox = BodyProximity(mb)
@@ -503,13 +491,15 @@ def _layer_links(meshes: list[Mesh], offsets: np.ndarray, radius: float) -> sp.c
             ok = np.flatnonzero(hit.distance < radius)
             r = m + np.arange(ok.size)
             tri = mb.triangles[hit.triangle[ok]] + offsets[b]
+            owners.append(offsets[a] + ok)
             rows += [r, np.repeat(r, 3)]
-            cols += [offsets[a] + ok, tri.reshape(-1)]
+            cols += [owners[-1], tri.reshape(-1)]
             vals += [np.ones(ok.size), -hit.bary[ok].reshape(-1)]
             m += ok.size
     if m == 0:
-        return sp.csr_matrix((0, n))
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, n))
+        return sp.csr_matrix((0, n)), np.zeros(0, dtype=np.int64)
+    matrix = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, n))
+    return matrix, np.concatenate(owners).astype(np.int64)
 
 
 #: smallest distance the smoothing length is taken from, × the body's bounding-box diagonal
@@ -575,7 +565,7 @@ def transfer_weights(garments: Mesh | list[Mesh], body: Mesh, body_skin: BodySki
     values = harmonic_fill(stiffness, values, known)
     # 4. smooth by distance
     if opts.smoothing_ratio > 0:
-        carried = hit.distance if len(meshes) == 1 else _carrier_distance(hit.distance, ties)
+        carried = hit.distance if len(meshes) == 1 else _carrier_distance(hit.distance, *ties)
         length = opts.smoothing_ratio * np.maximum(carried - opts.smoothing_offset_ratio * size,
                                                    SMOOTHING_MIN_DISTANCE_RATIO * size)
         # along each layer's own surface: a tie to the closest point of another layer (a shirt's
@@ -630,8 +620,8 @@ def _group_stiffness(meshes: list[Mesh], joined: Mesh, offsets: np.ndarray, link
         That plus the ties between layers (:func:`_layer_links`, closer than ``link_radius``).
     graph : (n, n) sparse
         Vertex adjacency, ties included: the pieces of :func:`_fill_pieces_without_a_match`.
-    ties : (m, n) sparse or None
-        The ties (None for one garment).
+    ties : ((m, n) sparse, (m,) int) or None
+        The ties and each tie's vertex (:func:`_layer_links`; None for one garment).
     """
     surface_stiffness = cotan_laplacian(joined)
     stiffness = surface_stiffness
@@ -639,7 +629,7 @@ def _group_stiffness(meshes: list[Mesh], joined: Mesh, offsets: np.ndarray, link
     ties = None
     if len(meshes) > 1:
         ties = _layer_links(meshes, offsets, link_radius)
-        tie_matrix = (ties.T @ ties).tocsr()
+        tie_matrix = (ties[0].T @ ties[0]).tocsr()
         stiffness = stiffness + LAYER_TIE_WEIGHT * tie_matrix
         graph = graph + abs(tie_matrix)
     return surface_stiffness, stiffness, graph, ties

@@ -84,6 +84,7 @@ class _Body:
     time_scale: float  # body time code = garment time code * time_scale
     base_mesh: object = None  # engine Mesh with the body's connectivity; points replaced per frame
     stage: object = None  # keeps the stage (and its locked layers) alive
+    poses: dict | None = None  # time -> Mesh, when the caller keeps every pose it asks for (validate, report)
 
     def mesh(self, time: float | None):
         """The body at garment time ``time``; None (a static garment): a skinned body's bind
@@ -92,12 +93,17 @@ class _Body:
 
         from refit_pipeline.usd.stage import usd_read_errors
 
+        if self.poses is not None and time in self.poses:
+            return self.poses[time]
         with _USD_READS, usd_read_errors(self.ref.stage):
             if time is None:
                 pts = self.evaluator.bind_points() @ self.matrix
             else:
                 pts = self.evaluator.points(Usd.TimeCode(time * self.time_scale)) @ self.matrix
-        return self.base_mesh.with_points(pts)
+        mesh = self.base_mesh.with_points(pts)
+        if self.poses is not None:
+            self.poses[time] = mesh
+        return mesh
 
 
 class UnitData:
@@ -129,8 +135,13 @@ class UnitData:
         wanted = set(self.all_times if times is None else times)  # a chunk of the frames (parallel runs)
         self.times = [t for t in self.all_times if t in wanted]
 
+    @property
+    def owners(self) -> list[tuple[str, object]]:
+        """(garment name, GarmentPiece) of every piece, in the unit's order."""
+        return [(g, p) for g, ps in self.pieces.items() for p in ps]
+
     def flat_pieces(self):
-        return [p for ps in self.pieces.values() for p in ps]
+        return [p for _, p in self.owners]
 
     @staticmethod
     def usd_time(t: float | None):
@@ -268,12 +279,10 @@ class UnitOutcome:
 def engine_options(solver: dict, seams: bool):
     """The engine's :class:`~refit_pipeline.RefitOptions` from a job's ``solver`` settings;
     a key that is unset (None) or not an engine option keeps the engine's default."""
-    from dataclasses import fields
-
     from refit_pipeline import RefitOptions
+    from refit_pipeline.pipeline.solver_defaults import options_from
 
-    names = {f.name for f in fields(RefitOptions)} - {"seams"}
-    return RefitOptions(seams=seams, **{k: v for k, v in solver.items() if k in names and v is not None})
+    return options_from(RefitOptions, solver, seams=seams)
 
 
 def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: dict, policy: str,
@@ -457,7 +466,6 @@ class _GarmentFrames:
 
     def __init__(self, data: UnitData):
         self.data = data
-        self.owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
         self.time: object = ()
         self.read: list = []
 
@@ -467,7 +475,7 @@ class _GarmentFrames:
         with _USD_READS:
             if t != self.time:
                 read = []
-                for g, p in self.owner:
+                for g, p in self.data.owners:
                     with usd_read_errors(self.data.files[g]):
                         read.append(p.engine_mesh(p.world_points(self.data.usd_time(t))))
                 self.read, self.time = read, t
@@ -490,17 +498,18 @@ def _refit_frame(data: UnitData, refitter, meshes: list, t: float | None, body: 
     """Refit the prepared frame ``t`` to ``body`` and record it in ``outcome``: the points as
     written, the convergence record, the seconds and the edge distortion, and the skin when
     ``t`` is the target's rest frame (``rest_frame``: (SkinnedBody, time) or None)."""
-    pieces = data.flat_pieces()
-    owner = [(g, p) for g, ps in data.pieces.items() for p in ps]
+    owner = data.owners
+    pieces = [p for _, p in owner]
     tc = data.usd_time(t)
     started = _time.perf_counter()
-    res = refitter.refit(body.mesh(t))
+    posed = body.mesh(t)
+    res = refitter.refit(posed)
     parts = res.garment_points if len(pieces) > 1 else [res.points]  # finite: refit() refuses others
     if rest_frame is not None and rest_frame[1] == t:
         from refit_pipeline.pipeline.skinning import garment_skins
 
         with _USD_READS:
-            by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts], body.mesh(t),
+            by_prim = garment_skins(pieces, tc, [np.asarray(w, dtype=np.float64) for w in parts], posed,
                                     body, rest_frame[0], t, solver["skinning"])
         outcome.skins = {g: {p.path: by_prim[p.path] for p in ps} for g, ps in data.pieces.items()}
     seconds = _time.perf_counter() - started
@@ -565,7 +574,6 @@ def run_job(spec: JobSpec, progress: ProgressFn | None = None) -> JobResult:
     return result
 
 
-
 def merge_results(into: JobResult, other: JobResult) -> None:
     """Fold a chunk's result into ``into`` (frames are disjoint between chunks)."""
     into.failed.update(other.failed)
@@ -619,7 +627,7 @@ def _skinning_wanted(data: UnitData, solver: dict, unit: str):
     point caches (one log line)."""
     if not solver.get("skinning"):
         return None
-    if any(str(p.prim.GetPath()) == data.roots[g] for g, ps in data.pieces.items() for p in ps):
+    if any(str(p.prim.GetPath()) == data.roots[g] for g, p in data.owners):
         log.info("%s: a garment mesh is its own root prim (no SkelRoot possible); refits stay point caches", unit)
         return None
     from refit_pipeline.pipeline.skinning import skinning_target

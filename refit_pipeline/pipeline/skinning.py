@@ -34,12 +34,10 @@ def _once(reason: str, body, message: str) -> None:
 
 def transfer_options(spec: dict):
     """TransferOptions from the ``skinning`` options (unset keys: the engine's defaults)."""
-    from dataclasses import fields
-
     from refit_pipeline.geometry.skinning import TransferOptions
+    from refit_pipeline.pipeline.solver_defaults import options_from
 
-    names = {f.name for f in fields(TransferOptions)}
-    return TransferOptions(**{key: value for key, value in spec.items() if key in names and value is not None})
+    return options_from(TransferOptions, spec)
 
 
 def skinning_target(body, times: list[float | None]):

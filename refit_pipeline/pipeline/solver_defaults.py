@@ -19,3 +19,13 @@ SOLVER_DEFAULTS = {
     # where the garment's first time sample binds (an animation then does not pop)
     "binding": "per_pose",
 }
+
+
+def options_from(options_class, settings: dict, **fixed):
+    """An engine options dataclass (``RefitOptions``, ``TransferOptions``) from a config
+    section's ``settings``: the keys that are fields of ``options_class`` and set (not None),
+    then ``fixed``; anything else keeps the engine's default."""
+    from dataclasses import fields
+
+    names = {f.name for f in fields(options_class)} - set(fixed)
+    return options_class(**{k: v for k, v in settings.items() if k in names and v is not None}, **fixed)

@@ -100,7 +100,7 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
     tmp = hidden_sibling(out, "tmp")
     (tmp / "img").mkdir(parents=True)
     job = _Job(str(config), garments, targets, frames, refits_dir, str(out), str(tmp), heat, tile_width,
-               detail_width)
+               detail_width, worst)
     # one item per unit (its source pictures shared by every target), or per unit x target to
     # keep several workers busy
     items = ([(unit, (t.target,)) for unit, tasks in by_unit.items() for t in tasks] if workers > 1 else
@@ -127,8 +127,9 @@ def build_report(config: str | os.PathLike, out: str | os.PathLike, *, garments:
         sections.sort(key=lambda s: -s.severity)
         cells = [c for s in sections for c in s.cells]
         worst_cells = sorted((c for c in cells if c.severity > 0), key=lambda c: -c.severity)[:worst]
-        for c in cells:  # a strip is the worst cases' picture: only theirs are kept (the views are cached)
-            if c.strip and not any(c is w for w in worst_cells):
+        shown = {id(c) for c in worst_cells}
+        for c in cells:  # a strip is the worst cases' picture: each item saved its own worst, keep the report's
+            if c.strip and id(c) not in shown:
                 (tmp / c.strip).unlink()
                 c.strip = ""
                 images -= 1
@@ -174,6 +175,7 @@ class _Job:
     heat: str
     tile_width: int
     detail_width: int
+    worst: int  # worst cells shown large, with their strips
 
 
 def _report_work(work: tuple, report=None):
@@ -189,7 +191,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     from refit_pipeline.render import contact_sheet, save_png
     from refit_pipeline.report.collect import collect_unit, unit_tasks
     from refit_pipeline.report.gltf import Shape
-    from refit_pipeline.report.page import METRICS, Cell, GarmentSection
+    from refit_pipeline.report.page import METRICS, VIEWS_3D, Cell, GarmentSection
     from refit_pipeline.report.pictures import (GARMENT_COLORS, HEAT_METRICS, GarmentScene, detail_sheet,
                                                 skinned_sheet, strip, tile)
 
@@ -213,6 +215,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
     garment_order = list(cfg.model.garments)
     sections, images, render_s = [], 0, 0.0
     bodies: dict = {}  # character -> (triangles, {frame: points}) for the 3D views' body files
+    strips: list = []  # (cell, file, picture): saved for this item's worst cells only, below
     for g in data.garments:
         spec = cfg.model.garments[g]
         limits = {k: getattr(spec.quality, k) for k in METRICS}
@@ -248,8 +251,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 save_png(detail_sheet(src_large, scene, views=VIEWS, width=dw, height=detail_h,
                                       source_name=data.source, target=r.target), str(tmp / f"{stem}.png"),
                          optimize=False)
-                save_png(strip(src_large["front"], scene, width=dw, height=detail_h), str(tmp / f"{stem}_strip.png"),
-                         optimize=False)
+                strips.append((cell, f"{stem}_strip.png", strip(src_large["front"], scene, width=dw, height=detail_h)))
                 if r.skinned is not None:  # skinned refits: the per-pose refit next to the skinned rest shape
                     skin_scene = GarmentScene(r.body_points, data.body_triangles, r.skinned, src.triangles, color)
                     save_png(skinned_sheet(scene, skin_scene, views=("front", "side"), width=dw, height=detail_h,
@@ -258,8 +260,8 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                     cell.links["skinned vs refit"] = f"{stem}_skinned.png"
                     images += 1
                 render_s += time.perf_counter() - tr
-                images += 3
-                cell.tile, cell.detail, cell.strip = f"{stem}_tile.png", f"{stem}.png", f"{stem}_strip.png"
+                images += 2
+                cell.tile, cell.detail = f"{stem}_tile.png", f"{stem}.png"
                 tr = time.perf_counter()
                 refit_shapes.setdefault(r.target, []).append(Shape(label, r.points, scene.heat_colors(job.heat)))
                 for character, points in ((r.target, r.body_points), (data.source, src.body_points)):
@@ -276,7 +278,7 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
         # the 3D views' garment meshes: every frame of a target in one file, and the source's
         triangles = data.sources[(g, data.times[0])].triangles
         for target, shapes in refit_shapes.items():
-            _write_mesh(tmp, f"{VIEWS_3D}/{g}/{target}.js", triangles, shapes, replace=True)
+            _write_mesh(tmp, f"{VIEWS_3D}/{g}/{target}.js", triangles, shapes)
         if refit_shapes:
             _write_mesh(tmp, f"{VIEWS_3D}/{g}/source.js", triangles,
                         [Shape(_frame_label(t), data.sources[(g, t)].points) for t in data.times])
@@ -291,14 +293,28 @@ def _report_item(job: _Job, item: tuple[str, tuple[str, ...]], plan=None):
                 images += 1
         render_s += time.perf_counter() - tr
         sections.append(section)
+    images += _save_worst_strips(strips, job.worst, tmp)
     return sections, images, render_s, bodies
 
 
-VIEWS_3D = "3d"  # the 3D views' folder in the report: viewer.js, bodies/, one folder per garment
+def _save_worst_strips(strips: list, worst: int, tmp: Path) -> int:
+    """Save the strips of the item's cells that can be among the report's ``worst``: severity
+    above 0 and fewer than ``worst`` of the item's cells more severe (ties at the cut kept), a
+    superset of the report's own choice, which :func:`build_report` trims to. Returns the count."""
+    from refit_pipeline.render import save_png
+
+    severities = [cell.severity for cell, _, _ in strips]
+    saved = 0
+    for cell, name, picture in strips:
+        if cell.severity > 0 and sum(s > cell.severity for s in severities) < worst:
+            save_png(picture, str(tmp / name), optimize=False)
+            cell.strip = name
+            saved += 1
+    return saved
 
 
-def _write_mesh(tmp: Path, rel: str, triangles, shapes: list, *, replace: bool = False) -> str:
-    """Write the payload script ``rel`` (glb of ``shapes``) under ``tmp``; return ``rel``.
+def _write_mesh(tmp: Path, rel: str, triangles, shapes: list) -> None:
+    """Write the payload script ``rel`` (glb of ``shapes``) under ``tmp``.
 
     A source garment is shared by the work items of its unit (in several processes): an
     existing file is kept, as its bytes would be the same.
@@ -307,9 +323,8 @@ def _write_mesh(tmp: Path, rel: str, triangles, shapes: list, *, replace: bool =
     from refit_pipeline.report.gltf import glb, payload_script
 
     path = tmp / rel
-    if replace or not path.is_file():
+    if not path.is_file():
         write_text_atomic(path, payload_script(rel, glb(triangles, shapes)))
-    return rel
 
 
 def _write_bodies(tmp: Path, parts: list[dict]) -> None:
@@ -317,6 +332,7 @@ def _write_bodies(tmp: Path, parts: list[dict]) -> None:
     index buffer for all of them), from the items' ``{character: (triangles, {frame: points})}``
     (frame None: a static garment's bind pose, last)."""
     from refit_pipeline.report.gltf import Shape
+    from refit_pipeline.report.page import VIEWS_3D
 
     merged: dict = {}
     for bodies in parts:
@@ -325,7 +341,7 @@ def _write_bodies(tmp: Path, parts: list[dict]) -> None:
     for character, (triangles, frames) in sorted(merged.items()):
         times = sorted(frames, key=lambda t: (t is None, t or 0.0))
         _write_mesh(tmp, f"{VIEWS_3D}/bodies/{character}.js", triangles,
-                    [Shape(_frame_label(t), frames[t]) for t in times], replace=True)
+                    [Shape(_frame_label(t), frames[t]) for t in times])
 
 
 def _motion_view(data, garment: str, target: str, color, width: int, height: int, tmp: Path, contact_sheet):

@@ -190,6 +190,7 @@ def collect_unit(plan: Plan, unit: str, tasks: list[Task]) -> UnitRefits:
     for task in tasks:
         try:
             target = open_body(plan.bodies[task.target], data.units, data.tcps, policy)
+            target.poses = {}  # each pose once: the refit frames, the range of motion, the worst frame's scene
         except InputError as exc:
             for g in names:
                 result.refits += [RefitFrame(g, task.target, t, problem=str(exc)) for t in data.times]

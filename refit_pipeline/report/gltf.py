@@ -71,9 +71,11 @@ def glb(triangles: np.ndarray, shapes: list[Shape], *, generator: str = "refit_p
     n = len(shapes[0].points)
     if any(len(s.points) != n for s in shapes):
         raise ValueError("every shape needs the same number of points")
-    if tri.size and (tri.min() < 0 or tri.max() >= n):
+    tri_min, tri_max = (int(tri.min()), int(tri.max())) if tri.size else (0, 0)
+    if tri.size and (tri_min < 0 or tri_max >= n):
         raise ValueError("triangle index out of range")
-    allp = np.concatenate([np.asarray(s.points, dtype=np.float64).reshape(-1, 3) for s in shapes])
+    points = [np.asarray(s.points, dtype=np.float64).reshape(-1, 3) for s in shapes]
+    allp = np.concatenate(points)
     lo, hi = allp.min(0), allp.max(0)
     span = np.where(hi > lo, hi - lo, 1.0)
     blobs, views, accessors = [], [], []
@@ -90,10 +92,10 @@ def glb(triangles: np.ndarray, shapes: list[Shape], *, generator: str = "refit_p
     index_type, index_dtype = (_UNSIGNED_SHORT, "<u2") if n <= 65535 else (_UNSIGNED_INT, "<u4")
     idx_view = add_view(tri.astype(index_dtype).tobytes(), _ELEMENT_ARRAY_BUFFER)
     accessors.append({"bufferView": idx_view, "componentType": index_type, "count": int(tri.size), "type": "SCALAR",
-                      "min": [int(tri.min()) if tri.size else 0], "max": [int(tri.max()) if tri.size else 0]})
+                      "min": [tri_min], "max": [tri_max]})
     meshes, nodes = [], []
-    for s in shapes:
-        q = np.rint((np.asarray(s.points, dtype=np.float64) - lo) / span * _QUANT).astype("<u2")
+    for s, pts in zip(shapes, points):
+        q = np.rint((pts - lo) / span * _QUANT).astype("<u2")
         padded = np.zeros((n, 4), dtype="<u2")  # 8-byte stride: vertex attributes align to 4 bytes
         padded[:, :3] = q
         view = add_view(padded.tobytes(), _ARRAY_BUFFER, stride=8)
@@ -146,7 +148,8 @@ def read_glb(data: bytes) -> tuple[np.ndarray, dict[str, Shape]]:
     triangles, shapes = None, {}
     for node in doc["nodes"]:
         prim = doc["meshes"][node["mesh"]]["primitives"][0]
-        triangles = array(prim["indices"]).reshape(-1, 3).astype(np.int64)
+        if triangles is None:  # every shape shares the one index accessor
+            triangles = array(prim["indices"]).reshape(-1, 3).astype(np.int64)
         q = array(prim["attributes"]["POSITION"]).astype(np.float64) / _QUANT
         points = q * np.asarray(node["scale"]) + np.asarray(node["translation"])
         colors = None

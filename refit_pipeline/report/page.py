@@ -22,7 +22,8 @@ METRICS = {
     "tightness_deviation_p95": ("gap change p95", "", "{:.3f}"),
 }
 NEAR = 0.8  # a value above NEAR x its limit is flagged amber
-VIEWER_SCRIPT = "3d/viewer.js"  # relative to the page
+VIEWS_3D = "3d"  # the 3D views' folder in the report: viewer.js, bodies/, one folder per garment
+VIEWER_SCRIPT = f"{VIEWS_3D}/viewer.js"  # relative to the page
 
 
 @dataclass

@@ -9,7 +9,7 @@ import numpy as np
 
 from refit_pipeline.render import RayScene, contact_sheet, heat_colors
 
-__all__ = ["HEAT_METRICS", "GARMENT_COLORS", "SKIN", "INSIDE", "garment_bounds", "heat_rgb", "heat_values", "GarmentScene",
+__all__ = ["HEAT_METRICS", "GARMENT_COLORS", "SKIN", "INSIDE", "garment_bounds", "heat_values", "GarmentScene",
            "tile", "strip", "detail_sheet", "DETAIL_ROWS"]
 
 SKIN = (0.87, 0.72, 0.60)
@@ -46,7 +46,7 @@ def heat_values(quality, metric: str) -> np.ndarray:
     raise ValueError(f"unknown heat metric {metric!r}; expected one of {', '.join(HEAT_METRICS)}")
 
 
-def heat_rgb(quality, metric: str, vmax: float) -> np.ndarray:
+def _heat_rgb(quality, metric: str, vmax: float) -> np.ndarray:
     """(n, 3) float colours of ``metric`` from 0 (blue) to ``vmax`` (red); magenta inside the body (gap)."""
     rgb = heat_colors(heat_values(quality, metric), 0.0, vmax)
     if metric == "gap":
@@ -73,7 +73,7 @@ class GarmentScene:
         self.scene = RayScene([(body_points, body_triangles, SKIN), (points, triangles, color)])
         self.bounds = garment_bounds(points)
         self.quality, self.heat_max = quality, heat_max or {}
-        self._colors: dict[str, list | None] = {"shaded": None}
+        self._heat: dict[str, np.ndarray] = {}
         self._shots: dict[tuple, np.ndarray] = {}
 
     def shot(self, kind: str, view: str, width: int, height: int) -> np.ndarray:
@@ -86,17 +86,15 @@ class GarmentScene:
 
     def heat_colors(self, kind: str) -> np.ndarray:
         """(n, 3) float per-vertex colours of the garment's ``kind`` heat map (computed once)."""
-        if kind not in self._colors:
+        if kind not in self._heat:
             if self.quality is None:
                 raise ValueError(f"a {kind!r} heat map needs the refit's quality")
-            self._colors[kind] = [BODY_UNDER_HEAT, heat_rgb(self.quality, kind, self.heat_max[kind])]
-        return self._colors[kind][1]
+            self._heat[kind] = _heat_rgb(self.quality, kind, self.heat_max[kind])
+        return self._heat[kind]
 
     def _render(self, kind: str, view: str, width: int, height: int) -> np.ndarray:
-        if kind != "shaded":
-            self.heat_colors(kind)
-        return self.scene.render(view, width=width, height=height, bounds=self.bounds, margin=0.0,
-                                 colors=self._colors[kind])
+        colors = None if kind == "shaded" else [BODY_UNDER_HEAT, self.heat_colors(kind)]
+        return self.scene.render(view, width=width, height=height, bounds=self.bounds, margin=0.0, colors=colors)
 
 
 def tile(*images: np.ndarray, gap: int = 2) -> np.ndarray:

@@ -14,6 +14,7 @@
 
   var pending = {};   // payload path -> {resolve, reject}
   var loaded = {};    // payload path -> Promise of {shapes, triangles}
+  var uploaded = {};  // payload path + "|" + shape -> its GPU buffers: a mesh shown again is not uploaded again
 
   window.refitViewer = {
     receive: function (key, packed) {
@@ -319,7 +320,8 @@
       ["refit", "refitBody", "source", "sourceBody"].forEach(function (key, i) {
         var s = glbs[i].shapes[shape];
         if (!s) throw new Error(paths[i] + " has no shape " + shape);
-        meshes[key] = viewer.upload(s, glbs[i].triangles);
+        var id = paths[i] + "|" + shape;
+        meshes[key] = uploaded[id] || (uploaded[id] = viewer.upload(s, glbs[i].triangles));
       });
       mine.meshes = meshes;
       viewer.frame(meshes.refit.positions);

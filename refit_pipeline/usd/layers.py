@@ -43,8 +43,6 @@ class LayerMetadata:
     end_time_code: float | None = None
 
 
-
-
 # {prim path: {time code or None (default value): (n, 3) local-space points}}
 PointSamples = dict[str, dict[float | None, np.ndarray]]
 

@@ -486,14 +486,13 @@ class _SourceFit:
     mesh_edges: dict  # mesh path -> (e, 2) int edges
     edges: np.ndarray  # (e, 2) int edges of the concatenated meshes
 
-    @property
-    def paths(self) -> list[str]:
-        return [str(m.GetPath()) for m in self.meshes]
+    def __post_init__(self):
+        self.paths = [str(m.GetPath()) for m in self.meshes]
+        self.offsets = np.cumsum([0] + [self.topo[p].num_points for p in self.paths])
 
     def rest_points(self, i: int, t) -> np.ndarray:
         """The modelled points of mesh ``i`` at frame ``t``."""
-        offsets = np.cumsum([0] + [self.topo[p].num_points for p in self.paths])
-        return self.rest[t][offsets[i]:offsets[i + 1]]
+        return self.rest[t][self.offsets[i]:self.offsets[i + 1]]
 
 
 def output_job(job: dict) -> tuple[list[CheckResult], dict]:
@@ -561,6 +560,8 @@ def _target_output_checks(job: dict, fit: _SourceFit, target: dict, proximity: _
     frames = job["frames"] or [None]
     _convergence_check(ctx, _recorded_convergence(a_stage, root, fit.paths), root, frames)
     body = _body(target, fit.units, fit.tcps, ctx)
+    if body is not None:
+        body.poses = {}  # each pose once: the skin checks, the range of motion and the gates ask for the same
     _skin_checks(ctx, a_stage, root, fit.paths, frames, body, fit.units, job["gates"], fit.topo, fit.mesh_edges)
     for t in frames:
         refit = _output_frame_points(ctx, a_stage, fit, t)
