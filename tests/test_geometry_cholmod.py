@@ -152,3 +152,61 @@ def test_a_pattern_seen_before_reuses_its_analysis_and_factors_alike():
     assert fresh._symbolic is not first._symbolic
     assert np.array_equal(second.solve(rhs), fresh.solve(rhs))
     np.testing.assert_allclose(b @ second.solve(rhs), rhs, atol=1e-8)
+
+
+def _grid_system(n: int = 60) -> sp.csr_matrix:
+    """An n x n grid's squared Laplacian + identity: the two-ring pattern of a relaxation system."""
+    path = sp.diags([np.full(n - 1, -1.0), np.full(n, 2.0), np.full(n - 1, -1.0)], [-1, 0, 1])
+    lap = sp.kronsum(path, path).tocsr()
+    return (lap @ lap + sp.identity(n * n)).tocsr()
+
+
+def test_nested_dissection_is_a_permutation_and_the_same_every_call():
+    from refit_pipeline.geometry.solver import nested_dissection
+
+    low = cholmod.lower_triangle(_grid_system())
+    perm = nested_dissection(low[0], low[1])
+    assert perm.dtype == np.int64 and np.array_equal(np.sort(perm), np.arange(len(low[0]) - 1))
+    assert np.array_equal(perm, nested_dissection(low[0], low[1]))
+
+
+def test_a_given_ordering_is_kept_only_when_its_factor_is_smaller_and_solves_alike():
+    """CHOLMOD analyses with a given ordering and with AMD, and keeps the smaller factor: on a
+    grid nested dissection's; a reversed AMD ordering (a poor one) is never kept."""
+    from refit_pipeline.geometry.solver import nested_dissection
+
+    lib = cholmod.library()
+    a = _grid_system()
+    low = cholmod.lower_triangle(a)
+    amd = lib.analyze(low)
+    nd = lib.analyze(low, nested_dissection(low[0], low[1]))
+    assert lib.factor_flops(nd) < 0.9 * lib.factor_flops(amd)
+    poor = lib.analyze(low, lib.permutation(amd)[::-1].copy())
+    assert lib.factor_flops(poor) <= lib.factor_flops(amd)
+    rhs = np.random.default_rng(3).normal(size=(a.shape[0], 3))
+    for symbolic in (amd, nd, poor):
+        factor = lib.copy(symbolic)
+        lib.factorize(factor, low)
+        np.testing.assert_allclose(a @ lib.solve(factor, rhs), rhs, atol=1e-9)
+    with pytest.raises(ValueError, match="ordering"):
+        lib.analyze(low, np.arange(3))
+
+
+def test_costly_factors_are_ordered_by_nested_dissection(monkeypatch):
+    """Past ND_WORK the solver's analysis is the smaller of AMD's and METIS's; below, AMD's alone."""
+    from refit_pipeline.geometry import solver as solver_module
+
+    lib = cholmod.library()
+    a = _grid_system()
+    amd_work = lib.factor_flops(lib.analyze(cholmod.lower_triangle(a)))
+    solver_module._ANALYSES.clear()
+    monkeypatch.setattr(solver_module, "ND_WORK", amd_work / 2)
+    ordered = SPDSolver(a, backend="cvxopt")
+    assert lib.factor_flops(ordered._symbolic) < 0.9 * amd_work
+    solver_module._ANALYSES.clear()
+    monkeypatch.setattr(solver_module, "ND_WORK", amd_work * 2)
+    plain = SPDSolver(a, backend="cvxopt")
+    assert lib.factor_flops(plain._symbolic) == amd_work
+    solver_module._ANALYSES.clear()
+    rhs = np.random.default_rng(4).normal(size=(a.shape[0], 2))
+    np.testing.assert_allclose(ordered.solve(rhs), plain.solve(rhs), rtol=0, atol=1e-9)

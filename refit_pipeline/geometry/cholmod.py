@@ -64,9 +64,11 @@ class _Sparse(ctypes.Structure):
 
 
 class _FactorHead(ctypes.Structure):
-    """The first fields of ``cholmod_factor``: n, and minor (< n where A is not positive definite)."""
+    """The first fields of ``cholmod_factor`` (the same in CHOLMOD 3 to 5): n, minor (< n where A
+    is not positive definite), the fill-reducing permutation and the column counts of L."""
 
-    _fields_ = [("n", ctypes.c_size_t), ("minor", ctypes.c_size_t)]
+    _fields_ = [("n", ctypes.c_size_t), ("minor", ctypes.c_size_t), ("Perm", ctypes.c_void_p),
+                ("ColCount", ctypes.c_void_p)]
 
 
 def _library_paths(cvxopt_dir: str) -> list[str]:
@@ -118,6 +120,7 @@ class CholmodLibrary:
             ("cholmod_l_start", ctypes.c_int, [vp]),
             ("cholmod_l_finish", ctypes.c_int, [vp]),
             ("cholmod_l_analyze", vp, [sp_, vp]),
+            ("cholmod_l_analyze_p", vp, [sp_, vp, vp, ctypes.c_size_t, vp]),
             ("cholmod_l_factorize", ctypes.c_int, [sp_, vp, vp]),
             ("cholmod_l_copy_factor", vp, [vp, vp]),
             ("cholmod_l_free_factor", ctypes.c_int, [ctypes.POINTER(vp), vp]),
@@ -158,20 +161,44 @@ class CholmodLibrary:
         return _Sparse(n, n, len(data), indptr.ctypes.data, indices.ctypes.data, None, data.ctypes.data, None,
                        -1, _CHOLMOD_LONG, _CHOLMOD_REAL, _CHOLMOD_DOUBLE, 1, 1)
 
-    def analyze(self, lower) -> CholmodFactor:
-        """Supernodal symbolic analysis (AMD ordering, as cvxopt's ``symbolic``).
+    def analyze(self, lower, ordering: np.ndarray | None = None) -> CholmodFactor:
+        """Supernodal symbolic analysis: AMD ordering (as cvxopt's ``symbolic``), or the better of
+        AMD and ``ordering``.
 
         Parameters
         ----------
         lower : tuple of (n+1,) int64, (nnz,) int64, (nnz,) float64
             CSC arrays of the lower triangle, row indices sorted within each column.
+        ordering : (n,) int, optional
+            A fill-reducing permutation (row i of the permuted matrix is row ``ordering[i]``).
+            CHOLMOD's default strategy then tries it and AMD and keeps the one with the
+            smaller factor.
         """
         a = self._sparse(lower)
         with self._common(supernodal=True) as common:
-            pointer = self._lib.cholmod_l_analyze(ctypes.byref(a), common)
+            if ordering is None:
+                pointer = self._lib.cholmod_l_analyze(ctypes.byref(a), common)
+            else:
+                perm = np.ascontiguousarray(ordering, dtype=np.int64)
+                if perm.shape != (a.nrow,):
+                    raise ValueError(f"ordering has shape {perm.shape}, the matrix {a.nrow} rows")
+                pointer = self._lib.cholmod_l_analyze_p(ctypes.byref(a), perm.ctypes.data, None, 0, common)
         if not pointer:
             raise MemoryError("cholmod_l_analyze failed")
         return CholmodFactor(self, pointer, a.nrow)
+
+    @staticmethod
+    def factor_flops(factor: CholmodFactor) -> float:
+        """Σ c_j² over the column counts c_j of L: the work of factoring, up to a constant."""
+        head = _FactorHead.from_address(factor.pointer)
+        counts = np.ctypeslib.as_array(ctypes.cast(head.ColCount, ctypes.POINTER(ctypes.c_int64)), shape=(factor.n,))
+        return float(np.sum(counts.astype(np.float64) ** 2))
+
+    @staticmethod
+    def permutation(factor: CholmodFactor) -> np.ndarray:
+        """(n,) int64: the fill-reducing permutation the analysis chose (a copy)."""
+        head = _FactorHead.from_address(factor.pointer)
+        return np.ctypeslib.as_array(ctypes.cast(head.Perm, ctypes.POINTER(ctypes.c_int64)), shape=(factor.n,)).copy()
 
     def copy(self, factor: CholmodFactor) -> CholmodFactor:
         """A copy of ``factor`` (of a symbolic one: its analysis, to factor another matrix of that pattern)."""

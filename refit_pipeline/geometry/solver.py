@@ -36,13 +36,54 @@ ANALYSES_KEPT = 4
 _ANALYSES = PoseCache(size=ANALYSES_KEPT)
 
 
+#: factors whose AMD ordering needs more work than this (Σ c_j² over L's column counts) are
+#: ordered by nested dissection as well (CHOLMOD keeps the better of the two): on the layered
+#: tops METIS halves the factor's work, on smaller systems its ordering costs more than it
+#: saves (docs/BENCHMARKS.md, "Speed (issue #30)"). A count, so every machine decides alike
+ND_WORK = 2e9
+
+
 def _analysis(lib, low):
     """The symbolic analysis of the lower triangle ``low`` (CSC arrays), shared by pattern."""
     indptr, indices, _ = low
     h = hashlib.blake2b(digest_size=16)
     h.update(indptr.tobytes())
     h.update(indices.tobytes())
-    return _ANALYSES.get((len(indptr), len(indices), h.digest()), lambda: lib.analyze(low))
+    return _ANALYSES.get((len(indptr), len(indices), h.digest()), lambda: _ordered_analysis(lib, low))
+
+
+def _ordered_analysis(lib, low):
+    """AMD's analysis, or where its factor is costly (:data:`ND_WORK`) the better of it and METIS's."""
+    symbolic = lib.analyze(low)
+    if lib.factor_flops(symbolic) <= ND_WORK:
+        return symbolic
+    return lib.analyze(low, nested_dissection(low[0], low[1]))
+
+
+def nested_dissection(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """METIS's nested-dissection ordering of a symmetric sparsity pattern.
+
+    Parameters
+    ----------
+    indptr : (n+1,) int
+    indices : (nnz,) int
+        CSC (or CSR) pattern of the lower (or upper) triangle, diagonal included or not.
+
+    Returns
+    -------
+    (n,) int64
+        The permutation: row i of the ordered matrix is row ``perm[i]``.
+    """
+    import pymetis  # noqa: PLC0415 - only large systems are ordered by it
+
+    n = len(indptr) - 1
+    half = sp.csr_matrix((np.ones(len(indices), dtype=np.int8), indices, indptr), shape=(n, n))
+    graph = (half + half.T).tocsr()
+    graph.setdiag(0)
+    graph.eliminate_zeros()
+    graph.sort_indices()
+    perm = pymetis.nested_dissection(adjacency=pymetis.CSRAdjacency(graph.indptr, graph.indices))[0]
+    return np.asarray(perm, dtype=np.int64)
 
 
 class SPDSolver:
