@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .concurrency import lazy_import
 from .mesh import Mesh, Topology
 from .util import row_dots
 
@@ -126,12 +127,11 @@ def closest_point_on_triangles(p, a, b, c):
 
 def _lagrange():
     try:
-        import lagrange  # noqa: PLC0415 - optional accelerator, imported on use
+        return lazy_import("lagrange")  # imported on use
     except ImportError as exc:  # pragma: no cover - declared dependency
         raise ImportError(
             "closest-point queries need adobe-lagrange (pip install adobe-lagrange)"
         ) from exc
-    return lagrange
 
 
 class BodyProximity:

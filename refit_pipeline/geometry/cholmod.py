@@ -27,6 +27,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from .concurrency import lazy_import
+
 __all__ = ["CholmodFactor", "CholmodLibrary", "library"]
 
 _CHOLMOD_A = 0  # solve A x = b (CHOLMOD applies its permutation itself)
@@ -295,8 +297,8 @@ def library() -> CholmodLibrary | None:
         return _LIBRARY[0]
     found = None
     try:
-        import cvxopt  # noqa: PLC0415 - optional accelerator
-        import cvxopt.cholmod  # noqa: PLC0415
+        cvxopt = lazy_import("cvxopt")  # optional accelerator
+        lazy_import("cvxopt.cholmod")
     except ImportError:
         _LIBRARY.append(None)
         return None

@@ -12,13 +12,29 @@ core count. ``OMP_NUM_THREADS`` and the like bound the BLAS pools only.
 
 from __future__ import annotations
 
+import importlib
 import os
 import threading
 
-__all__ = ["THREADS_ENV", "Pending", "helper_threads", "in_thread", "set_thread_budget", "thread_budget"]
+__all__ = ["THREADS_ENV", "Pending", "helper_threads", "in_thread", "lazy_import", "set_thread_budget",
+           "thread_budget"]
+
+_IMPORTS = threading.RLock()
 
 THREADS_ENV = "REFIT_PIPELINE_THREADS"
 _BUDGET: list[int] = []  # set in this process (a dask worker's --threads), over the environment
+
+
+def lazy_import(name: str):
+    """``importlib.import_module(name)``, one thread at a time.
+
+    The engine imports its accelerators (cvxopt, pymetis, lagrange, embreex) on first use, and
+    refits run side by side in threads: two threads importing a package's submodule for the
+    first time at once can find it half made ("cannot access submodule 'cholmod' of module
+    'cvxopt' (most likely due to a circular import)").
+    """
+    with _IMPORTS:
+        return importlib.import_module(name)
 
 
 def set_thread_budget(n: int | None) -> None:

@@ -20,6 +20,7 @@ import logging
 import numpy as np
 
 from .binding import SurfacePoints
+from .concurrency import lazy_import
 from .mesh import Mesh
 from .pose_cache import FIELDS_SIZE, PoseCache, pose_key
 from .util import row_dots, row_lengths, unitize
@@ -253,7 +254,7 @@ def direction_field(body: Mesh) -> np.ndarray | None:
 
 def _direction_field(body: Mesh, key: str) -> np.ndarray | None:
     try:
-        import lagrange  # noqa: PLC0415 - optional accelerator, imported on use
+        lagrange = lazy_import("lagrange")  # imported on use
     except ImportError as exc:  # pragma: no cover - declared dependency
         raise ImportError("frame fields need adobe-lagrange (pip install adobe-lagrange)") from exc
     idx = body.face_vertex_indices

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .concurrency import helper_threads, in_thread
+from .concurrency import helper_threads, in_thread, lazy_import
 from .mesh import Mesh
 from .pose_cache import RAYS_SIZE, PoseCache, pose_key
 from .util import row_dots, row_lengths, unitize
@@ -32,11 +32,11 @@ _DIRECTIONS = np.array([
 
 def _embree():
     try:
-        import embreex.rtcore_scene as rtcs  # noqa: PLC0415 - optional accelerator, imported on use
-        from embreex.mesh_construction import TriangleMesh  # noqa: PLC0415
+        rtcs = lazy_import("embreex.rtcore_scene")  # imported on use
+        triangle_mesh = lazy_import("embreex.mesh_construction").TriangleMesh
     except ImportError as exc:  # pragma: no cover - declared dependency
         raise ImportError("ray queries need embreex (pip install embreex)") from exc
-    return rtcs, TriangleMesh
+    return rtcs, triangle_mesh
 
 
 def _crossings(scene, origins: np.ndarray, direction: np.ndarray, eps: float, max_hits: int = 64) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import cholmod
-from .concurrency import helper_threads, in_thread
+from .concurrency import helper_threads, in_thread, lazy_import
 from .pose_cache import PoseCache
 
 __all__ = ["SPDSolver", "SchurSolver", "BACKENDS"]
@@ -74,7 +74,7 @@ def nested_dissection(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
     (n,) int64
         The permutation: row i of the ordered matrix is row ``perm[i]``.
     """
-    import pymetis  # noqa: PLC0415 - only large systems are ordered by it
+    pymetis = lazy_import("pymetis")  # only large systems are ordered by it
 
     n = len(indptr) - 1
     half = sp.csr_matrix((np.ones(len(indices), dtype=np.int8), indices, indptr), shape=(n, n))
@@ -178,8 +178,8 @@ class SPDSolver:
 
     # -- backends ---------------------------------------------------------------
     def _factor_cvxopt(self, a, background):
-        import cvxopt  # noqa: PLC0415 - optional accelerator
-        import cvxopt.cholmod  # noqa: PLC0415
+        cvxopt = lazy_import("cvxopt")  # optional accelerator
+        lazy_import("cvxopt.cholmod")
 
         self._shift = np.zeros(self.n)  # kept for shifted()
         self._direct = cholmod.library()
@@ -210,8 +210,8 @@ class SPDSolver:
 
     def _cholmod(self, lower):
         """Factor a cvxopt lower triangle with cvxopt's own interface."""
-        import cvxopt  # noqa: PLC0415 - optional accelerator
-        import cvxopt.cholmod  # noqa: PLC0415
+        cvxopt = lazy_import("cvxopt")
+        lazy_import("cvxopt.cholmod")
 
         cvxopt.cholmod.options["supernodal"] = 2  # CHOLMOD_SUPERNODAL
         factor = cvxopt.cholmod.symbolic(lower)
@@ -222,7 +222,7 @@ class SPDSolver:
         self._cvx = (cvxopt, factor)
 
     def _factor_cholespy(self, a, background):
-        import cholespy  # noqa: PLC0415 - optional accelerator
+        cholespy = lazy_import("cholespy")  # optional accelerator
 
         self._chol = cholespy.CholeskySolverD(
             self.n, a.indptr.astype(np.int32), a.indices.astype(np.int32),
