@@ -15,7 +15,9 @@ the full method, side by side. Metrics:
 - edge and area distortion: |l/l0 - 1| and |A/A0 - 1| (mean and p95);
 - seam panels: RMS deviation of each UV panel from the best affine image of its source
   (relative to the panel size, mean over panels);
-- layer order (t-shirt + hoodie): % of hoodie vertices over the shirt that sit below it;
+- layer order (t-shirt + hoodie): % of hoodie vertices over the shirt that sit below it, by
+  their heights over the body ("layer viol.") and on the shirt's own surface ("under"; the
+  post-pass's measure, reliable where the body folds);
 - fold-over (jeans cuffs): % of stacked inner/outer cuff vertex pairs whose order swapped.
 
 "full+post" is the full method followed by the intersection post-pass (geometry/collisions.py).
@@ -83,6 +85,19 @@ def layer_violation(tgt: Mesh, refitter: GarmentRefitter, points: np.ndarray) ->
     return float((go[over] < gi[nn[over]]).mean() * 100) if over.any() else float("nan")
 
 
+def layer_below(meshes: list, refitter: GarmentRefitter, points: np.ndarray) -> float:
+    """% of outer-layer vertices lying across the inner layer's surface within 2 cm of their source
+    partner point on it that are under it (geometry/layers.py); those under it in the source left out."""
+    from refit_pipeline.geometry.frames import interpolate_normals  # noqa: PLC0415
+    from refit_pipeline.geometry.layers import layer_stack  # noqa: PLC0415
+
+    normals = interpolate_normals(refitter.binding, refitter.source, refitter.source.vertex_normals())
+    (layer,) = layer_stack(meshes, refitter.garment.points, normals)
+    h = layer.heights(points)
+    near = layer.paired & ~layer.tucked & (h.distance <= 2.0)
+    return float((near & (h.height < 0)).sum() / max(int(near.sum()), 1) * 100)
+
+
 def stacked_cuff_pairs(jeans: Mesh, src: Mesh):
     """The jeans cuffs' vertices and their (inner, outer) stacked pairs (see metrics.stacked_pairs)."""
     from refit_pipeline.usd.mesh import subset_vertices  # noqa: PLC0415
@@ -133,7 +148,7 @@ def main(argv=None):
             for mode in modes:
                 t0 = time.perf_counter()
                 opts = RefitOptions(mode="full", resolve_intersections=True, **extra_opts) if mode == "full+post" \
-                    else RefitOptions(mode=mode, **extra_opts)
+                    else RefitOptions(mode=mode, resolve_intersections=False, **extra_opts)  # the post-pass is on by default
                 refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src,
                                            opts, tightness=weights if len(meshes) > 1 else weights[0])
                 prep = time.perf_counter() - t0
@@ -158,6 +173,7 @@ def main(argv=None):
                         "area_mean": float(area.mean()), "area_p95": float(np.percentile(area, 95)),
                         "panel_dev": float(panels.mean()) if panels.size else float("nan"),
                         "layer_violation_pct": layer_violation(tgt, refitter, r.points) if len(meshes) > 1 else float("nan"),
+                        "layer_below_pct": layer_below(meshes, refitter, r.points) if len(meshes) > 1 else float("nan"),
                         "fold_swapped_pct": fold_swapped(tgt, r.points, cuff_pairs) if cuff_pairs is not None else float("nan"),
                     }
                     if len(meshes) > 1:  # each layer's own figures: a tight shirt under a loose hoodie
@@ -237,7 +253,8 @@ def summary_table(info) -> str:
                 f"{m('spikes'):.1f} / {mx('spikes'):.0f} | "
                 f"{m('edge_mean'):.3f} / {m('edge_p95'):.3f} | {m('area_mean'):.3f} / {m('area_p95'):.3f} | "
                 f"{m('gap_err_mean'):.3f} / {m('gap_err_p95'):.3f} | {m('new_inside_pct'):.2f} / {mx('new_inside_pct'):.2f} | "
-                f"{fmt(m('panel_dev'), 4)} | {fmt(m('layer_violation_pct'), 2)} | {fmt(m('fold_swapped_pct'), 2)} |")
+                f"{fmt(m('panel_dev'), 4)} | {fmt(m('layer_violation_pct'), 2)} / {fmt(m('layer_below_pct'), 2)} | "
+                f"{fmt(m('fold_swapped_pct'), 2)} |")
     return "\n".join(out)
 
 

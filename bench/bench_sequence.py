@@ -135,7 +135,7 @@ def run(group: str, targets: list[str], n_frames: int, modes: list[str], methods
         for mode in modes:
             for method in methods:
                 opts = RefitOptions(mode="full", resolve_intersections=True, **extra) if mode == "full+post" \
-                    else RefitOptions(mode=mode, **extra)
+                    else RefitOptions(mode=mode, resolve_intersections=False, **extra)  # the post-pass is on by default
                 kept = None
                 points, seconds, residual_p95, gap_err, new_inside = [], [], [], [], []
                 _forget_body_poses()  # every method timed cold: each frame a body pose not seen before

@@ -5,6 +5,7 @@ Where things happen:
 - :mod:`.mesh`      polygon meshes in USD layout, areas, normals, UV islands
 - :mod:`.binding`   closest-point binding to the body (Embree BVH + exact float64)
 - :mod:`.stencils`  one-rings, seam outlines, layer clusters
+- :mod:`.layers`    heights of outer layers over the layers under them (the post-pass's layer order)
 - :mod:`.affine`    affine-invariant coordinates W_v, the Laplacian L, whole-set terms
 - :mod:`.subdivision` midpoint subdivision (resolution checks)
 - :mod:`.solver`    sparse Cholesky, factored once

@@ -5,18 +5,22 @@ our open replacement. Each round:
 
 1. find garment vertices inside the target body (Embree ray parity, :mod:`.rays`) that
    were not inside the source body (a tucked belt stays tucked), and, for layer groups,
-   outer-layer vertices that sank below the inner layer;
+   outer-layer vertices that sank below the layer under them, measured on that layer's own
+   surface over each vertex's source partner point (:mod:`.layers`);
 2. give each offender a target just outside (closest body point + ``clearance`` along the
-   body normal, or the inner layer's height + clearance), with its weight boosted;
+   body normal, or its partner point + clearance along the inner layer's normal), with its
+   weight boosted;
 3. solve for the smallest affine-invariant change that moves them there: every other vertex
-   is pulled to stay put, and the change spreads through the same energy the refit
-   minimises, so the garment stays smooth instead of getting a per-vertex snap.
+   is pulled to stay put with the normal tightness's weight (:meth:`.GarmentRefitter.stay_weights`),
+   and the change spreads through the same energy the refit minimises, so the garment stays
+   smooth instead of getting a per-vertex snap.
 
 The rounds stop when no offender is left, or when the only ones left cannot be pushed
 (squeezed between body parts, left for a simulator): their solve would move nothing.
 
 The modified system L + diag(w), w boosted on the pinned vertices, differs from the
-refit's own matrix only on the pinned diagonal, so it is solved with the refit's factor
+matrix of the stay weights only on the pinned diagonal, so it is solved with that factor (the
+normal tightness's, made with the refit's)
 through the Woodbury identity (:class:`PinnedUpdate`: one back-substitution per newly
 pinned vertex, kept whole while the n × k columns fit in ``_COLUMNS_BYTES``, past that only
 their k × k block on the pinned vertices, so memory stops growing with the garment). When
@@ -163,34 +167,27 @@ class IntersectionReport:
     moved: int
 
 
-def _layer_offenders(refitter, points, proximity, normals_tri, clearance):
-    """Outer-layer vertices lying over an inner layer but not above it by ``clearance``.
+def _layer_offenders(refitter, points: np.ndarray, clearance: float, max_push: float):
+    """Outer-layer vertices less than half a clearance over their partner points on the layer
+    under them (:mod:`.layers`): sunk into it by at most ``max_push``, and not under it in the
+    source (a tucked-in layer stays tucked).
 
-    Returns (indices, target heights above the body) for the offenders.
+    Returns
+    -------
+    indices : (k,) int
+    targets : (k,3) float
+        A clearance over the inner layer along its normal at each one's partner point.
     """
-    if len(refitter.garment_sizes) < 2:
-        return np.zeros(0, dtype=np.int64), np.zeros(0)
-    from scipy.spatial import cKDTree  # noqa: PLC0415 - slow to import; layer groups only
-
-    parts = np.cumsum([0] + refitter.garment_sizes)
-    cp = proximity.query(points)
-    n = normals_tri[cp.triangle]
-    height = np.sum((points - cp.point) * n, axis=1)
-    idx_out, need = [], []
-    for k in range(1, len(refitter.garment_sizes)):
-        inner = np.arange(parts[0], parts[k])
-        outer = np.arange(parts[k], parts[k + 1])
-        # only neighbours within the reach matter, and a bounded query is much faster on the layered tops
-        # (misses come back as dist = inf, nn = len(inner))
-        dist, nn = cKDTree(cp.point[inner]).query(cp.point[outer], distance_upper_bound=4 * clearance)
-        over = dist < 4 * clearance
-        base = height[inner][np.minimum(nn, len(inner) - 1)]
+    found, targets = [np.zeros(0, dtype=np.int64)], [np.zeros((0, 3))]
+    for layer in refitter.layer_stack():
+        h = layer.heights(points)
         # detect below half the clearance, lift to the full clearance: hysteresis, so a
         # lifted vertex is not flagged again by the solve's last fraction of a millimetre
-        bad = over & (height[outer] < base + 0.5 * clearance)
-        idx_out.append(outer[bad])
-        need.append(base[bad] + clearance)
-    return np.concatenate(idx_out), np.concatenate(need)
+        bad = (layer.paired & ~layer.tucked & (h.height < 0.5 * clearance) & (h.height >= -max_push)
+               & (h.lateral <= max_push))
+        found.append(layer.outer[bad])
+        targets.append(h.point[bad] + clearance * h.normal[bad])
+    return np.concatenate(found), np.concatenate(targets)
 
 
 def update_pinned(update: "PinnedUpdate", base_pinned: np.ndarray) -> np.ndarray:
@@ -245,9 +242,10 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
     proximity = body_proximity(target_body, proximity)
     tri_normals = target_body.triangle_normals()
     m = refitter.mass
+    stay, base = refitter.stay_weights()
     pinned = np.zeros(len(x), dtype=bool)
     push = np.zeros_like(x)
-    solves = _PushSolves(refitter, len(x))
+    solves = _PushSolves(refitter, len(x), stay, base)
     before = after = layer_before = layer_after = None
     done = 0
     for k in range(rounds + 1):
@@ -255,13 +253,13 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
             inside = rays.inside(x)
         if inside.any():  # tucked-in vertices (inside the source too) stay; asked only now
             inside &= ~refitter.inside_source()
-        lay_idx, lay_h = _layer_offenders(refitter, x, proximity, tri_normals, clearance)
+        lay_idx, lay_y = _layer_offenders(refitter, x, clearance, max_push)
         if before is None:
             before, layer_before = int(inside.sum()), int(lay_idx.size)
         after, layer_after = int(inside.sum()), int(lay_idx.size)
         if done == rounds or (not inside.any() and lay_idx.size == 0):
             break
-        y, idx = _push_targets(x, inside, lay_idx, lay_h, rays, proximity, tri_normals, clearance, max_push)
+        y, idx = _push_targets(x, inside, lay_idx, lay_y, rays, proximity, tri_normals, clearance, max_push)
         moved_now = np.zeros(len(x), dtype=bool)
         moved_now[idx] = True
         moved_now[lay_idx] = True
@@ -274,17 +272,17 @@ def resolve_intersections(refitter, points: np.ndarray, target_body: Mesh, *, cl
         pinned |= moved_now
         # solve (L + W) δ = W (y - x): pinned vertices go to their target (earlier pushes
         # are held: δ = 0 pulls them to stay), every other vertex is pulled to stay
-        w = m.copy()
-        w[pinned] *= boost
+        w = stay.copy()
+        w[pinned] = boost * m[pinned]
         goal = np.where(moved_now[:, None], push, 0.0)
         x = x + solves.solve(w, pinned, w[:, None] * goal)
     report = IntersectionReport(before, after, layer_before, layer_after, done, int(pinned.sum()))
     return x, report
 
 
-def _push_targets(x, inside, lay_idx, lay_h, rays, proximity, tri_normals, clearance, max_push):
+def _push_targets(x, inside, lay_idx, lay_y, rays, proximity, tri_normals, clearance, max_push):
     """One round's push targets: offenders inside the body out along the normal of their
-    closest point, outer-layer offenders back above the inner layer.
+    closest point, outer-layer offenders to ``lay_y`` (k,3), a clearance over the inner layer.
 
     Returns
     -------
@@ -313,9 +311,7 @@ def _push_targets(x, inside, lay_idx, lay_h, rays, proximity, tri_normals, clear
             keep = sub[~ok]
             y[keep] = x[keep]
             idx = np.setdiff1d(idx, keep)
-    if lay_idx.size:
-        cp = proximity.query(x[lay_idx])
-        y[lay_idx] = cp.point + lay_h[:, None] * tri_normals[cp.triangle]
+    y[lay_idx] = lay_y
     return y, idx
 
 
@@ -328,11 +324,11 @@ class _PushSolves:
     with every pin so far, and later pins update that factor.
     """
 
-    def __init__(self, refitter, n: int):
+    def __init__(self, refitter, n: int, stay: np.ndarray, factor):
         self.refitter = refitter
-        self.base_w = refitter.mass  # the diagonal the current factor was built with
+        self.base_w = stay  # the diagonal the current factor was built with
         self.base_pinned = np.zeros(n, dtype=bool)  # pins inside that factor
-        self.update = PinnedUpdate(refitter.solver, n)
+        self.update = PinnedUpdate(factor, n)
 
     def solve(self, w: np.ndarray, pinned: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """δ (n,3) solving (L + diag(w)) δ = ``rhs``, ``w`` differing from the mass on ``pinned`` (n,) bool."""

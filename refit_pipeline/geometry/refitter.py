@@ -55,6 +55,7 @@ from .frames import (
     vertex_rotations,
     ROTATION_RINGS,
 )
+from .layers import Layer, layer_stack
 from .mesh import Mesh, check_same_connectivity
 from .pose_cache import BODY_POSES_SIZE, PoseCache, pose_key
 from .solver import SchurSolver
@@ -565,6 +566,7 @@ class GarmentRefitter:
         _require_area(source_body, "source body", _body_surface(source_body, self.source_key)[1])
         check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
+        self._layers, self._layer_stack = garments, None
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         check_garment_reach(self.garment, source_body)
         self.source = source_body
@@ -671,6 +673,26 @@ class GarmentRefitter:
             if r2 > 0:
                 sets.append((members, q * area / r2 ** 2))
         return sets
+
+    def stay_weights(self) -> tuple[np.ndarray, SchurSolver]:
+        """(n,) weights pulling every vertex to stay where it is in the intersection post-pass,
+        and the factor of the system with them: the normal tightness's (κ m, its factor
+        already made), else the layout's. A push then spreads over κ^(-1/4) of the layout's
+        reach, as the gap does: with the layout's own weights the affine-invariant energy
+        carries a push of a few vertices on to a wider, larger, move of the loose parts
+        around them (docs/BENCHMARKS.md, "Animated sequences")."""
+        if self.normal_solver is not None:
+            return self.normal_mass, self.normal_solver
+        return self.mass, self.solver
+
+    def layer_stack(self) -> list[Layer]:
+        """The group's outer layers with the layers under them (:func:`.layers.layer_stack`), cached;
+        empty for a single garment."""
+        if self._layer_stack is None:
+            normals = interpolate_normals(self.binding, self.source, _body_surface(self.source, self.source_key)[0]) \
+                if len(self._layers) > 1 else None
+            self._layer_stack = layer_stack(self._layers, self.garment.points, normals)
+        return self._layer_stack
 
     def inside_source(self) -> np.ndarray:
         """(n,) bool: garment vertices inside the source body (tucked in), cached."""
