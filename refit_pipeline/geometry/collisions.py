@@ -11,16 +11,16 @@ our open replacement. Each round:
    body normal, or its partner point + clearance along the inner layer's normal), with its
    weight boosted;
 3. solve for the smallest affine-invariant change that moves them there: every other vertex
-   is pulled to stay put with the normal tightness's weight (:meth:`.GarmentRefitter.stay_weights`),
-   and the change spreads through the same energy the refit minimises, so the garment stays
-   smooth instead of getting a per-vertex snap.
+   is pulled to stay put (:meth:`.GarmentRefitter.stay_weights`: a layer group's with the
+   normal tightness's weight), and the change spreads through the same energy the refit
+   minimises, so the garment stays smooth instead of getting a per-vertex snap.
 
 The rounds stop when no offender is left, or when the only ones left cannot be pushed
 (squeezed between body parts, left for a simulator): their solve would move nothing.
 
 The modified system L + diag(w), w boosted on the pinned vertices, differs from the
 matrix of the stay weights only on the pinned diagonal, so it is solved with that factor (the
-normal tightness's, made with the refit's)
+refit's, or the normal tightness's made with it)
 through the Woodbury identity (:class:`PinnedUpdate`: one back-substitution per newly
 pinned vertex, kept whole while the n × k columns fit in ``_COLUMNS_BYTES``, past that only
 their k × k block on the pinned vertices, so memory stops growing with the garment). When

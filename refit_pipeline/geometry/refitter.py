@@ -676,12 +676,17 @@ class GarmentRefitter:
 
     def stay_weights(self) -> tuple[np.ndarray, SchurSolver]:
         """(n,) weights pulling every vertex to stay where it is in the intersection post-pass,
-        and the factor of the system with them: the normal tightness's (κ m, its factor
-        already made), else the layout's. A push then spreads over κ^(-1/4) of the layout's
-        reach, as the gap does: with the layout's own weights the affine-invariant energy
-        carries a push of a few vertices on to a wider, larger, move of the loose parts
-        around them (docs/BENCHMARKS.md, "Animated sequences")."""
-        if self.normal_solver is not None:
+        and the factor of the system with them.
+
+        A layer group's: the normal tightness's (κ m, its factor already made), so that a
+        layer lift spreads over κ^(-1/4) of the layout's reach, as the gap does; with the
+        layout's own weights the affine-invariant energy carries a lift of a few hoodie
+        vertices on to a wider, larger move of the loose layer around them, a new one every
+        frame of an animation. A single garment's: the layout's, under which its pushes out of
+        the body also carry the neighbours out that they squeeze (the seated jeans keep 0.41 %
+        of their vertices inside with it, 0.55 % with κ m; docs/BENCHMARKS.md, "Animated
+        sequences")."""
+        if self.normal_solver is not None and len(self.garment_sizes) > 1:
             return self.normal_mass, self.normal_solver
         return self.mass, self.solver
 
