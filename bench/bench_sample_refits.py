@@ -85,14 +85,10 @@ def layer_violation(tgt: Mesh, refitter: GarmentRefitter, points: np.ndarray) ->
     return float((go[over] < gi[nn[over]]).mean() * 100) if over.any() else float("nan")
 
 
-def layer_below(meshes: list, refitter: GarmentRefitter, points: np.ndarray) -> float:
+def layer_below(refitter: GarmentRefitter, points: np.ndarray) -> float:
     """% of outer-layer vertices lying across the inner layer's surface within 2 cm of their source
     partner point on it that are under it (geometry/layers.py); those under it in the source left out."""
-    from refit_pipeline.geometry.frames import interpolate_normals  # noqa: PLC0415
-    from refit_pipeline.geometry.layers import layer_stack  # noqa: PLC0415
-
-    normals = interpolate_normals(refitter.binding, refitter.source, refitter.source.vertex_normals())
-    (layer,) = layer_stack(meshes, refitter.garment.points, normals)
+    (layer,) = refitter.layer_stack()
     h = layer.heights(points)
     near = layer.paired & ~layer.tucked & (h.distance <= 2.0)
     return float((near & (h.height < 0)).sum() / max(int(near.sum()), 1) * 100)
@@ -173,7 +169,7 @@ def main(argv=None):
                         "area_mean": float(area.mean()), "area_p95": float(np.percentile(area, 95)),
                         "panel_dev": float(panels.mean()) if panels.size else float("nan"),
                         "layer_violation_pct": layer_violation(tgt, refitter, r.points) if len(meshes) > 1 else float("nan"),
-                        "layer_below_pct": layer_below(meshes, refitter, r.points) if len(meshes) > 1 else float("nan"),
+                        "layer_below_pct": layer_below(refitter, r.points) if len(meshes) > 1 else float("nan"),
                         "fold_swapped_pct": fold_swapped(tgt, r.points, cuff_pairs) if cuff_pairs is not None else float("nan"),
                     }
                     if len(meshes) > 1:  # each layer's own figures: a tight shirt under a loose hoodie

@@ -169,8 +169,8 @@ class IntersectionReport:
 
 def _layer_offenders(refitter, points: np.ndarray, clearance: float, max_push: float):
     """Outer-layer vertices less than half a clearance over their partner points on the layer
-    under them (:mod:`.layers`): sunk into it by at most ``max_push``, and not under it in the
-    source (a tucked-in layer stays tucked).
+    under them (:mod:`.layers`): sunk into it by at most ``max_push``, at most ``max_push``
+    beside the partner along it, and not under it in the source (a tucked-in layer stays tucked).
 
     Returns
     -------

@@ -46,16 +46,18 @@ class LayerHeights:
         Signed height of the vertex over that point along ``normal`` (negative: below).
     distance : (m,) float
         Distance from the vertex to that point.
-    facing : (m,) bool
-        The vertex lies across the inner surface (its offset within 45° of ``normal``),
-        not beside its edge.
     """
 
     point: np.ndarray
     normal: np.ndarray
     height: np.ndarray
     distance: np.ndarray
-    facing: np.ndarray
+
+    @property
+    def facing(self) -> np.ndarray:
+        """(m,) bool: the vertex lies across the inner surface (its offset within 45° of
+        ``normal``), not beside its edge."""
+        return np.abs(self.height) >= FACING * self.distance
 
     @property
     def lateral(self) -> np.ndarray:
@@ -113,10 +115,7 @@ class Layer:
         vertex_normals = self.inner.with_points(points[:self.inner.n_vertices]).vertex_normals() * self.away[:, None]
         normal = unitize(np.einsum("mc,mcd->md", self.bary, vertex_normals[self.corners]), 1e-300)
         offset = points[self.outer] - partner
-        height = row_dots(offset, normal)
-        distance = row_lengths(offset)
-        facing = np.abs(height) >= FACING * distance
-        return LayerHeights(partner, normal, height, distance, facing)
+        return LayerHeights(partner, normal, row_dots(offset, normal), row_lengths(offset))
 
 
 def _away_from_body(inner: Mesh, body_normals: np.ndarray) -> np.ndarray:

@@ -566,7 +566,7 @@ class GarmentRefitter:
         _require_area(source_body, "source body", _body_surface(source_body, self.source_key)[1])
         check_body(source_body, "source body")  # targets share its connectivity
         self.garment_sizes = [g.n_vertices for g in garments]
-        self._layers, self._layer_stack = garments, None
+        self._garment_meshes, self._layer_stack = garments, None
         self.garment = garments[0] if len(garments) == 1 else Mesh.concatenate(garments)
         check_garment_reach(self.garment, source_body)
         self.source = source_body
@@ -694,9 +694,11 @@ class GarmentRefitter:
         """The group's outer layers with the layers under them (:func:`.layers.layer_stack`), cached;
         empty for a single garment."""
         if self._layer_stack is None:
-            normals = interpolate_normals(self.binding, self.source, _body_surface(self.source, self.source_key)[0]) \
-                if len(self._layers) > 1 else None
-            self._layer_stack = layer_stack(self._layers, self.garment.points, normals)
+            if len(self._garment_meshes) < 2:
+                self._layer_stack = []
+            else:
+                normals = interpolate_normals(self.binding, self.source, _body_surface(self.source, self.source_key)[0])
+                self._layer_stack = layer_stack(self._garment_meshes, self.garment.points, normals)
         return self._layer_stack
 
     def inside_source(self) -> np.ndarray:

@@ -29,13 +29,12 @@ from pathlib import Path
 
 from refit_pipeline.errors import ConfigError
 from refit_pipeline.files import write_text_atomic
-from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times, write_task_files
+from refit_pipeline.pipeline.execute import JobResult, JobSpec, unit_times
 from refit_pipeline.pipeline.executors import SerialExecutor, make_executor
 from refit_pipeline.pipeline.frame_ranges import format_frames, parse_frames
 from refit_pipeline.pipeline.plan import Plan, Task, convergence_summary, sha256_of
-from refit_pipeline.pipeline.progress import Progress, frames_text
-from refit_pipeline.pipeline.quality import quality_summary, refit_seconds
-from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir, task_record
+from refit_pipeline.pipeline.progress import Progress
+from refit_pipeline.pipeline.runner import RunSummary, execute_jobs, prepare_output_dir, record_outcomes, task_record
 
 log = logging.getLogger(__name__)
 
@@ -318,27 +317,10 @@ class _ChunkWriter:
         self.plan, self.by_job, self.ids, self.summary, self.progress = plan, by_job, ids, summary, progress
 
     def finish(self, result: JobResult, job: JobSpec) -> None:
-        plan, summary, progress = self.plan, self.summary, self.progress
-        ft = self.by_job[id(job)]
-        done, write_failed = write_task_files(result, job.outputs, job.task_format)
-        result.failed.update(write_failed)
-        for target in done:
-            conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
-            write_record(plan, ft, target, conv)
-            tid = self.ids[(ft.unit, ft.label, target)]
-            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "ran", frames=len(conv),
-                                               seconds=refit_seconds(stats), convergence=convergence_summary(conv),
-                                               quality=quality_summary(stats),
-                                               outputs=_chunk_rel_outputs(plan, ft, target))
-            summary.ran.append(tid)
-            progress.finish(tid, f"done: {tid} ({frames_text(result.frames)})")
-        for target, failure in result.failed.items():
-            _remove_record(plan, ft, target)
-            tid = self.ids[(ft.unit, ft.label, target)]
-            summary.failed[tid] = failure
-            summary.records[tid] = task_record(tid, ft.unit, target, ft.garments, "failed", error=failure)
-            progress.finish(tid, f"FAILED: {tid}: {failure.message}" if progress.mode == "openjd" else "",
-                            failed=True)
+        plan, ft = self.plan, self.by_job[id(job)]
+        record_outcomes(result, job, self.summary, self.progress, task_id=lambda t: self.ids[(ft.unit, ft.label, t)],
+                        garments=lambda t: ft.garments, keep=lambda t, conv, stats: write_record(plan, ft, t, conv),
+                        drop=lambda t: _remove_record(plan, ft, t), outputs=lambda t: _chunk_rel_outputs(plan, ft, t))
 
 
 # -- assembling -------------------------------------------------------------------------------

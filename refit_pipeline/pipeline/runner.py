@@ -209,28 +209,47 @@ class _UnitWriter:
             self._write_and_record(self.merged.pop(unit), job)
 
     def _write_and_record(self, result: JobResult, job: JobSpec) -> None:
-        plan, summary, progress = self.plan, self.summary, self.progress
-        done, write_failed = write_task_files(result, job.outputs, job.task_format)
-        result.failed.update(write_failed)
-        for target in done:
-            task = self.tasks_by_id[f"{result.unit}__{target}"]
-            conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
-            plan.manifest.record(task, conv, stats)
-            summary.records[task.id] = task_record(
-                task.id, result.unit, target, task.garments, "ran", frames=len(conv), seconds=refit_seconds(stats),
-                convergence=convergence_summary(conv), quality=quality_summary(stats), outputs=_outputs(plan, task))
-            summary.ran.append(task.id)
-            progress.finish(task.id, f"done: {task.id} ({frames_text(result.frames)})")
-        for target, failure in result.failed.items():
-            task = self.tasks_by_id[f"{result.unit}__{target}"]
-            plan.manifest.forget(task)
-            summary.failed[task.id] = failure
-            summary.records[task.id] = task_record(task.id, result.unit, target, task.garments, "failed",
-                                                   error=failure)
-            # elsewhere the CLI lists failures at the end
-            progress.finish(task.id, f"FAILED: {task.id}: {failure.message}" if progress.mode == "openjd" else "",
-                            failed=True)
+        plan = self.plan
+
+        def task(target: str) -> Task:
+            return self.tasks_by_id[f"{result.unit}__{target}"]
+
+        record_outcomes(result, job, self.summary, self.progress, task_id=lambda t: task(t).id,
+                        garments=lambda t: task(t).garments,
+                        keep=lambda t, conv, stats: plan.manifest.record(task(t), conv, stats),
+                        drop=lambda t: plan.manifest.forget(task(t)), outputs=lambda t: _outputs(plan, task(t)))
         plan.manifest.save()
+
+
+def record_outcomes(result: JobResult, job: JobSpec, summary: RunSummary, progress: Progress, *,
+                    task_id: Callable[[str], str], garments: Callable[[str], list[str]],
+                    keep: Callable[[str, dict, dict], None], drop: Callable[[str], None],
+                    outputs: Callable[[str], dict]) -> None:
+    """Write a finished job's task files and record every target of it as ran or failed.
+
+    The callables (each of a target) say what differs between a run's tasks and a farm's
+    chunks: the task id, its garments, how a written target is kept (``keep(target,
+    convergence, stats)``: a manifest entry, a chunk record) and a failed one dropped, and the
+    output files its summary record lists.
+    """
+    done, write_failed = write_task_files(result, job.outputs, job.task_format)
+    result.failed.update(write_failed)
+    for target in done:
+        tid = task_id(target)
+        conv, stats = result.convergence.get(target, {}), result.stats.get(target, {})
+        keep(target, conv, stats)
+        summary.records[tid] = task_record(
+            tid, result.unit, target, garments(target), "ran", frames=len(conv), seconds=refit_seconds(stats),
+            convergence=convergence_summary(conv), quality=quality_summary(stats), outputs=outputs(target))
+        summary.ran.append(tid)
+        progress.finish(tid, f"done: {tid} ({frames_text(result.frames)})")
+    for target, failure in result.failed.items():
+        tid = task_id(target)
+        drop(target)
+        summary.failed[tid] = failure
+        summary.records[tid] = task_record(tid, result.unit, target, garments(target), "failed", error=failure)
+        # elsewhere the CLI lists failures at the end
+        progress.finish(tid, f"FAILED: {tid}: {failure.message}" if progress.mode == "openjd" else "", failed=True)
 
 
 def prepare_output_dir(out_dir: Path, check: bool = True) -> None:
