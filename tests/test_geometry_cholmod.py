@@ -210,3 +210,56 @@ def test_costly_factors_are_ordered_by_nested_dissection(monkeypatch):
     solver_module._ANALYSES.clear()
     rhs = np.random.default_rng(4).normal(size=(a.shape[0], 2))
     np.testing.assert_allclose(ordered.solve(rhs), plain.solve(rhs), rtol=0, atol=1e-9)
+
+
+def _grid_graph():
+    """CSR adjacency (no self-loops) of the 24 x 24 grid system's pattern."""
+    a = _grid_system().tocsr()
+    a.setdiag(0)
+    a.eliminate_zeros()
+    a.sort_indices()
+    return a.indptr, a.indices
+
+
+def test_metis_called_directly_orders_exactly_as_pymetis():
+    """The ctypes call (which releases the GIL) is found on pymetis's wheel and gives pymetis's permutation."""
+    import pymetis
+
+    from refit_pipeline.geometry import metis
+
+    assert metis.direct_library() is not None
+    indptr, indices = _grid_graph()
+    direct = metis.node_nd(indptr, indices)
+    own = np.asarray(pymetis.nested_dissection(adjacency=pymetis.CSRAdjacency(indptr, indices))[0])
+    assert direct.dtype == np.int64 and np.array_equal(direct, own)
+
+
+def test_metis_falls_back_to_pymetis_where_the_direct_call_is_unusable(monkeypatch):
+    from refit_pipeline.geometry import metis
+
+    indptr, indices = _grid_graph()
+    direct = metis.node_nd(indptr, indices)
+    monkeypatch.setattr(metis, "_LIBRARY", [None])
+    assert np.array_equal(metis.node_nd(indptr, indices), direct)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_an_ordering_guessed_beside_amd_changes_no_analysis(monkeypatch, threads):
+    """Ordering by METIS while AMD analyses (a helper thread) gives the analysis of ordering after
+    it, whichever ordering AMD's count then picks."""
+    from refit_pipeline.geometry import solver as solver_module
+
+    lib = cholmod.library()
+    low = cholmod.lower_triangle(_grid_system())
+    amd_work = lib.factor_flops(lib.analyze(low))
+    sequential = lib.analyze(low, solver_module.nested_dissection(low[0], low[1]))
+    monkeypatch.setattr(solver_module, "ND_GUESS_ENTRIES", 1)
+    for work, expected in ((amd_work / 2, sequential), (amd_work * 2, lib.analyze(low))):
+        monkeypatch.setattr(solver_module, "ND_WORK", work)
+        concurrency.set_thread_budget(threads)
+        try:
+            got = solver_module._ordered_analysis(lib, low)
+        finally:
+            concurrency.set_thread_budget(None)
+        assert np.array_equal(lib.permutation(got), lib.permutation(expected))
+        assert lib.factor_flops(got) == lib.factor_flops(expected)

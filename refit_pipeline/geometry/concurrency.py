@@ -1,7 +1,8 @@
 """The engine's thread budget: may it run a second thread beside the caller's?
 
-Two places in the engine do: a shifted system's factor beside the refit's own
-(:mod:`.solver`), and the second ray direction of an inside test (:mod:`.rays`); the
+Three places in the engine do: a shifted system's factor beside the refit's own and a large
+system's METIS ordering beside its AMD analysis (:mod:`.solver`), and the second ray
+direction of an inside test (:mod:`.rays`); the
 pipeline prepares and refits up to :func:`thread_budget` garment poses side by side (a single
 pose: its targets), in ``pipeline.execute``. A farm slot given one core must not get two, so
 all of them ask first. The pipeline sets the budget:

@@ -22,7 +22,7 @@ import hashlib
 import numpy as np
 import scipy.sparse as sp
 
-from . import cholmod
+from . import cholmod, metis
 from .concurrency import helper_threads, in_thread, lazy_import
 from .pose_cache import PoseCache
 
@@ -41,6 +41,10 @@ _ANALYSES = PoseCache(size=ANALYSES_KEPT)
 #: tops METIS halves the factor's work, on smaller systems its ordering costs more than it
 #: saves (docs/BENCHMARKS.md, "Speed (issue #30)"). A count, so every machine decides alike
 ND_WORK = 2e9
+#: patterns with at least this many lower-triangle entries are ordered by METIS beside AMD's
+#: analysis, before AMD's count says whether METIS's ordering is wanted: a guess, for speed
+#: only (the layered tops: 0.75 M entries, AMD 8.4e9 flops; the hoodie alone 0.29 M, 7.7e8)
+ND_GUESS_ENTRIES = 500_000
 
 
 def _analysis(lib, low):
@@ -53,11 +57,19 @@ def _analysis(lib, low):
 
 
 def _ordered_analysis(lib, low):
-    """AMD's analysis, or where its factor is costly (:data:`ND_WORK`) the better of it and METIS's."""
+    """AMD's analysis, or where its factor is costly (:data:`ND_WORK`) the better of it and METIS's.
+
+    With a helper thread, a pattern of at least :data:`ND_GUESS_ENTRIES` entries is ordered by
+    METIS while AMD analyses it (METIS releases the GIL, :mod:`.metis`); AMD's count alone
+    decides which ordering is used, so the guess changes only when the ordering is ready.
+    """
+    ordering = None
+    if helper_threads() and len(low[1]) >= ND_GUESS_ENTRIES:
+        ordering = in_thread(lambda: nested_dissection(low[0], low[1]), "refit-order")
     symbolic = lib.analyze(low)
     if lib.factor_flops(symbolic) <= ND_WORK:
-        return symbolic
-    return lib.analyze(low, nested_dissection(low[0], low[1]))
+        return symbolic  # a guessed ordering finishes in its thread and is dropped
+    return lib.analyze(low, ordering.result() if ordering is not None else nested_dissection(low[0], low[1]))
 
 
 def nested_dissection(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -74,16 +86,13 @@ def nested_dissection(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
     (n,) int64
         The permutation: row i of the ordered matrix is row ``perm[i]``.
     """
-    pymetis = lazy_import("pymetis")  # only large systems are ordered by it
-
     n = len(indptr) - 1
     half = sp.csr_matrix((np.ones(len(indices), dtype=np.int8), indices, indptr), shape=(n, n))
     graph = (half + half.T).tocsr()
     graph.setdiag(0)
     graph.eliminate_zeros()
     graph.sort_indices()
-    perm = pymetis.nested_dissection(adjacency=pymetis.CSRAdjacency(graph.indptr, graph.indices))[0]
-    return np.asarray(perm, dtype=np.int64)
+    return metis.node_nd(graph.indptr, graph.indices)
 
 
 class SPDSolver:
