@@ -82,3 +82,23 @@ def test_sunk_vertices_are_below_and_tucked_ones_are_left_under():
     after = layer.heights(fixed)
     assert np.all(after.height[sink - inner.n_vertices] > 0)
     assert np.all(after.height[tucked_rows] < 0)
+
+
+def test_sunk_vertices_are_lifted_straight_up_not_onto_their_partners():
+    """The post-pass lifts an outer vertex along the inner layer's normal: its offset along the
+    layer from its partner point stays (lifted onto the partner, a vertex flagged in one frame and
+    not the next would jump sideways by that offset)."""
+    inner, outer, refitter = _layers()
+    (layer,) = refitter.layer_stack()
+    pts = refitter.refit(BODY).points.copy()
+    sink = inner.n_vertices + np.arange(37 * 4, 37 * 6)
+    turn = np.deg2rad(0.6)  # about 3 mm around the sphere, a quarter of the longest push
+    c, s = np.cos(turn), np.sin(turn)
+    pts[sink] = pts[sink] @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T * 0.955
+    before = layer.heights(pts)
+    rows = sink - inner.n_vertices
+    assert np.all(before.height[rows] < 0) and np.all(before.lateral[rows] > 0.002)
+    fixed, report = resolve_intersections(refitter, pts, BODY, rounds=8)
+    after = layer.heights(fixed)
+    assert report.layer_after == 0 and np.all(after.height[rows] > 0)
+    np.testing.assert_allclose(after.lateral[rows], before.lateral[rows], rtol=0.25)

@@ -176,7 +176,8 @@ def _layer_offenders(refitter, points: np.ndarray, clearance: float, max_push: f
     -------
     indices : (k,) int
     targets : (k,3) float
-        A clearance over the inner layer along its normal at each one's partner point.
+        Each one moved along the inner layer's normal at its partner point to a clearance
+        over the layer there.
     """
     found, targets = [np.zeros(0, dtype=np.int64)], [np.zeros((0, 3))]
     for layer in refitter.layer_stack():
@@ -186,7 +187,9 @@ def _layer_offenders(refitter, points: np.ndarray, clearance: float, max_push: f
         bad = (layer.paired & ~layer.tucked & (h.height < 0.5 * clearance) & (h.height >= -max_push)
                & (h.lateral <= max_push))
         found.append(layer.outer[bad])
-        targets.append(h.point[bad] + clearance * h.normal[bad])
+        # straight up to the clearance: a lift onto the partner point would also move the
+        # vertex along the layer, by up to max_push, in the frames where it is flagged
+        targets.append(points[layer.outer[bad]] + (clearance - h.height[bad])[:, None] * h.normal[bad])
     return np.concatenate(found), np.concatenate(targets)
 
 
