@@ -123,27 +123,34 @@ def test_frames_or_their_targets_refit_side_by_side_within_the_budget_in_order()
     met = threading.Barrier(2, timeout=10)
     calls = []
 
-    def refit_frame(t, names, side_by_side):
+    def refit_frame(t, prepared, names, side_by_side):
+        assert prepared == ("prepared", t)
         if t in (1.0, 2.0):
             met.wait()  # frames 1 and 2 at the same time, or a BrokenBarrierError
         calls.append((t, tuple(names), side_by_side))
         return {n: t for n in names}
 
+    def prepare(t):
+        return ("prepared", t)
+
+    def by_side(t, prepared, names, k):
+        return {n: k for n in names}
+
     three = ["child", "elder", "teen"]  # 3 targets do not divide among 2 threads: frames side by side
     alive = ["child", "elder"]
     try:
         set_thread_budget(2)
-        got = list(_each_frame(refit_frame, [1.0, 2.0, 3.0], lambda: list(three)))
+        got = list(_each_frame(prepare, refit_frame, [1.0, 2.0, 3.0], lambda: list(three)))
         # 2 targets do: one frame after the other, its targets side by side (they share its factor)
-        paired = list(_each_frame(lambda t, names, k: {n: k for n in names}, [4.0, 5.0], lambda: list(alive)))
+        paired = list(_each_frame(prepare, by_side, [4.0, 5.0], lambda: list(alive)))
         set_thread_budget(1)  # one frame after the other, each to the targets still standing
         seq = []
-        for t, done in _each_frame(lambda t, names, k: {n: k for n in names}, [4.0, 5.0], lambda: list(alive)):
+        for t, done in _each_frame(prepare, by_side, [4.0, 5.0], lambda: list(alive)):
             seq.append((t, done))
             if "elder" in alive:
                 alive.remove("elder")  # it failed at frame 4: frame 5 refits the child alone
         set_thread_budget(2)  # a single frame: its targets side by side
-        single = list(_each_frame(lambda t, names, k: {"side_by_side": k}, [6.0], lambda: list(alive)))
+        single = list(_each_frame(prepare, lambda t, p, names, k: {"side_by_side": k}, [6.0], lambda: list(alive)))
     finally:
         set_thread_budget(None)
     assert [t for t, _ in got] == [1.0, 2.0, 3.0] and all(done == dict.fromkeys(three, t) for t, done in got)
@@ -151,6 +158,43 @@ def test_frames_or_their_targets_refit_side_by_side_within_the_budget_in_order()
     assert paired == [(4.0, {"child": 2, "elder": 2}), (5.0, {"child": 2, "elder": 2})]
     assert seq == [(4.0, {"child": 1, "elder": 1}), (5.0, {"child": 1})]
     assert single == [(6.0, {"side_by_side": 2})]
+
+
+def test_the_next_frame_is_prepared_while_a_frame_refits_and_its_error_waits_for_its_turn():
+    """One frame at a time (targets side by side), frame t + 1's preparation runs beside frame
+    t's refits; a preparation's error is raised once the frames before it are yielded."""
+    import threading
+
+    from refit_pipeline.errors import InputError
+    from refit_pipeline.geometry.concurrency import set_thread_budget
+    from refit_pipeline.pipeline.execute import _each_frame
+
+    met = threading.Barrier(2, timeout=10)  # passes only if prepare(2) runs during refit_frame(1)
+    prepared_in = []
+
+    def prepare(t):
+        prepared_in.append(threading.current_thread().name)
+        if t == 2.0:
+            met.wait()
+        if t == 3.0:
+            raise InputError("frame 3 is damaged")
+        return t
+
+    def refit_frame(t, prepared, names, side_by_side):
+        if t == 1.0:
+            met.wait()
+        return {n: (prepared, side_by_side) for n in names}
+
+    got = []
+    try:
+        set_thread_budget(2)
+        with pytest.raises(InputError, match="frame 3"):
+            for item in _each_frame(prepare, refit_frame, [1.0, 2.0, 3.0, 4.0], lambda: ["a", "b"]):
+                got.append(item)
+    finally:
+        set_thread_budget(None)
+    assert got == [(1.0, {"a": (1.0, 2), "b": (1.0, 2)}), (2.0, {"a": (2.0, 2), "b": (2.0, 2)})]
+    assert len(prepared_in) == 3 and prepared_in[1:] == ["refit-prepare"] * 2  # frame 4 never prepared
 
 
 def test_an_error_drops_the_frames_not_started_yet():
@@ -161,7 +205,7 @@ def test_an_error_drops_the_frames_not_started_yet():
 
     started = []
 
-    def refit_frame(t, names, side_by_side):
+    def refit_frame(t, prepared, names, side_by_side):
         started.append(t)
         if t == 1.0:
             raise RuntimeError("a bug at frame 1")
@@ -171,7 +215,7 @@ def test_an_error_drops_the_frames_not_started_yet():
     try:
         set_thread_budget(2)
         with pytest.raises(RuntimeError, match="frame 1"):
-            list(_each_frame(refit_frame, [float(t) for t in range(1, 41)], lambda: ["a", "b", "c"]))
+            list(_each_frame(lambda t: t, refit_frame, [float(t) for t in range(1, 41)], lambda: ["a", "b", "c"]))
     finally:
         set_thread_budget(None)
     assert len(started) < 10  # the other 39 frames were not all run first

@@ -309,13 +309,17 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
     binding = _first_pose_binding(data, src, frames, solver) if bodies else None
     pieces = data.flat_pieces()
 
-    def refit_frame(t, names: list[str], side_by_side: int) -> dict:
-        """Prepare frame ``t`` and refit it to ``names``: {name: TargetOutcome of this frame, or
-        the InputError that target raised}."""
+    def prepare(t) -> tuple[list, GarmentRefitter]:
+        """Frame ``t``'s garment meshes, and the pose prepared (bound, assembled, factored) for every target."""
         meshes = frames.meshes(t)
-        refitter = GarmentRefitter(meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts,
-                                   tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness,
-                                   binding=binding)
+        return meshes, GarmentRefitter(
+            meshes if len(meshes) > 1 else meshes[0], src.mesh(t), opts, binding=binding,
+            tightness=[p.tightness for p in pieces] if len(pieces) > 1 else pieces[0].tightness)
+
+    def refit_frame(t, prepared: tuple[list, GarmentRefitter], names: list[str], side_by_side: int) -> dict:
+        """Refit frame ``t`` (``prepare(t)``) to ``names``: {name: TargetOutcome of this frame,
+        or the InputError that target raised}."""
+        meshes, refitter = prepared
         done: dict = {name: _empty_outcome(data) for name in names}
 
         def refit_to(name: str) -> None:
@@ -326,7 +330,7 @@ def refit_unit(data: UnitData, source: BodyRef, targets: list[BodyRef], solver: 
                 done[name] = exc
         return done
 
-    for t, done in _each_frame(refit_frame, data.times, lambda: [n for n in bodies if n not in failed]):
+    for t, done in _each_frame(prepare, refit_frame, data.times, lambda: [n for n in bodies if n not in failed]):
         for name, got in done.items():
             if name in failed:  # failed at an earlier frame (refit beside it, its later frames are dropped)
                 continue
@@ -356,32 +360,58 @@ def _merge_frame(into: TargetOutcome, frame: TargetOutcome) -> None:
         into.skins = frame.skins
 
 
-def _each_frame(refit_frame: Callable, times: list, alive: Callable[[], list[str]]):
-    """Yield (t, ``refit_frame(t, names, side_by_side)``) in ``times``' order.
+def _each_frame(prepare: Callable, refit_frame: Callable, times: list, alive: Callable[[], list[str]]):
+    """Yield (t, ``refit_frame(t, prepare(t), names, side_by_side)``) in ``times``' order.
 
     With a thread budget of 2 or more, the targets of each frame refit side by side
     (:func:`_each_target`) when they divide evenly among the threads: they share the
-    prepared frame's factor, which measured faster than two frames' factors at once.
-    Otherwise, with as many frames as threads, that many frames are prepared and refit at
-    once, each to its targets one after the other (a frame's preparation then overlaps
-    another's refits too). One frame at a time, each frame refits only the targets still
-    standing (``alive()``); frames side by side all get the targets standing at the start,
-    and the caller drops a target's frames after its first failure.
+    prepared frame's factor, which measured faster than two frames' factors at once. The
+    next frame is then prepared beside them (:func:`_frames_prepared_ahead`). Otherwise, with
+    as many frames as threads, that many frames are prepared and refit at once, each to its
+    targets one after the other. One frame at a time, each frame refits only the targets
+    still standing (``alive()``); frames side by side all get the targets standing at the
+    start, and the caller drops a target's frames after its first failure.
     """
-    from refit_pipeline.geometry.concurrency import thread_budget
+    from refit_pipeline.geometry.concurrency import in_thread, thread_budget
 
     budget = thread_budget()
     targets = len(alive())
-    if budget < 2 or len(times) < 2 or (targets >= budget and targets % budget == 0):
+    if budget < 2 or len(times) < 2:
         for t in times:
-            yield t, refit_frame(t, alive(), budget)
+            yield t, refit_frame(t, prepare(t), alive(), budget)
+        return
+    if targets >= budget and targets % budget == 0:
+        yield from _frames_prepared_ahead(prepare, refit_frame, times, alive, budget, in_thread)
         return
     from concurrent.futures import ThreadPoolExecutor
 
     names = alive()
     # an error or Ctrl-C while waiting cancels the frames not started yet (Executor.map's iterator)
     with ThreadPoolExecutor(min(budget, len(times)), thread_name_prefix="refit-frame") as pool:
-        yield from zip(times, pool.map(lambda t: refit_frame(t, names, 1), times))
+        yield from zip(times, pool.map(lambda t: refit_frame(t, prepare(t), names, 1), times))
+
+
+def _frames_prepared_ahead(prepare, refit_frame, times, alive, budget: int, in_thread):
+    """:func:`_each_frame` one frame at a time, frame t + 1 prepared in a thread while t refits
+    (a preparation keeps one core busy most of the time: the other is the refits'). Never more
+    than one preparation ahead, none left running when the frames stop, and a preparation's
+    error raised at its frame's turn."""
+    prepared, ahead = prepare(times[0]), None
+    try:
+        for i, t in enumerate(times):
+            if i + 1 < len(times):
+                ahead = in_thread(lambda nxt=times[i + 1]: prepare(nxt), "refit-prepare")
+            done = refit_frame(t, prepared, alive(), budget)
+            prepared = None  # frame t's factors are not kept while frame t + 1 refits
+            yield t, done
+            if ahead is not None:
+                prepared, ahead = ahead.result(), None
+    finally:
+        if ahead is not None:  # an error, or a consumer that stopped early: let it finish, drop it
+            try:
+                ahead.result()
+            except BaseException:  # noqa: BLE001 - its frame is not refit, so its error is moot
+                pass
 
 
 def _each_target(refit_to: Callable[[str], None], names: list[str], side_by_side: int):
