@@ -263,3 +263,20 @@ def test_an_ordering_guessed_beside_amd_changes_no_analysis(monkeypatch, threads
             concurrency.set_thread_budget(None)
         assert np.array_equal(lib.permutation(got), lib.permutation(expected))
         assert lib.factor_flops(got) == lib.factor_flops(expected)
+
+
+@pytest.mark.parametrize("index_bytes, accepted", [(4, False), (8, True)])
+def test_metis_index_width_is_read_off_its_default_options(index_bytes, accepted):
+    """METIS_SetDefaultOptions writes 40 idx_t of -1: 160 bytes with 32-bit indices (refused:
+    the direct call passes int64 arrays), 320 with 64-bit ones."""
+    import ctypes
+
+    from refit_pipeline.geometry import metis
+
+    class FakeMetis:
+        @staticmethod
+        def METIS_SetDefaultOptions(address):
+            ctypes.memset(address, 0xFF, 40 * index_bytes)
+            return 1
+
+    assert metis._index_is_64_bits(FakeMetis()) is accepted

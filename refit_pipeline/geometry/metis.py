@@ -22,6 +22,7 @@ __all__ = ["node_nd", "direct_library"]
 
 _METIS_OK = 1
 _NOPTIONS = 40  # METIS_NOPTIONS in METIS 5.1 and 5.2
+_OPTIONS_BUFFER = 128  # idx_t slots allocated for the options: room for a later METIS's longer array
 _SENTINEL = 7
 
 _LIBRARY: list = []  # [ctypes.CDLL or None] once looked for
@@ -57,7 +58,7 @@ def _direct_nd(lib, indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
     n = len(indptr) - 1
     xadj = np.ascontiguousarray(indptr, dtype=np.int64)
     adjncy = np.ascontiguousarray(indices, dtype=np.int64)
-    options = np.full(_NOPTIONS, -1, dtype=np.int64)
+    options = np.full(_OPTIONS_BUFFER, -1, dtype=np.int64)
     lib.METIS_SetDefaultOptions(options.ctypes.data)
     nvtxs = np.array([n], dtype=np.int64)
     perm = np.empty(n, dtype=np.int64)
@@ -92,11 +93,13 @@ def direct_library():
 
 def _index_is_64_bits(lib) -> bool:
     """Does METIS's idx_t have 64 bits? METIS_SetDefaultOptions writes METIS_NOPTIONS idx_t
-    (-1 each): with 32-bit indices only the first half of a buffer of as many int64 changes."""
-    options = np.full(_NOPTIONS, _SENTINEL, dtype=np.int64)
+    (-1 each, 40 in METIS 5.1-5.2) into a buffer of sentinels: with 64-bit indices at least the
+    first 40 int64 read -1, with 32-bit ones only the first 20."""
+    options = np.full(_OPTIONS_BUFFER, _SENTINEL, dtype=np.int64)
     if lib.METIS_SetDefaultOptions(options.ctypes.data) != _METIS_OK:
         return False
-    return bool(np.all(options == -1))
+    written = int(np.argmax(options != -1)) if (options != -1).any() else _OPTIONS_BUFFER
+    return written >= _NOPTIONS and bool(np.all(options[written:] == _SENTINEL))
 
 
 def _self_test(lib) -> bool:
