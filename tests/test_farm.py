@@ -176,6 +176,29 @@ def test_dask_cluster_gives_the_bytes_of_a_local_run(config_file, assets, full_r
     _assert_same_resolution(chunk_out, full_run)
 
 
+def test_dask_jobs_share_their_hosts_cores_without_threads():
+    """Without --threads a job on a dask worker takes its host's cores over the worker threads
+    on that host (two single-threaded workers here: half each), not every core; --threads wins."""
+    from refit_pipeline.pipeline.executors.dask import DaskExecutor, default_job_threads, loopback_cluster
+
+    assert [default_job_threads(c, s) for c, s in ((8, 2), (2, 2), (2, 4), (16, 1))] == [4, 1, 1, 16]
+
+    def budget(item, progress):
+        from refit_pipeline.geometry.concurrency import thread_budget
+
+        return thread_budget()
+
+    with loopback_cluster(n_workers=2) as address:
+        for threads, expected in ((None, default_job_threads(os.cpu_count() or 1, 2)), (3, 3)):
+            executor = DaskExecutor(address, threads=threads)
+            got = []
+            try:
+                executor.run(budget, range(4), lambda item, value, error: got.append((value, error)))
+            finally:
+                executor.close()
+            assert got == [(expected, None)] * 4
+
+
 def test_unreachable_scheduler_is_one_line_exit_4(config_file, capsys):
     import socket
 

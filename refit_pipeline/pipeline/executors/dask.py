@@ -10,8 +10,10 @@ the same package installed and the same paths visible (a shared file system).
 from __future__ import annotations
 
 import logging
+import os
 import uuid
 from contextlib import contextmanager
+from urllib.parse import urlparse
 
 from refit_pipeline.errors import RefitError
 from refit_pipeline.text import one_line
@@ -54,11 +56,33 @@ def worker_slots(client) -> int:
     return max(1, sum(client.nthreads().values()))
 
 
-def _remote_call(fn, item, threads: int | None):
-    """Runs on a dask worker: bound its threads, then the call (its progress stays there)."""
-    if threads:
-        from refit_pipeline.pipeline.threads import limit_threads
+def host_threads(client) -> dict[str, int]:
+    """{host: the worker threads of every worker process on it}, from the scheduler."""
+    out: dict[str, int] = {}
+    for address, info in client.scheduler_info().get("workers", {}).items():
+        host = urlparse(address).hostname or address
+        out[host] = out.get(host, 0) + int(info.get("nthreads", 1))
+    return out
 
+
+def default_job_threads(cores: int, sharing: int) -> int:
+    """A job's thread budget without ``--threads``: its host's cores shared among the worker
+    threads there (each may run a job at once), at least 1."""
+    return max(1, int(cores) // max(1, int(sharing)))
+
+
+def _remote_call(fn, item, threads: int | None, sharing: dict[str, int] | None = None):
+    """Runs on a dask worker: bound its threads, then the call (its progress stays there).
+    Without ``threads``, the budget is the host's cores over the worker threads on that host
+    (``sharing``), so jobs side by side on one host do not each take every core."""
+    from refit_pipeline.pipeline.threads import limit_threads
+
+    if not threads and sharing:
+        from distributed import get_worker
+
+        host = urlparse(get_worker().address).hostname
+        threads = default_job_threads(os.cpu_count() or 1, sharing.get(host, 1))
+    if threads:
         limit_threads(threads, environ=False)
     return fn(item, None)
 
@@ -76,6 +100,7 @@ class DaskExecutor:
         self.client = connect(address)
         self.slots = worker_slots(self.client)  # e.g. frame chunks per unit: one per worker thread
         self.threads = threads
+        self.sharing = None if threads else host_threads(self.client)
 
     def run(self, fn, items, on_done, report=None) -> None:
         """Submit every item, call ``on_done`` here as results arrive (in completion order)."""
@@ -83,7 +108,7 @@ class DaskExecutor:
 
         name = getattr(fn, "__name__", "call")
         # pure=False: a retried run must recompute, never reuse a cached result by key
-        futures = {self.client.submit(_remote_call, fn, item, self.threads, pure=False,
+        futures = {self.client.submit(_remote_call, fn, item, self.threads, self.sharing, pure=False,
                                       key=f"refit-{name}-{i}-{uuid.uuid4().hex[:8]}"): item
                    for i, item in enumerate(items)}
         try:
