@@ -29,7 +29,7 @@ _BUDGET: list[int] = []  # set in this process (a dask worker's --threads), over
 def lazy_import(name: str):
     """``importlib.import_module(name)``, one thread at a time.
 
-    The engine imports its accelerators (cvxopt, pymetis, lagrange, embreex) on first use, and
+    The engine imports its accelerators (cvxopt, pymetis, lagrange) on first use, and
     refits run side by side in threads: two threads importing a package's submodule for the
     first time at once can find it half made ("cannot access submodule 'cholmod' of module
     'cvxopt' (most likely due to a circular import)").
