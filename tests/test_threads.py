@@ -219,3 +219,38 @@ def test_an_error_drops_the_frames_not_started_yet():
     finally:
         set_thread_budget(None)
     assert len(started) < 10  # the other 39 frames were not all run first
+
+
+def test_inside_tests_on_one_body_from_several_threads_give_one_answer():
+    """Refits side by side share a body pose's ray caster (rays.body_rays): casts from four
+    threads at once answer as one thread does."""
+    import threading
+
+    import numpy as np
+
+    from refit_pipeline.geometry.rays import BodyRays
+
+    from geometry_fixtures import body_sphere
+
+    body = body_sphere(48, 24)
+    rng = np.random.default_rng(7)
+    batches = [rng.normal(scale=0.7, size=(6000, 3)) for _ in range(4)]
+    rays = BodyRays(body)
+    expected = [rays.inside(b) for b in batches]
+    for b, e in zip(batches, expected):  # the unit sphere's answer away from its facets
+        r = np.linalg.norm(b, axis=1)
+        clear = np.abs(r - 1.0) > 0.02
+        assert np.array_equal(e[clear], r[clear] < 1.0) and 0.2 < e.mean() < 0.8
+    mismatches = []
+
+    def check(k):
+        for _ in range(5):
+            if not np.array_equal(rays.inside(batches[k]), expected[k]):
+                mismatches.append(k)
+
+    threads = [threading.Thread(target=check, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert mismatches == []
