@@ -130,8 +130,26 @@ def _lagrange():
         return lazy_import("lagrange")  # imported on use
     except ImportError as exc:  # pragma: no cover - declared dependency
         raise ImportError(
-            "closest-point queries need adobe-lagrange (pip install adobe-lagrange)"
+            "closest-point queries and ray casts need adobe-lagrange (pip install adobe-lagrange)"
         ) from exc
+
+
+def lagrange_mesh(points: np.ndarray, triangles: np.ndarray):
+    """A lagrange ``SurfaceMesh`` of ``points`` (v,3) and ``triangles`` (t,3), in float32 and
+    uint32 as lagrange's Embree ray caster takes them."""
+    mesh = _lagrange().SurfaceMesh()
+    mesh.add_vertices(np.ascontiguousarray(points, dtype=np.float32))
+    mesh.add_triangles(np.ascontiguousarray(triangles, dtype=np.uint32))
+    return mesh
+
+
+def lagrange_caster(points: np.ndarray, triangles: np.ndarray):
+    """lagrange's Embree ray caster of one triangle mesh (:func:`lagrange_mesh`), committed,
+    and the mesh's index in it (for ``update_vertices``)."""
+    caster = _lagrange().raycasting.RayCaster()
+    index = caster.add_mesh(lagrange_mesh(points, triangles))
+    caster.commit_updates()
+    return caster, index
 
 
 class BodyProximity:
@@ -149,30 +167,19 @@ class BodyProximity:
     """
 
     def __init__(self, body: Mesh):
-        lg = _lagrange()
         self.topology: Topology = body.topology
         self._tri32 = np.ascontiguousarray(self.topology.triangles, dtype=np.uint32)
-        self._caster = lg.raycasting.RayCaster()
         self._set_points(body.points, first=True)
-
-    def _surface_mesh(self, pts32):
-        lg = _lagrange()
-        m = lg.SurfaceMesh()
-        m.add_vertices(pts32)
-        m.add_triangles(self._tri32)
-        return m
 
     def _set_points(self, points: np.ndarray, first: bool = False):
         self.points = np.ascontiguousarray(points, dtype=np.float64)
         # float32 BVH around the body's centre keeps round-off relative to body size
         self._origin = 0.5 * (self.points.min(0) + self.points.max(0))
-        pts32 = np.ascontiguousarray(self.points - self._origin, dtype=np.float32)
-        mesh = self._surface_mesh(pts32)
         if first:
-            self._mesh_index = self._caster.add_mesh(mesh)
+            self._caster, self._mesh_index = lagrange_caster(self.points - self._origin, self._tri32)
         else:
-            self._caster.update_vertices(self._mesh_index, mesh)
-        self._caster.commit_updates()
+            self._caster.update_vertices(self._mesh_index, lagrange_mesh(self.points - self._origin, self._tri32))
+            self._caster.commit_updates()
 
     @classmethod
     def follow(cls, previous: "BodyProximity | None", body: Mesh) -> "BodyProximity":

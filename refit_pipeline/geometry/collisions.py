@@ -8,8 +8,8 @@ our open replacement. Each round:
    outer-layer vertices that sank below the layer under them, measured on that layer's own
    surface over each vertex's source partner point (:mod:`.layers`);
 2. give each offender a target just outside (closest body point + ``clearance`` along the
-   body normal, or its partner point + clearance along the inner layer's normal), with its
-   weight boosted;
+   body normal, or, for an outer-layer vertex, moved along the inner layer's normal to a
+   clearance over it), with its weight boosted;
 3. solve for the smallest affine-invariant change that moves them there: every other vertex
    is pulled to stay put (:meth:`.GarmentRefitter.stay_weights`: a layer group's with the
    normal tightness's weight), and the change spreads through the same energy the refit
@@ -322,7 +322,7 @@ class _PushSolves:
     """The post-pass's solves with a growing set of pinned vertices.
 
     Each is a low-rank update (:class:`PinnedUpdate`) of the current factor: at first the
-    refit's own. When a round brings more than ``MAX_LOW_RANK`` new pins, the
+    one of the stay weights (:meth:`.GarmentRefitter.stay_weights`). When a round brings more than ``MAX_LOW_RANK`` new pins, the
     back-substitutions would cost more than a factorisation, so the system is factored anew
     with every pin so far, and later pins update that factor.
     """
@@ -334,7 +334,7 @@ class _PushSolves:
         self.update = PinnedUpdate(factor, n)
 
     def solve(self, w: np.ndarray, pinned: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """δ (n,3) solving (L + diag(w)) δ = ``rhs``, ``w`` differing from the mass on ``pinned`` (n,) bool."""
+        """δ (n,3) solving (L + diag(w)) δ = ``rhs``, ``w`` differing from the stay weights on ``pinned`` (n,) bool."""
         if np.count_nonzero(pinned & ~update_pinned(self.update, self.base_pinned)) > MAX_LOW_RANK:
             # a new factor with every pin so far is cheaper than that many back-substitutions
             self.update = PinnedUpdate(self.refitter.factor(w), len(w))

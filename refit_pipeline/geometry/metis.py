@@ -1,7 +1,7 @@
 """METIS's nested dissection called directly, through ctypes, on the library pymetis ships.
 
-pymetis's own call holds the GIL for the whole ordering (0.5-0.7 s on the layered tops'
-system) and first copies the graph into Python-level sequences; its extension module also
+pymetis's own call holds the GIL for the whole ordering (long, on the largest systems)
+and first copies the graph into Python-level sequences; its extension module also
 exports METIS's C entry points, and a call through ctypes releases the GIL, so the
 ordering can run beside the AMD analysis of the same pattern (:mod:`.solver`) and beside
 other refits. Same METIS, same default options, so the same permutation as pymetis's.

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .concurrency import helper_threads, in_thread, lazy_import
+from .binding import lagrange_caster
+from .concurrency import helper_threads, in_thread
 from .mesh import Mesh
 from .pose_cache import RAYS_SIZE, PoseCache, pose_key
 from .util import row_dots, row_lengths, unitize
@@ -31,26 +32,19 @@ _DIRECTIONS = np.array([
 
 
 class _Caster:
-    """Embree's ray casts on one triangle mesh, through adobe-lagrange (its batches run on
-    Embree's SIMD packets in parallel), answered as embreex's ``EmbreeScene.run`` is: the
-    ``geomID`` of each ray's first hit (0, or -1 for a miss) and its ``tfar``. Builds in about
-    7 ms on a 13k-vertex body, where embreex's element-by-element copy took 30 ms."""
+    """Embree's first hits of rays on one triangle mesh, through adobe-lagrange's ray caster
+    (a batch of rays is cast in parallel, on Embree's SIMD packets)."""
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
-        lg = lazy_import("lagrange")  # imported on use
-        mesh = lg.SurfaceMesh()
-        mesh.add_vertices(np.ascontiguousarray(vertices, dtype=np.float32))
-        mesh.add_triangles(np.ascontiguousarray(triangles, dtype=np.uint32))
-        self._caster = lg.raycasting.RayCaster()
-        self._caster.add_mesh(mesh)
-        self._caster.commit_updates()
+        self._caster, _ = lagrange_caster(vertices, triangles)
 
-    def run(self, origins: np.ndarray, directions: np.ndarray, output: int = 1) -> dict:
-        """First hits of rays ``origins`` (m,3) along ``directions`` (m,3), m >= 1, float32."""
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whether each ray ``origins`` (m,3) + t ``directions`` (m,3) hits, m >= 1, and its
+        first hit's t: (m,) bool, (m,) float32 (meaningless on a miss)."""
         hits = self._caster.cast(np.ascontiguousarray(origins, dtype=np.float32).reshape(-1, 3),
                                  np.ascontiguousarray(directions, dtype=np.float32).reshape(-1, 3))
-        hit = np.asarray(hits.hit, dtype=bool).reshape(-1)
-        return {"geomID": np.where(hit, 0, -1), "tfar": np.asarray(hits.ray_depth, dtype=np.float32).reshape(-1)}
+        return (np.asarray(hits.hit, dtype=bool).reshape(-1),
+                np.asarray(hits.ray_depth, dtype=np.float32).reshape(-1))
 
 
 def _crossings(scene, origins: np.ndarray, direction: np.ndarray, eps: float, max_hits: int = 64) -> np.ndarray:
@@ -63,11 +57,10 @@ def _crossings(scene, origins: np.ndarray, direction: np.ndarray, eps: float, ma
         idx = np.flatnonzero(alive)
         if idx.size == 0:
             break
-        res = scene.run(org[idx], dirs[idx], output=1)
-        hit = res["geomID"] >= 0
+        hit, t = scene.first_hits(org[idx], dirs[idx])
         count[idx[hit]] += 1
         alive[idx[~hit]] = False
-        step = (res["tfar"][hit] + eps).astype(np.float32)
+        step = (t[hit] + eps).astype(np.float32)
         org[idx[hit]] += dirs[idx[hit]] * step[:, None]
     return count
 
@@ -378,12 +371,9 @@ def _exit_points(rays: "BodyRays", points, directions, clearance, max_hits):
     for _ in range(max_hits):
         if todo.size == 0:
             break
-        res = scene.run(np.ascontiguousarray(org[todo], dtype=np.float32),
-                        np.ascontiguousarray(dirs[todo], dtype=np.float32), output=1)
-        hit = res["geomID"] >= 0
+        hit, t = scene.first_hits(org[todo], dirs[todo])
         todo = todo[hit]
-        t = res["tfar"][hit].astype(np.float64)
-        travelled[todo] += t
+        travelled[todo] += t[hit].astype(np.float64)
         cand = pts[todo] + dirs[todo] * (travelled[todo] + clearance)[:, None]
         outside = ~rays.inside(cand)
         out[todo[outside]] = cand[outside]

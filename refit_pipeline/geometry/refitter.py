@@ -683,9 +683,8 @@ class GarmentRefitter:
         layout's own weights the affine-invariant energy carries a lift of a few hoodie
         vertices on to a wider, larger move of the loose layer around them, a new one every
         frame of an animation. A single garment's: the layout's, under which its pushes out of
-        the body also carry the neighbours out that they squeeze (the seated jeans keep 0.41 %
-        of their vertices inside with it, 0.55 % with κ m; docs/BENCHMARKS.md, "Animated
-        sequences")."""
+        the body also carry the neighbours out that they squeeze (with κ m more of the seated
+        jeans stays inside; docs/BENCHMARKS.md, "Animated sequences")."""
         if self.normal_solver is not None and len(self.garment_sizes) > 1:
             return self.normal_mass, self.normal_solver
         return self.mass, self.solver

@@ -38,12 +38,13 @@ _ANALYSES = PoseCache(size=ANALYSES_KEPT)
 
 #: factors whose AMD ordering needs more work than this (Σ c_j² over L's column counts) are
 #: ordered by nested dissection as well (CHOLMOD keeps the better of the two): on the layered
-#: tops METIS halves the factor's work, on smaller systems its ordering costs more than it
+#: tops METIS cuts the factor's work, on smaller systems its ordering costs more than it
 #: saves (docs/BENCHMARKS.md, "Speed (issue #30)"). A count, so every machine decides alike
 ND_WORK = 2e9
 #: patterns with at least this many lower-triangle entries are ordered by METIS beside AMD's
 #: analysis, before AMD's count says whether METIS's ordering is wanted: a guess, for speed
-#: only (the layered tops: 0.75 M entries, AMD 8.4e9 flops; the hoodie alone 0.29 M, 7.7e8)
+#: only, between the layered tops and the largest single garments (docs/BENCHMARKS.md, "Speed
+#: (issue #30)")
 ND_GUESS_ENTRIES = 500_000
 
 

@@ -372,7 +372,7 @@ def _each_frame(prepare: Callable, refit_frame: Callable, times: list, alive: Ca
     still standing (``alive()``); frames side by side all get the targets standing at the
     start, and the caller drops a target's frames after its first failure.
     """
-    from refit_pipeline.geometry.concurrency import in_thread, thread_budget
+    from refit_pipeline.geometry.concurrency import thread_budget
 
     budget = thread_budget()
     targets = len(alive())
@@ -381,7 +381,7 @@ def _each_frame(prepare: Callable, refit_frame: Callable, times: list, alive: Ca
             yield t, refit_frame(t, prepare(t), alive(), budget)
         return
     if targets >= budget and targets % budget == 0:
-        yield from _frames_prepared_ahead(prepare, refit_frame, times, alive, budget, in_thread)
+        yield from _frames_prepared_ahead(prepare, refit_frame, times, alive, budget)
         return
     from concurrent.futures import ThreadPoolExecutor
 
@@ -391,11 +391,13 @@ def _each_frame(prepare: Callable, refit_frame: Callable, times: list, alive: Ca
         yield from zip(times, pool.map(lambda t: refit_frame(t, prepare(t), names, 1), times))
 
 
-def _frames_prepared_ahead(prepare, refit_frame, times, alive, budget: int, in_thread):
+def _frames_prepared_ahead(prepare, refit_frame, times, alive, budget: int):
     """:func:`_each_frame` one frame at a time, frame t + 1 prepared in a thread while t refits
     (a preparation keeps one core busy most of the time: the other is the refits'). Never more
     than one preparation ahead, none left running when the frames stop, and a preparation's
     error raised at its frame's turn."""
+    from refit_pipeline.geometry.concurrency import in_thread
+
     prepared, ahead = prepare(times[0]), None
     try:
         for i, t in enumerate(times):
